@@ -1,0 +1,183 @@
+"""Behavioral-mode labels edited over an immutable run, kept in a sidecar file beside it.
+
+A run file is never rewritten, so a person's relabelling ("frames 120-340 are furtive") is stored
+as a list of edits in `<run>.labels.json`. The effective modes are the recorded ones with the edits
+applied in order. Every change bumps a version; an edit names the version it was made on, and an
+edit made on an older version is refused, so two browser tabs cannot silently overwrite each other.
+Saves are atomic (temporary file, fsync, rename), so a crash leaves the old or the new labels.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from multinet.runs import Run
+
+LABELS_FORMAT = "multinet-labels"
+LABELS_VERSION = 1
+LABELS_SUFFIX = ".labels.json"
+
+
+class StaleLabelsError(Exception):
+    """An edit was made on a version of the labels that someone else has since changed."""
+
+    def __init__(self, made_on: int, current: int) -> None:
+        super().__init__(
+            f"the labels changed since you loaded them (your edit was made on version {made_on}, "
+            f"they are now at version {current}); reload the labels and make the edit again"
+        )
+        self.made_on, self.current = made_on, current
+
+
+class LabelFormatError(ValueError):
+    """The sidecar file is unreadable or belongs to a different run."""
+
+
+@dataclass(frozen=True)
+class LabelEdit:
+    """Frames [start, stop) set to behavioral mode `mode`, made on labels version `made_on`."""
+
+    start: int
+    stop: int
+    mode: int
+    made_on: int
+    at: str = ""
+
+
+@dataclass
+class Labels:
+    run_id: str
+    n_frames: int
+    version: int = 0
+    edits: list[LabelEdit] = field(default_factory=list)
+
+    def apply_to(self, recorded: np.ndarray) -> np.ndarray:
+        """The effective per-frame behavioral modes: recorded modes with the edits in order."""
+        out = np.array(recorded, dtype=np.uint8, copy=True)
+        for e in self.edits:
+            out[e.start : e.stop] = e.mode
+        return out
+
+    def to_json(self) -> dict:
+        return {
+            "format": LABELS_FORMAT,
+            "format_version": LABELS_VERSION,
+            "run_id": self.run_id,
+            "n_frames": self.n_frames,
+            "version": self.version,
+            "edits": [asdict(e) for e in self.edits],
+        }
+
+
+def labels_path(run_path: str | os.PathLike[str]) -> Path:
+    """`drive.h5` -> `drive.labels.json`, in the same folder."""
+    p = Path(run_path)
+    return p.with_name(p.stem + LABELS_SUFFIX)
+
+
+def _parse(data: dict, source: Path) -> Labels:
+    if data.get("format") != LABELS_FORMAT or data.get("format_version") != LABELS_VERSION:
+        raise LabelFormatError(f"{source}: not a multinet labels file (version {LABELS_VERSION})")
+    try:
+        edits = [LabelEdit(**e) for e in data["edits"]]
+        return Labels(str(data["run_id"]), int(data["n_frames"]), int(data["version"]), edits)
+    except (KeyError, TypeError, ValueError) as e:
+        raise LabelFormatError(f"{source}: malformed labels file ({e})") from None
+
+
+def load_labels(run: Run) -> Labels:
+    """The labels of a run: empty (version 0) when nobody has edited it yet."""
+    path = labels_path(run.path)
+    if not path.exists():
+        return Labels(run.run_id, len(run))
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise LabelFormatError(f"{path}: unreadable labels file ({e})") from None
+    labels = _parse(data, path)
+    if labels.run_id != run.run_id:
+        raise LabelFormatError(
+            f"{path}: labels belong to run {labels.run_id}, not to {run.path.name} ({run.run_id}); "
+            "move the labels file away"
+        )
+    return labels
+
+
+def save_labels(path: Path, labels: Labels) -> None:
+    """Write atomically: a reader (or a crash) sees the old file or the new one, never half."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(labels.to_json(), fh, indent=1)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+@contextmanager
+def _locked(run: Run) -> Iterator[Labels]:
+    """Hold an exclusive lock on the run's labels while reading, checking and writing them."""
+    lock = labels_path(run.path).with_suffix(".lock")
+    with open(lock, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield load_labels(run)
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _check_version(labels: Labels, version: int) -> None:
+    if version != labels.version:
+        raise StaleLabelsError(version, labels.version)
+
+
+def apply_edit(run: Run, start: int, stop: int, mode: int, *, version: int) -> Labels:
+    """Set frames [start, stop) to `mode`, if the labels are still at `version`."""
+    n = len(run)
+    if not 0 <= start < stop <= n:
+        raise ValueError(f"frame range [{start}, {stop}) is empty or outside the run's 0..{n}")
+    if not 0 <= mode < len(run.behavioral_names):
+        names = ", ".join(f"{i} {name}" for i, name in enumerate(run.behavioral_names))
+        raise ValueError(f"behavioral mode {mode} is not one of {names}")
+    with _locked(run) as labels:
+        _check_version(labels, version)
+        at = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        labels.edits.append(LabelEdit(start, stop, mode, version, at))
+        labels.version += 1
+        save_labels(labels_path(run.path), labels)
+        return labels
+
+
+def undo_edit(run: Run, *, version: int) -> Labels:
+    """Take back the most recent edit, if the labels are still at `version`."""
+    with _locked(run) as labels:
+        _check_version(labels, version)
+        if not labels.edits:
+            raise ValueError("nothing to undo: the labels are as recorded")
+        labels.edits.pop()
+        labels.version += 1
+        save_labels(labels_path(run.path), labels)
+        return labels
+
+
+def effective_behavioral(run: Run) -> np.ndarray:
+    """Per-frame behavioral modes as a person last labelled them."""
+    return load_labels(run).apply_to(run.behavioral)

@@ -1,0 +1,70 @@
+"""`multinet-view`: one entry point, one module per subcommand under `viewer/commands/`.
+
+Each command module defines HELP, `add_arguments(parser)` and `run(args) -> int`, and imports its
+heavy dependencies inside `run`, so `--help` stays quick. Errors a user can fix (a missing file,
+a bad value) end the process with exit code 2 and one line, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from viewer.commands import CommandError
+
+# name -> module; the order is the order `--help` lists them in
+COMMANDS: dict[str, str] = {
+    "serve": "viewer.commands.serve",
+    "info": "viewer.commands.info",
+    "validate": "viewer.commands.validate",
+    "sample": "viewer.commands.sample",
+    "train": "viewer.commands.train",
+    "experiment": "viewer.commands.experiment",
+    "evaluate": "viewer.commands.evaluate",
+    "export": "viewer.commands.export",
+    "import": "viewer.commands.import_",
+}
+
+
+def _available() -> dict[str, object]:
+    """Command modules that exist in this checkout (later issues add the rest)."""
+    found = {}
+    for name, module in COMMANDS.items():
+        try:
+            found[name] = importlib.import_module(module)
+        except ModuleNotFoundError as e:
+            if e.name != module:
+                raise
+    return found
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="multinet-view",
+        description="A workbench for MultiNet: runs, modes, training and evaluation, in the browser.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module in _available().items():
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)  # type: ignore[attr-defined]
+        module.add_arguments(p)  # type: ignore[attr-defined]
+        p.set_defaults(_run=module.run)  # type: ignore[attr-defined]
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except CommandError as e:
+        print(f"multinet-view {args.command}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"multinet-view {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

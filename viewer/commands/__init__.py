@@ -1,0 +1,8 @@
+"""The subcommands of `multinet-view`, one module each; see viewer/cli.py."""
+
+
+class CommandError(Exception):
+    """A problem the user can fix; printed as one line, exit code 2."""
+
+
+__all__ = ["CommandError"]
