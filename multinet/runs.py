@@ -116,6 +116,8 @@ class RunWriter:
         operation_names: tuple[str, ...] = OPERATION_NAMES,
         overwrite: bool = False,
         block: int = 128,
+        run_id: str | None = None,
+        created: str | None = None,
     ) -> None:
         if encoding not in ("jpeg", "raw"):
             raise ValueError(f"encoding must be 'jpeg' or 'raw', not {encoding!r}")
@@ -134,7 +136,9 @@ class RunWriter:
         self._last_t = -np.inf
         self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = h5py.File(self._tmp, "w", libver="latest")
+        self._f = h5py.File(self._tmp, "w", libver="latest", track_order=False)
+        # run_id and created may be given so that a seeded simulator writes identical bytes
+        self._identity = (run_id or uuid.uuid4().hex, created or _now())
         self._create_layout(frame_rate, source, attrs or {}, behavioral_names, operation_names)
 
     @staticmethod
@@ -155,8 +159,8 @@ class RunWriter:
             {
                 "format": FORMAT_NAME,
                 "format_version": FORMAT_VERSION,
-                "run_id": uuid.uuid4().hex,
-                "created": _now(),
+                "run_id": self._identity[0],
+                "created": self._identity[1],
                 "frame_rate": float(frame_rate),
                 "source": source,
             }
