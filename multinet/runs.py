@@ -139,7 +139,11 @@ class RunWriter:
         self._f = h5py.File(self._tmp, "w", libver="latest", track_order=False)
         # run_id and created may be given so that a seeded simulator writes identical bytes
         self._identity = (run_id or uuid.uuid4().hex, created or _now())
-        self._create_layout(frame_rate, source, attrs or {}, behavioral_names, operation_names)
+        try:
+            self._create_layout(frame_rate, source, attrs or {}, behavioral_names, operation_names)
+        except BaseException:  # e.g. an attribute HDF5 cannot hold: leave no partial file behind
+            self.abort()
+            raise
 
     @staticmethod
     def _keys() -> tuple[str, ...]:
@@ -348,13 +352,21 @@ class Run:
         self.path = Path(path)
         self._f: h5py.File | None = None
         self._pid = -1
-        f = self._file()
-        if f.attrs.get("format") != FORMAT_NAME:
+        try:
+            self._open_layout(self._file())
+        except (KeyError, TypeError, ValueError) as e:
             self.close()
+            if isinstance(e, RunFormatError):
+                raise
+            raise RunFormatError(
+                f"{self.path}: not a valid run ({e}); `multinet-view validate` lists its problems"
+            ) from None
+
+    def _open_layout(self, f: h5py.File) -> None:
+        if f.attrs.get("format") != FORMAT_NAME:
             raise RunFormatError(f"{self.path}: not a multinet run (no format={FORMAT_NAME!r} attribute)")
         version = int(f.attrs.get("format_version", -1))
         if version != FORMAT_VERSION:
-            self.close()
             raise RunFormatError(
                 f"{self.path}: format version {version}, this multinet-view reads {FORMAT_VERSION}"
             )

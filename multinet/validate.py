@@ -60,6 +60,10 @@ def _check_file(f: h5py.File) -> list[str]:
         problems.append(f"lengths disagree: {detail}")
     if lengths and max(lengths.values()) == 0:
         problems.append("the run has no frames")
+    stated, agreed = f.attrs.get("n_frames"), set(lengths.values())
+    if stated is not None and len(agreed) == 1 and int(stated) not in agreed:
+        problems.append(f"root attribute n_frames is {stated}, the datasets hold "
+                        f"{next(iter(lengths.values()))} frames")
     return problems
 
 
@@ -70,8 +74,8 @@ def _check_attrs(f: h5py.File) -> list[str]:
     if fmt != FORMAT_NAME:
         return [f"root attribute format is {fmt!r}, expected {FORMAT_NAME!r}"]
     version = f.attrs.get("format_version")
-    if version is None or int(version) != FORMAT_VERSION:
-        return [f"format_version is {version}, this reader supports {FORMAT_VERSION}"]
+    if not isinstance(version, (int, np.integer)) or int(version) != FORMAT_VERSION:
+        return [f"format_version is {version!r}, this reader supports {FORMAT_VERSION}"]
     problems = []
     for name in ("run_id", "frame_rate"):
         if name not in f.attrs:
@@ -91,7 +95,9 @@ def _check_cameras(f: h5py.File, lengths: dict[str, int]) -> list[str]:
         enc = enc.decode()
     if enc not in ("jpeg", "raw"):
         return [f"/camera: attribute encoding is {enc!r}, expected 'jpeg' or 'raw'"]
-    h, w = int(attrs.get("height", 0)), int(attrs.get("width", 0))
+    h, w = attrs.get("height"), attrs.get("width")
+    if not isinstance(h, (int, np.integer)) or not isinstance(w, (int, np.integer)):
+        return [f"/camera: attributes height and width must be integers, found {h} and {w}"]
     problems = []
     for cam in ("left", "right"):
         key = f"camera/{cam}"
@@ -144,6 +150,14 @@ def _check_jpeg_markers(key: str, ds: h5py.Dataset, offsets: np.ndarray) -> list
     return [f"/{key}: {len(bad)} frame(s) are not complete JPEG images (frames {shown})"]
 
 
+def _count_names(names: object) -> int | None:
+    try:
+        parsed = json.loads(names)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return len(parsed) if isinstance(parsed, list) else None
+
+
 def _first(mask: np.ndarray) -> str:
     idx = np.flatnonzero(mask)
     return f"{idx.size} frame(s), first at frame {idx[0]}"
@@ -169,8 +183,9 @@ def _check_values(key: str, ds: h5py.Dataset) -> list[str]:
         names = ds.attrs.get("names")
         if names is None:
             problems.append(f"/{key}: missing attribute names")
+        elif not isinstance(n := _count_names(names), int):
+            problems.append(f"/{key}: attribute names must be a JSON list, found {names!r}")
         else:
-            n = len(json.loads(names))
             out = values >= n
             if out.any():
                 problems.append(f"/{key}: mode index >= {n} (the number of names) in {_first(out)}")

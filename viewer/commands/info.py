@@ -18,8 +18,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from multinet.labels import effective_behavioral
+    from multinet.labels import LabelFormatError, effective_behavioral
     from multinet.runs import RunFormatError, list_runs
+    from multinet.validate import validate
 
     files: list[Path] = []
     for path in args.paths:
@@ -29,10 +30,15 @@ def run(args: argparse.Namespace) -> int:
     if not files:
         raise CommandError(f"no run files (*.h5) in {', '.join(map(str, args.paths))}")
     for path in files:
+        problems = validate(path)  # a broken file gets a sentence, never a traceback
+        if problems:
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise CommandError(f"{path}: not a valid run: {problems[0]}{more}; "
+                               f"`multinet-view validate {path}` lists them")
         try:
             with Run(path) as r:
                 print(format_summary(path, r, effective_behavioral(r)))
-        except RunFormatError as e:
+        except (RunFormatError, LabelFormatError) as e:
             raise CommandError(str(e)) from None
     return 0
 
