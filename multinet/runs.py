@@ -136,7 +136,8 @@ class RunWriter:
         self._last_t = -np.inf
         self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = h5py.File(self._tmp, "w", libver="latest", track_order=False)
+        # libver v110, not "latest": HDF5 2.x formats are unreadable by h5dump 1.10 (Debian)
+        self._f = h5py.File(self._tmp, "w", libver=("v110", "v110"), track_order=False)
         # run_id and created may be given so that a seeded simulator writes identical bytes
         self._identity = (run_id or uuid.uuid4().hex, created or _now())
         try:
