@@ -74,7 +74,8 @@ def _check_attrs(f: h5py.File) -> list[str]:
     if fmt != FORMAT_NAME:
         return [f"root attribute format is {fmt!r}, expected {FORMAT_NAME!r}"]
     version = f.attrs.get("format_version")
-    if not isinstance(version, (int, np.integer)) or int(version) != FORMAT_VERSION:
+    version = version.item() if isinstance(version, np.generic) else version
+    if not isinstance(version, int) or version != FORMAT_VERSION:
         return [f"format_version is {version!r}, this reader supports {FORMAT_VERSION}"]
     problems = []
     for name in ("run_id", "frame_rate"):
