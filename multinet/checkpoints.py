@@ -1,0 +1,223 @@
+"""Checkpoints: trained networks as safetensors files that load without unpickling code.
+
+A checkpoint is one network's weights plus a JSON metadata header (stored in the safetensors
+header under the key "multinet"): kind, modes, epoch, seed, data split fingerprint, metrics and
+`config`, the `NetConfig` that rebuilds the network. MTL trains one network per behavioral mode;
+its members are separate files, `models/<group>-<mode>.safetensors` with meta["group"] and
+meta["mode"], and `list_models` shows them as one model.
+
+`Predictor` is the one way to predict with any kind: `predictor(images, modes)`; MTL routes
+each row to the network of its mode.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import safetensors
+import safetensors.torch
+import torch
+from torch import nn
+
+from multinet.nets import NetConfig, build_net, mode_tensor, prepare_for_inference
+
+META_KEY = "multinet"
+FORMAT = "multinet-view checkpoint v1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that is missing, not safetensors, or lacks multinet metadata."""
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write bytes to path via a temp file in the same folder, fsync, rename: never half-written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _unwrap(model: nn.Module) -> nn.Module:
+    """The network inside DistributedDataParallel (or torch.compile), so keys have no prefix."""
+    model = getattr(model, "module", model)
+    return getattr(model, "_orig_mod", model)
+
+
+def save_checkpoint(
+    path: Path, model: nn.Module, meta: dict, *, dtype: torch.dtype | None = None
+) -> None:
+    """Save weights + JSON metadata atomically; `dtype=torch.float16` halves the file size.
+
+    meta must be JSON-able and hold "config" (a NetConfig dict) so the net can be rebuilt.
+    """
+    net = _unwrap(model)
+    if "config" not in meta:
+        config = getattr(net, "config", None)
+        if not isinstance(config, NetConfig):
+            raise CheckpointError("meta has no 'config' and the model carries no NetConfig")
+        meta = {**meta, "config": config.to_dict()}
+    tensors = {}
+    for key, value in net.state_dict().items():
+        t = value.detach().to("cpu")
+        if dtype is not None and t.is_floating_point():
+            t = t.to(dtype)
+        tensors[key] = t.contiguous()
+    header = {"format": FORMAT, META_KEY: json.dumps({**meta, "format": FORMAT})}
+    write_atomic(Path(path), safetensors.torch.save(tensors, metadata=header))
+
+
+def read_meta(path: Path) -> dict:
+    """The metadata of a checkpoint, reading only its header (fast: no weights are loaded)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        with safetensors.safe_open(str(path), framework="pt") as f:
+            header = f.metadata() or {}
+    except Exception as e:  # safetensors raises its own error types for a bad header
+        raise CheckpointError(f"{path} is not a safetensors checkpoint: {e}") from None
+    if META_KEY not in header:
+        raise CheckpointError(f"{path} has no multinet metadata; was it saved by multinet-view?")
+    return json.loads(header[META_KEY])
+
+
+def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> tuple[nn.Module, dict]:
+    """Rebuild the network from meta["config"] and load its weights (as float32), in eval mode."""
+    meta = read_meta(path)
+    config = NetConfig.from_dict(meta["config"])
+    net = build_net(config)
+    tensors = safetensors.torch.load_file(str(path), device="cpu")
+    reference = net.state_dict()
+    tensors = {k: v.to(reference[k].dtype) if k in reference else v for k, v in tensors.items()}
+    missing, unexpected = net.load_state_dict(tensors, strict=False)
+    if missing or unexpected:
+        raise CheckpointError(
+            f"{path} does not fit a {config.kind} net: missing {missing[:3]}, "
+            f"unexpected {unexpected[:3]}"
+        )
+    return net.to(device).eval(), meta
+
+
+@dataclass
+class ModelInfo:
+    """One trained model as a user sees it: MultiNet, branched, or an MTL group of networks."""
+
+    name: str
+    kind: Literal["multinet", "mtl", "branched"]
+    paths: list[Path]
+    modes: list[str]
+    meta: dict = field(default_factory=dict)
+
+
+def list_models(folder: Path) -> list[ModelInfo]:
+    """Every model in folder; the per-mode MTL files of one training become ONE entry.
+
+    Files that are not multinet checkpoints are skipped. MTL groups list their paths in mode
+    order; a group missing some mode's file is still listed (it predicts for the modes it has).
+    """
+    folder = Path(folder)
+    singles: list[ModelInfo] = []
+    groups: dict[str, list[tuple[Path, dict]]] = {}
+    for path in sorted(folder.glob("*.safetensors")):
+        try:
+            meta = read_meta(path)
+        except (CheckpointError, json.JSONDecodeError):
+            continue
+        if meta.get("kind") == "mtl":
+            groups.setdefault(str(meta.get("group", path.stem)), []).append((path, meta))
+        else:
+            modes = list(meta.get("modes") or meta["config"]["mode_names"])
+            singles.append(ModelInfo(path.stem, meta.get("kind", "multinet"), [path], modes, meta))
+    for group, members in groups.items():
+        modes = list(members[0][1].get("modes") or members[0][1]["config"]["mode_names"])
+        members.sort(key=lambda pm: modes.index(pm[1]["mode"]) if pm[1].get("mode") in modes
+                     else len(modes))
+        meta = {**members[0][1], "members": {m.get("mode"): p.name for p, m in members}}
+        singles.append(ModelInfo(group, "mtl", [p for p, _ in members], modes, meta))
+    return sorted(singles, key=lambda info: info.name)
+
+
+class Predictor:
+    """Predict (B, 20) steer+motor from images and mode indices, whatever the kind.
+
+    Networks are in eval mode, channels_last, and run under torch.inference_mode().
+    """
+
+    def __init__(self, name: str, kind: str, nets: dict[int, nn.Module], modes: Sequence[str],
+                 device: str | torch.device = "cpu") -> None:
+        self.name = name
+        self.kind = kind
+        self.modes = list(modes)
+        self.device = torch.device(device)
+        self.nets = {m: prepare_for_inference(n, self.device) for m, n in nets.items()}
+
+    def __call__(self, images: torch.Tensor, modes: torch.Tensor) -> torch.Tensor:
+        """images (B, 12, 94, 168) float, modes (B,) int64 -> (B, 20) float32 on the CPU."""
+        modes = torch.as_tensor(modes, dtype=torch.int64).reshape(-1)
+        if modes.numel() and (int(modes.min()) < 0 or int(modes.max()) >= len(self.modes)):
+            raise ValueError(f"mode index outside 0..{len(self.modes) - 1}: {modes.tolist()}")
+        with torch.inference_mode():
+            x = images.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
+            onehot = mode_tensor(modes, len(self.modes)).to(self.device)  # (B, M, 13, 26)
+            if self.kind != "mtl":
+                return self.nets[0](x, onehot).float().cpu()  # (B, 20)
+            out = torch.empty((x.shape[0], 20), dtype=torch.float32, device=self.device)
+            for m in modes.unique().tolist():
+                if m not in self.nets:
+                    raise ValueError(f"{self.name} has no network for mode {self.modes[m]!r}")
+                rows = (modes == m).to(self.device)
+                out[rows] = self.nets[m](x[rows], None).float()  # (b, 20)
+            return out.cpu()
+
+    def as_policy(self) -> Callable[[torch.Tensor | np.ndarray, int], np.ndarray]:
+        """A function (12, 94, 168) images, mode index -> (20,) numpy, for closed-loop drives."""
+
+        def policy(images: torch.Tensor | np.ndarray, mode: int) -> np.ndarray:
+            x = torch.as_tensor(images, dtype=torch.float32)[None]  # (1, 12, 94, 168)
+            return self(x, torch.tensor([int(mode)]))[0].numpy()  # (20,)
+
+        return policy
+
+
+def load_predictor(info: ModelInfo, device: str | torch.device = "cpu") -> Predictor:
+    """Load every network of a listed model into one Predictor."""
+    if info.kind == "mtl":
+        nets: dict[int, nn.Module] = {}
+        for path in info.paths:
+            net, meta = load_checkpoint(path, device)
+            if meta.get("mode") not in info.modes:
+                raise CheckpointError(
+                    f"{path} names mode {meta.get('mode')!r}, not one of {info.modes}")
+            nets[info.modes.index(meta["mode"])] = net
+    else:
+        nets = {0: load_checkpoint(info.paths[0], device)[0]}
+    return Predictor(info.name, info.kind, nets, info.modes, device)

@@ -1,0 +1,124 @@
+"""Evaluation: the paper's validation loss per behavioral mode, trial statistics, ΔLoss%.
+
+Validation loss is the MSE of the 10th steer and the 10th motor value only (outputs 9 and 19):
+the furthest prediction, the one that shows whether the net anticipates. Training loss is the
+MSE over all 20 outputs. Across trials (different seeds) we report the mean and a 95% confidence
+interval from Student's t distribution, and ΔLoss% = (MTL - MultiNet) / MultiNet x 100, so a
+positive ΔLoss% means MultiNet's loss is lower.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+import torch
+from scipy import stats
+
+from multinet.moments import N_STEPS
+
+STEER_10 = N_STEPS - 1  # output index of the 10th steer value
+MOTOR_10 = 2 * N_STEPS - 1  # output index of the 10th motor value
+
+
+def train_loss(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """MSE over all 20 outputs: (B, 20), (B, 20) -> scalar."""
+    return torch.nn.functional.mse_loss(outputs, targets)
+
+
+def validation_errors(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Per-moment squared error of the 10th steer and 10th motor, averaged: -> (B,)."""
+    idx = [STEER_10, MOTOR_10]
+    return (outputs[:, idx].float() - targets[:, idx].float()).pow(2).mean(1)  # (B,)
+
+
+class LossAccumulator:
+    """Sums validation errors per mode, so losses can be merged across batches and processes."""
+
+    def __init__(self, n_modes: int) -> None:
+        self.sums = torch.zeros(n_modes, dtype=torch.float64)
+        self.counts = torch.zeros(n_modes, dtype=torch.float64)
+
+    def add(self, errors: torch.Tensor, modes: torch.Tensor) -> None:
+        """errors (B,), modes (B,) int64."""
+        e = errors.detach().to("cpu", torch.float64)
+        m = modes.to("cpu", torch.int64)
+        self.sums.index_add_(0, m, e)
+        self.counts.index_add_(0, m, torch.ones_like(e))
+
+    def result(self, mode_names: Sequence[str]) -> dict:
+        """{"val_loss": overall, "val_loss_per_mode": {name: loss}, "val_count": {...}}.
+
+        Overall is the MSE over all validation moments (moment-weighted); a mode with no
+        validation moments reports None.
+        """
+        total = float(self.counts.sum())
+        per_mode = {
+            name: (float(self.sums[i] / self.counts[i]) if self.counts[i] > 0 else None)
+            for i, name in enumerate(mode_names)
+        }
+        return {
+            "val_loss": float(self.sums.sum()) / total if total else None,
+            "val_loss_per_mode": per_mode,
+            "val_count": {name: int(self.counts[i]) for i, name in enumerate(mode_names)},
+        }
+
+
+def validation_loss(
+    predict: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    batches: Iterable[Mapping[str, torch.Tensor]],
+    mode_names: Sequence[str],
+) -> dict:
+    """Validation loss per mode and overall of `predict(images, mode_index) -> (B, 20)`.
+
+    batches are collated moments (dicts with images, mode_index, targets), e.g. a DataLoader
+    over MomentDataset(split="val"). A `Predictor` is a valid `predict`.
+    """
+    acc = LossAccumulator(len(mode_names))
+    for batch in batches:
+        out = predict(batch["images"], batch["mode_index"])  # (B, 20)
+        acc.add(validation_errors(out.cpu(), batch["targets"].cpu()), batch["mode_index"])
+    return acc.result(mode_names)
+
+
+def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """Mean and the two-sided t-distribution confidence interval: (mean, low, high).
+
+    half-width = t_{(1+c)/2, n-1} x s / sqrt(n), with s the sample standard deviation (ddof=1).
+    With one value the interval is undefined and returned as (mean, nan, nan).
+    """
+    x = np.asarray([v for v in values if v is not None], dtype=np.float64)
+    if x.size == 0:
+        return (math.nan, math.nan, math.nan)
+    mean = float(x.mean())
+    if x.size < 2:
+        return (mean, math.nan, math.nan)
+    half = float(stats.t.ppf((1 + confidence) / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return (mean, mean - half, mean + half)
+
+
+def curve_ci(curves: Sequence[Sequence[float]], confidence: float = 0.95) -> dict[str, list]:
+    """Per-epoch mean and CI over trials: curves (trials, epochs) -> {"mean","low","high","n"}."""
+    arr = np.asarray(curves, dtype=np.float64)  # (T, E)
+    cols = [mean_ci(arr[:, e].tolist(), confidence) for e in range(arr.shape[1])]
+    return {
+        "mean": [c[0] for c in cols],
+        "low": [c[1] for c in cols],
+        "high": [c[2] for c in cols],
+        "n": int(arr.shape[0]),
+    }
+
+
+def delta_loss_percent(mtl: float, multinet: float) -> float:
+    """ΔLoss% = (MTL - MultiNet) / MultiNet x 100; positive when MultiNet's loss is lower."""
+    if multinet == 0:
+        return math.nan
+    return (mtl - multinet) / multinet * 100.0
+
+
+def intervals_overlap(a: tuple[float, float, float], b: tuple[float, float, float]) -> bool | None:
+    """Whether two (mean, low, high) intervals overlap; None when either is undefined."""
+    if any(math.isnan(v) for v in (a[1], a[2], b[1], b[2])):
+        return None
+    return a[1] <= b[2] and b[1] <= a[2]
