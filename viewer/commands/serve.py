@@ -1,0 +1,167 @@
+"""`multinet-view serve [WORKSPACE]`: the API and web page, with the Rerun and viser viewers.
+
+Everything binds 127.0.0.1 unless `--host` says otherwise. The viewers' ports follow the API's
+(`--port P`: Rerun web viewer P+1, Rerun gRPC P+2, viser P+3) or are given; a taken port is a
+one-line error. `--port 0` picks free ports for all of them. Without a workspace the server uses
+a copy of sample_data/ in the user's data folder, made on the first run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import socket
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from viewer.commands import CommandError
+from viewer.settings import DEFAULT_PORT, Settings
+
+HELP = "serve a workspace in the browser: runs, labels, models, training, Rerun and viser views"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "workspace",
+        nargs="?",
+        type=Path,
+        metavar="WORKSPACE",
+        help="the data folder (runs/, models/, ...); default: a copy of sample_data "
+        "in your user data folder",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"the API and web page port (default {DEFAULT_PORT}; 0 picks free ports)",
+    )
+    p.add_argument("--rerun-web-port", type=int, help="Rerun web viewer port (default PORT+1)")
+    p.add_argument("--rerun-grpc-port", type=int, help="Rerun gRPC port (default PORT+2)")
+    p.add_argument("--viser-port", type=int, help="viser port (default PORT+3)")
+    p.add_argument("--no-rerun", action="store_true", help="do not start the Rerun viewer")
+    p.add_argument("--no-viser", action="store_true", help="do not start viser")
+    p.add_argument(
+        "--max-training-jobs",
+        type=int,
+        default=1,
+        help="training-type jobs that may run at once (default 1; the rest queue)",
+    )
+    p.add_argument(
+        "--log-level", default="warning", choices=("critical", "error", "warning", "info", "debug")
+    )
+
+
+def bind(host: str, port: int, what: str) -> socket.socket:
+    """A listening socket, or a CommandError that names the port and the option to change it."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as e:
+        sock.close()
+        if e.errno == errno.EADDRINUSE:
+            raise CommandError(
+                f"port {port} on {host} ({what}) is already in use; "
+                f"choose another with the option for it, or --port 0"
+            ) from None
+        raise CommandError(f"cannot listen on {host}:{port} ({what}): {e.strerror}") from None
+    return sock
+
+
+def free_port(host: str, port: int, what: str) -> int:
+    """Check that a viewer's port is free (0: pick one) and return it; the viewer binds it later."""
+    sock = bind(host, port, what)
+    chosen = sock.getsockname()[1]
+    sock.close()
+    return chosen
+
+
+def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Settings, socket.socket]:
+    try:
+        settings = Settings(
+            workspace=workspace,
+            host=args.host,
+            port=args.port,
+            rerun_web_port=args.rerun_web_port,
+            rerun_grpc_port=args.rerun_grpc_port,
+            viser_port=args.viser_port,
+            rerun=not args.no_rerun,
+            viser=not args.no_viser,
+            max_training_jobs=args.max_training_jobs,
+        )
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+    sock = bind(settings.host, settings.port, "the API, --port")
+    sock.listen(128)
+    try:
+        rerun_web = rerun_grpc = viser = None
+        if settings.rerun:
+            rerun_web = free_port(
+                settings.host, settings.rerun_web, "Rerun web viewer, --rerun-web-port"
+            )
+            rerun_grpc = free_port(
+                settings.host, settings.rerun_grpc, "Rerun gRPC, --rerun-grpc-port"
+            )
+        if settings.viser:
+            viser = free_port(settings.host, settings.viser_port_effective, "viser, --viser-port")
+    except CommandError:
+        sock.close()
+        raise
+    settings = replace(
+        settings,
+        port=sock.getsockname()[1],
+        rerun_web_port=rerun_web,
+        rerun_grpc_port=rerun_grpc,
+        viser_port=viser,
+    )
+    return settings, sock
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from viewer.app import create_app
+    from viewer.workspace import Workspace, WorkspaceError, default_workspace
+
+    try:
+        if args.workspace is None:
+            folder = default_workspace()
+        elif not args.workspace.is_dir():
+            raise WorkspaceError(
+                f"no such workspace folder: {args.workspace} (make it, or leave it "
+                "out to use the sample workspace)"
+            )
+        else:
+            folder = args.workspace
+        workspace = Workspace.open(folder, create=False)
+    except WorkspaceError as e:
+        raise CommandError(str(e)) from None
+    settings, sock = resolve_settings(args, workspace.root)
+    app = create_app(settings)
+    host = f"[{settings.host}]" if ":" in settings.host else settings.host
+    views = []
+    if settings.rerun:
+        views.append(f"Rerun viewer :{settings.rerun_web}, gRPC :{settings.rerun_grpc}")
+    if settings.viser:
+        views.append(f"viser :{settings.viser_port_effective}")
+    print(
+        f"multinet-view: serving {workspace.root} at http://{host}:{settings.port}/"
+        + (f" ({'; '.join(views)})" if views else ""),
+        flush=True,
+    )
+    config = uvicorn.Config(
+        app,
+        log_level=args.log_level,
+        access_log=args.log_level == "debug",
+        timeout_graceful_shutdown=5,
+    )
+    server = uvicorn.Server(config)
+    try:
+        server.run(sockets=[sock])
+    finally:
+        sock.close()
+    print("multinet-view: stopped", file=sys.stderr, flush=True)
+    return 0

@@ -1,0 +1,133 @@
+"""A job's `params` as the command line of its `multinet-view` command, checked before it starts.
+
+The server does not keep its own list of each command's options: it builds the command's real
+argparse parser (`add_arguments` of its module) and maps `{"epochs": 3}` to `--epochs 3`, so a
+new option of a command works in the API at once, and a bad one is refused with argparse's own
+message (422) instead of a job that fails a second later. The workspace argument is supplied by
+the server, and every path-typed value must lie inside the workspace.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+from typing import Any
+
+from viewer.workspace import OutsideWorkspaceError, Workspace
+
+WORKSPACE_DESTS = ("workspace", "data", "folder")  # how commands name their workspace argument
+Scalar = str | int | float | bool | None
+
+
+class JobParamsError(ValueError):
+    """The kind or its params cannot make a valid command line; the message says why."""
+
+
+class _RaisingParser(argparse.ArgumentParser):
+    """An ArgumentParser that raises instead of printing usage and exiting the server."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise JobParamsError(message)
+
+    def exit(self, status: int = 0, message: str | None = None) -> None:  # type: ignore[override]
+        raise JobParamsError(message or f"argument parsing stopped (status {status})")
+
+
+def command_parser(kind: str) -> argparse.ArgumentParser:
+    """The argparse parser of `multinet-view <kind>`, or raise if the command is not installed."""
+    from viewer.cli import COMMANDS
+
+    module_name = COMMANDS.get(kind)
+    if module_name is None:
+        raise JobParamsError(f"unknown job kind {kind!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as e:
+        if e.name != module_name:
+            raise
+        raise JobParamsError(f"the {kind} command is not part of this installation yet") from None
+    parser = _RaisingParser(prog=f"multinet-view {kind}", add_help=False)
+    module.add_arguments(parser)
+    return parser
+
+
+def _actions(
+    parser: argparse.ArgumentParser,
+) -> tuple[list[argparse.Action], dict[str, argparse.Action]]:
+    positional = [a for a in parser._actions if not a.option_strings]
+    optional = {a.dest: a for a in parser._actions if a.option_strings}
+    return positional, optional
+
+
+def _strings(value: Any) -> list[str]:
+    values = value if isinstance(value, list) else [value]
+    for v in values:
+        if isinstance(v, (dict, list)):
+            raise JobParamsError(
+                f"a param value must be a string, number or a list of them, not {v!r}"
+            )
+    return [str(v) for v in values]
+
+
+def _option(action: argparse.Action, value: Any) -> list[str]:
+    flag = max(action.option_strings, key=len)  # the long form
+    if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+        wanted = isinstance(action, argparse._StoreTrueAction)
+        if not isinstance(value, bool):
+            raise JobParamsError(f"{action.dest} is a switch: give true or false, not {value!r}")
+        return [flag] if value == wanted else []
+    if value is None or value is False:
+        return []
+    if isinstance(action, argparse._AppendAction):
+        return [part for v in _strings(value) for part in (flag, v)]
+    return [flag, *_strings(value)]
+
+
+def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[str]:
+    """The command line (after `multinet-view <kind>`) for these params, validated."""
+    parser = command_parser(kind)
+    positional, optional = _actions(parser)
+    params = {k.replace("-", "_"): v for k, v in params.items()}
+    argv: list[str] = []
+    for action in positional:
+        if action.dest in WORKSPACE_DESTS:
+            if action.dest in params:
+                raise JobParamsError(f"{action.dest} is set by the server, leave it out")
+            argv.append(str(workspace.root))
+        elif action.dest in params:
+            argv.extend(_strings(params.pop(action.dest)))
+    for dest in WORKSPACE_DESTS:
+        if dest in optional and dest not in params:
+            argv.extend([max(optional[dest].option_strings, key=len), str(workspace.root)])
+    for key, value in params.items():
+        action = optional.get(key)
+        if action is None or key in ("help",):
+            known = ", ".join(sorted([a.dest for a in positional] + list(optional))) or "none"
+            raise JobParamsError(f"{kind} has no option {key!r}; its options are: {known}")
+        argv.extend(_option(action, value))
+    parsed = parser.parse_args(argv)
+    check_paths(parser, parsed, workspace)
+    return argv
+
+
+def check_paths(
+    parser: argparse.ArgumentParser, parsed: argparse.Namespace, workspace: Workspace
+) -> None:
+    """Every Path-typed value must lie inside the workspace (relative ones are taken from it)."""
+    for action in parser._actions:
+        if action.type is not Path or action.dest in WORKSPACE_DESTS:
+            continue
+        value = getattr(parsed, action.dest, None)
+        for v in value if isinstance(value, list) else [value]:
+            if v is None:
+                continue
+            p = Path(v)
+            try:
+                if p.is_absolute():
+                    if not workspace.inside(p):
+                        raise OutsideWorkspaceError(f"{v} is outside the workspace")
+                else:
+                    workspace.resolve(str(p))
+            except OutsideWorkspaceError as e:
+                raise JobParamsError(f"{action.dest}: {e}") from None

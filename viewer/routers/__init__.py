@@ -1,0 +1,27 @@
+"""One router per resource of the API; `viewer.app` mounts them all under /api/v1."""
+
+from viewer.routers import (
+    health,
+    jobs,
+    labels,
+    models,
+    predictions,
+    recordings,
+    results,
+    runs,
+    views,
+)
+
+ROUTERS = (
+    health.router,
+    runs.router,
+    labels.router,
+    models.router,
+    predictions.router,
+    jobs.router,
+    recordings.router,
+    results.router,
+    views.router,
+)
+
+__all__ = ["ROUTERS"]

@@ -1,0 +1,182 @@
+"""Runs: the list with summaries, one run's info, its signals as arrays, its frames as JPEG."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, HTTPException, Path, Response
+
+from multinet.modes import to_segments
+from multinet.runs import RunFormatError
+from viewer.deps import RunDep, StoreDep, open_run
+from viewer.schemas import (
+    MAX_FRAME,
+    Camera,
+    ErrorPublic,
+    RunDetailPublic,
+    RunPublic,
+    SegmentPublic,
+    SignalsPublic,
+)
+from viewer.store import OpenRun
+
+router = APIRouter(prefix="/runs", tags=["runs"])
+NOT_FOUND = {404: {"model": ErrorPublic, "description": "unknown run"}}
+UNREADABLE = {422: {"model": ErrorPublic, "description": "the run file cannot be read"}}
+IMMUTABLE = "public, max-age=31536000, immutable"  # a run file never changes once written
+
+
+def run_public(entry: OpenRun) -> RunPublic:
+    state = entry.label_state()
+    s, run = state.summary, entry.run
+    return RunPublic(
+        name=entry.name,
+        frames=s.frames,
+        duration_s=s.duration_s,
+        mode_seconds=s.mode_seconds,
+        corrections=len(s.corrections),
+        correction_segments=[(c.start, c.stop) for c in s.corrections],
+        autonomy=s.autonomy,
+        width=run.width,
+        height=run.height,
+        frame_rate=run.frame_rate,
+        labels_version=state.labels.version,
+        run_id=run.run_id,
+        source=str(run.attrs.get("source", "")),
+    )
+
+
+def segments(values, names: tuple[str, ...]) -> list[SegmentPublic]:
+    def name(v: int) -> str:
+        return names[v] if v < len(names) else str(v)
+
+    return [
+        SegmentPublic(start=s.start, stop=s.stop, mode=name(s.value)) for s in to_segments(values)
+    ]
+
+
+def _unreadable(name: str, reason: str) -> RunPublic:
+    return RunPublic(
+        name=name,
+        frames=0,
+        duration_s=0.0,
+        mode_seconds={},
+        corrections=0,
+        correction_segments=[],
+        autonomy=None,
+        width=0,
+        height=0,
+        frame_rate=0.0,
+        labels_version=0,
+        run_id="",
+        source="",
+        error=reason,
+    )
+
+
+@router.get("", response_model=list[RunPublic])
+def read_runs(store: StoreDep) -> list[RunPublic]:
+    """Every run in the workspace with its summary (effective labels); unreadable ones say why."""
+    out = []
+    for name in store.names():
+        try:
+            out.append(run_public(store.get(name)))
+        except (RunFormatError, ValueError, OSError, KeyError) as e:
+            out.append(_unreadable(name, str(e)))
+    return out
+
+
+@router.get("/{name}", response_model=RunDetailPublic, responses={**NOT_FOUND, **UNREADABLE})
+def read_run(entry: RunDep) -> RunDetailPublic:
+    """One run: summary, attributes, behavioral (effective) and operation segments."""
+    run, state = entry.run, _label_state(entry)
+    datasets = _extra_datasets(entry)
+    return RunDetailPublic(
+        **run_public(entry).model_dump(),
+        attrs=run.attrs,
+        encoding=run.encoding,
+        behavioral_names=list(run.behavioral_names),
+        operation_names=list(run.operation_names),
+        behavioral_segments=segments(state.behavioral, run.behavioral_names),
+        operation_segments=segments(run.operation, run.operation_names),
+        datasets=datasets,
+    )
+
+
+def _extra_datasets(entry: OpenRun) -> list[str]:
+    """Datasets beyond the required ones (world geometry, GPS, IMU), by name."""
+    import h5py
+
+    found: list[str] = []
+
+    def visit(name: str, obj: object) -> None:
+        if isinstance(obj, h5py.Dataset) and name.split("/", 1)[0] not in (
+            "camera",
+            "control",
+            "mode",
+        ):
+            found.append(name)
+
+    with h5py.File(entry.path, "r") as f:
+        f.visititems(visit)
+    return found
+
+
+def _label_state(entry: OpenRun):
+    try:
+        return entry.label_state()
+    except ValueError as e:  # LabelFormatError: a damaged sidecar
+        raise HTTPException(422, f"the labels of run {entry.name!r} cannot be read: {e}") from None
+
+
+@router.get("/{name}/signals", response_model=SignalsPublic, responses={**NOT_FOUND, **UNREADABLE})
+def read_signals(entry: RunDep) -> SignalsPublic:
+    """Whole signals as arrays, one value per frame; `behavioral` has the label edits applied."""
+    run, state = entry.run, _label_state(entry)
+    return SignalsPublic(
+        timestamps=run.timestamps.tolist(),
+        steer=run.steer.tolist(),
+        motor=run.motor.tolist(),
+        behavioral=state.behavioral.tolist(),
+        recorded_behavioral=run.behavioral.tolist(),
+        operation=run.operation.tolist(),
+        behavioral_names=list(run.behavioral_names),
+        operation_names=list(run.operation_names),
+        labels_version=state.labels.version,
+    )
+
+
+@router.get(
+    "/{name}/frames/{index}",
+    response_class=Response,
+    responses={
+        200: {"content": {"image/jpeg": {}}, "description": "the frame as JPEG"},
+        304: {"description": "not modified (If-None-Match matched)"},
+        **NOT_FOUND,
+        **UNREADABLE,
+    },
+)
+async def read_frame(
+    name: Annotated[str, Path(max_length=128)],
+    index: Annotated[int, Path(ge=-MAX_FRAME, le=MAX_FRAME)],
+    store: StoreDep,
+    camera: Camera = "left",
+    if_none_match: Annotated[str | None, Header()] = None,
+) -> Response:
+    """One camera frame as stored (JPEG, not re-encoded), cacheable forever.
+
+    Async and inline on purpose: the read is ~15 us, cheaper than a hop to the thread pool.
+    """
+    entry = open_run(store, name)
+    n = len(entry.run)
+    if not 0 <= index < n:
+        raise HTTPException(404, f"frame {index} out of range: run {name!r} has frames 0..{n - 1}")
+    etag = f'"{entry.run.run_id}-{index}-{camera}"'
+    headers = {"ETag": etag, "Cache-Control": IMMUTABLE}
+    if if_none_match is not None and etag in (t.strip() for t in if_none_match.split(",")):
+        return Response(status_code=304, headers=headers)
+    try:
+        data = entry.run.jpeg(index, camera)
+    except (OSError, KeyError, ValueError) as e:
+        raise HTTPException(422, f"frame {index} of run {name!r} cannot be read: {e}") from None
+    return Response(content=data, media_type="image/jpeg", headers=headers)

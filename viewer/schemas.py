@@ -1,0 +1,217 @@
+"""Request and response bodies of the API, one model per direction (`...In`, `...Public`).
+
+docs/API.md describes the same shapes in words; keep the two in step.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+JobKind = Literal["sample", "train", "experiment", "evaluate", "export"]
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+Camera = Literal["left", "right"]
+MAX_FRAME = 2**31 - 1  # larger indices are refused as 422 before any lookup
+
+
+class ErrorPublic(BaseModel):
+    detail: str
+
+
+class HealthPublic(BaseModel):
+    status: Literal["ok"]
+    version: str
+    workspace: str
+    runs: int
+    jobs_running: int
+
+
+class SegmentPublic(BaseModel):
+    start: int
+    stop: int
+    mode: str
+
+
+class RunPublic(BaseModel):
+    name: str
+    frames: int
+    duration_s: float
+    mode_seconds: dict[str, float]
+    corrections: int
+    correction_segments: list[tuple[int, int]]
+    autonomy: float | None
+    width: int
+    height: int
+    frame_rate: float
+    labels_version: int
+    run_id: str
+    source: str
+    error: str | None = None
+
+
+class RunDetailPublic(RunPublic):
+    attrs: dict[str, Any]
+    encoding: str
+    behavioral_names: list[str]
+    operation_names: list[str]
+    behavioral_segments: list[SegmentPublic]
+    operation_segments: list[SegmentPublic]
+    datasets: list[str]
+
+
+class SignalsPublic(BaseModel):
+    timestamps: list[float]
+    steer: list[float]
+    motor: list[float]
+    behavioral: list[int]
+    recorded_behavioral: list[int]
+    operation: list[int]
+    behavioral_names: list[str]
+    operation_names: list[str]
+    labels_version: int
+
+
+class LabelEditPublic(BaseModel):
+    start: int
+    stop: int
+    mode: str
+    made_on: int
+    at: str
+
+
+class LabelsPublic(BaseModel):
+    run: str
+    version: int
+    frames: int
+    edits: list[LabelEditPublic]
+    segments: list[SegmentPublic]
+
+
+class LabelEditIn(BaseModel):
+    """Frames [start, stop) become `mode`; `version` is the labels version the edit was made on."""
+
+    start: int = Field(ge=0, le=MAX_FRAME)
+    stop: int = Field(ge=0, le=MAX_FRAME)
+    mode: str = Field(min_length=1, max_length=32, examples=["furtive"])
+    version: int = Field(ge=0, le=MAX_FRAME)
+
+
+class LabelUndoIn(BaseModel):
+    version: int = Field(ge=0, le=MAX_FRAME)
+
+
+class ModelPublic(BaseModel):
+    name: str
+    kind: str
+    modes: list[str]
+    epoch: int | None = None
+    metrics: dict[str, Any] = {}
+    meta: dict[str, Any] = {}
+    error: str | None = None
+
+
+class PredictionsComputing(BaseModel):
+    status: Literal["computing"]
+    progress: float
+    model: str
+    run: str
+
+
+class PredictionsPublic(BaseModel):
+    status: Literal["ready"]
+    model: str
+    run: str
+    labels_version: int
+    frames: int
+    values: list[list[float] | None]  # one row of 10 steer then 10 motor per frame
+
+
+class MomentPredictionPublic(BaseModel):
+    model: str
+    frame: int
+    mode: str
+    steer: list[float]
+    motor: list[float]
+
+
+class PathPublic(BaseModel):
+    steer: list[float]
+    motor: list[float]
+    path: list[tuple[float, float]]  # car frame, metres: x forward, y left
+    pixels: list[tuple[float, float] | None]  # left camera, None behind the camera
+
+
+class TrajectoriesPublic(BaseModel):
+    frame: int
+    dt: float
+    ground_truth: PathPublic | None
+    models: dict[str, PathPublic]
+
+
+class JobIn(BaseModel):
+    kind: JobKind
+    params: dict[str, str | int | float | bool | None | list[str | int | float]] = Field(
+        default_factory=dict, examples=[{"epochs": 2, "seed": 0}]
+    )
+
+
+class JobPublic(BaseModel):
+    id: str
+    kind: JobKind
+    state: JobState
+    progress: float
+    message: str
+    params: dict[str, Any]
+    created: str
+    started: str | None
+    finished: str | None
+    exit_code: int | None
+    result: dict[str, Any] | None
+    log_tail: str | None
+
+
+class RecordingPublic(BaseModel):
+    name: str
+    size: int
+    modified: str
+
+
+class RecordingIn(BaseModel):
+    run: str = Field(min_length=1, max_length=128)
+    models: list[str] = Field(default_factory=list, max_length=8)
+
+
+class ResultFilePublic(BaseModel):
+    name: str
+    size: int
+    type: str
+
+
+class ResultPublic(BaseModel):
+    name: str
+    files: list[ResultFilePublic]
+
+
+class ViewerPublic(BaseModel):
+    available: bool
+    url: str | None
+    reason: str | None
+
+
+class SelectionPublic(BaseModel):
+    run: str
+    frame: int
+    models: list[str]
+
+
+class ViewsPublic(BaseModel):
+    rerun: ViewerPublic
+    viser: ViewerPublic
+    selection: SelectionPublic | None
+
+
+class ViewSelectIn(BaseModel):
+    run: str = Field(min_length=1, max_length=128)
+    frame: int = Field(ge=0, le=MAX_FRAME)
+    models: list[str] = Field(default_factory=list, max_length=8)

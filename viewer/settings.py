@@ -1,0 +1,62 @@
+"""Server settings: one dataclass, filled from `serve` flags, read through a dependency.
+
+Nothing here is read at import time; `create_app(settings)` takes an instance, and handlers get it
+through `viewer.deps.SettingsDep`, which tests may override.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+DEFAULT_PORT = 8765
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Where the data is and where the server listens.
+
+    The Rerun and viser ports follow the API port unless given: web viewer `port + 1`, Rerun
+    gRPC `port + 2`, viser `port + 3`, so two servers started with `--port 8765` and
+    `--port 8775` never collide.
+    """
+
+    workspace: Path
+    host: str = "127.0.0.1"  # loopback only unless asked: the API can start jobs
+    port: int = DEFAULT_PORT
+    rerun_web_port: int | None = None
+    rerun_grpc_port: int | None = None
+    viser_port: int | None = None
+    rerun: bool = True
+    viser: bool = True
+    max_training_jobs: int = 1  # one CPU-heavy job at a time on a small machine; the rest queue
+    max_export_jobs: int = 2
+    predict_batch: int = 64  # moments per forward pass when predicting a whole run
+
+    def __post_init__(self) -> None:
+        for name in ("port", "rerun_web_port", "rerun_grpc_port", "viser_port"):
+            value = getattr(self, name)
+            if value is not None and not 0 <= value <= 65535:
+                raise ValueError(f"{name} must be in 0..65535, not {value}")
+        if self.max_training_jobs < 1 or self.max_export_jobs < 1:
+            raise ValueError("max_training_jobs and max_export_jobs must be at least 1")
+        if self.predict_batch < 1:
+            raise ValueError(f"predict_batch must be at least 1, not {self.predict_batch}")
+
+    def follow_port(self, offset: int, given: int | None) -> int:
+        """A viewer port: the one given, else the API port + offset (0 stays 0: pick a free one)."""
+        if given is not None:
+            return given
+        return 0 if self.port == 0 else self.port + offset
+
+    @property
+    def rerun_web(self) -> int:
+        return self.follow_port(1, self.rerun_web_port)
+
+    @property
+    def rerun_grpc(self) -> int:
+        return self.follow_port(2, self.rerun_grpc_port)
+
+    @property
+    def viser_port_effective(self) -> int:
+        return self.follow_port(3, self.viser_port)

@@ -1,0 +1,136 @@
+"""Open runs, kept open: the server reads the same few runs over and over.
+
+Opening an HDF5 file costs about a millisecond and a frame read 15 us, so the frame endpoint keeps
+its runs open (a small LRU), and what derives from a run's labels (effective modes, summary) is
+recomputed only when the sidecar file changes. A run file is immutable once written; a replaced
+file (new inode or mtime) is reopened.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from multinet.labels import Labels, labels_path, load_labels
+from multinet.runs import Run, RunSummary
+from viewer.workspace import Workspace
+
+MAX_OPEN = 32
+
+
+class RunNotFound(KeyError):
+    """No run of that name in the workspace."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.name = name
+
+    def __str__(self) -> str:
+        return f"no run named {self.name!r} in the workspace"
+
+
+@dataclass
+class LabelState:
+    """A run's labels as of one version of the sidecar, and what follows from them."""
+
+    labels: Labels
+    behavioral: np.ndarray  # (N,) uint8, effective
+    digest: str  # of the effective modes: a cache key that changes when the labels do
+    summary: RunSummary
+
+
+@dataclass
+class OpenRun:
+    name: str
+    path: Path
+    run: Run
+    stamp: tuple[int, int]
+    _labels: tuple[tuple[int, int] | None, LabelState] | None = field(default=None, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def label_state(self) -> LabelState:
+        """Labels, effective modes and summary, recomputed only when the sidecar changed."""
+        stamp = _stamp(labels_path(self.path))
+        with self._lock:
+            if self._labels is not None and self._labels[0] == stamp:
+                return self._labels[1]
+            labels = load_labels(self.run)
+            behavioral = labels.apply_to(self.run.behavioral)
+            state = LabelState(
+                labels,
+                behavioral,
+                hashlib.sha1(behavioral.tobytes()).hexdigest()[:16],
+                self.run.summary(behavioral),
+            )
+            self._labels = (stamp, state)
+            return state
+
+
+def _stamp(path: Path) -> tuple[int, int] | None:
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return None
+    return (st.st_ino, st.st_mtime_ns)
+
+
+class RunStore:
+    """Run name -> open run, thread-safe, with the workspace's run index refreshed on a miss."""
+
+    def __init__(self, workspace: Workspace) -> None:
+        self.workspace = workspace
+        self._index: dict[str, Path] = {}
+        self._open: OrderedDict[str, OpenRun] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def names(self) -> list[str]:
+        """All run names, rescanning runs/ (a list request should see new runs)."""
+        index = self.workspace.run_index()
+        with self._lock:
+            self._index = index
+        return sorted(index)
+
+    def path_of(self, name: str) -> Path:
+        path = self._index.get(name)
+        if path is None or not path.exists():
+            index = self.workspace.run_index()
+            with self._lock:
+                self._index = index
+            path = index.get(name)
+        if path is None:
+            raise RunNotFound(name)
+        return path
+
+    def get(self, name: str) -> OpenRun:
+        """The open run; raises RunNotFound, or RunFormatError for a file that is not a run."""
+        with self._lock:
+            entry = self._open.get(name)
+            if entry is not None:
+                self._open.move_to_end(name)
+        if entry is not None and _stamp(entry.path) == entry.stamp:
+            return entry
+        path = self.path_of(name)
+        stamp = _stamp(path)
+        if stamp is None:
+            raise RunNotFound(name)
+        entry = OpenRun(name, path, Run(path), stamp)
+        with self._lock:
+            old = self._open.pop(name, None)
+            self._open[name] = entry
+            while len(self._open) > MAX_OPEN:
+                _, evicted = self._open.popitem(last=False)
+                evicted.run.close()
+        if old is not None:
+            old.run.close()
+        return entry
+
+    def close(self) -> None:
+        with self._lock:
+            for entry in self._open.values():
+                entry.run.close()
+            self._open.clear()

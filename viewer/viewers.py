@@ -1,0 +1,170 @@
+"""The Rerun and viser viewers the web page embeds, started with the server and told what to show.
+
+`viewer.rerun_view` and `viewer.viser_view` do the drawing; this module owns their life cycle
+(start on the server's host and ports, stop with it), keeps the current selection (run, frame,
+models) and forwards it. Showing a whole run in Rerun takes a while, so selections are applied
+on a background thread, newest first: the request returns at once and a burst of selections
+(scrubbing the timeline) costs one update, not one per step.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from viewer.live import LiveModels, Ready
+from viewer.settings import Settings
+from viewer.store import RunStore
+
+log = logging.getLogger("multinet_view.viewers")
+
+
+@dataclass(frozen=True)
+class Selection:
+    run: str
+    frame: int
+    models: tuple[str, ...] = ()
+
+
+@dataclass
+class Viewer:
+    """One embedded viewer: the running service, or why there is none."""
+
+    service: Any = None
+    url: str | None = None
+    reason: str | None = "not started"
+
+    def public(self) -> dict[str, Any]:
+        return {
+            "available": self.service is not None,
+            "url": self.url,
+            "reason": None if self.service is not None else self.reason,
+        }
+
+
+@dataclass
+class ViewServices:
+    settings: Settings
+    store: RunStore
+    live: LiveModels
+    rerun: Viewer = field(default_factory=Viewer)
+    viser: Viewer = field(default_factory=Viewer)
+    selection: Selection | None = None
+    _wanted: Selection | None = None
+    _shown_run: tuple[Any, ...] | None = None
+    _wake: threading.Event = field(default_factory=threading.Event)
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        s = self.settings
+        if s.rerun:
+            self.rerun = _start(
+                "viewer.rerun_view",
+                "RerunService",
+                lambda svc: svc.start(s.host, s.rerun_grpc, s.rerun_web),
+            )
+        else:
+            self.rerun = Viewer(reason="disabled (--no-rerun)")
+        if s.viser:
+            self.viser = _start(
+                "viewer.viser_view",
+                "ViserScene",
+                None,
+                args=(s.host, s.viser_port_effective),
+            )
+        else:
+            self.viser = Viewer(reason="disabled (--no-viser)")
+        self._thread = threading.Thread(target=self._apply_loop, name="views", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        for viewer in (self.rerun, self.viser):
+            if viewer.service is not None:
+                try:
+                    viewer.service.stop()
+                except Exception:  # noqa: BLE001 - stopping must not stop the shutdown
+                    log.exception("stopping a viewer failed")
+
+    def public(self) -> dict[str, Any]:
+        sel = self.selection
+        return {
+            "rerun": self.rerun.public(),
+            "viser": self.viser.public(),
+            "selection": None
+            if sel is None
+            else {"run": sel.run, "frame": sel.frame, "models": list(sel.models)},
+        }
+
+    def select(self, selection: Selection) -> None:
+        """Show this moment; applied in the background, the latest selection wins."""
+        self.selection = self._wanted = selection
+        self._wake.set()
+
+    def _apply_loop(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait()
+            self._wake.clear()
+            wanted = self._wanted
+            if wanted is None or self._stop.is_set():
+                continue
+            try:
+                self._apply(wanted)
+            except Exception:  # noqa: BLE001 - a viewer failing must not take the server down
+                log.exception("showing %s in the viewers failed", wanted)
+
+    def _apply(self, sel: Selection) -> None:
+        entry = self.store.get(sel.run)
+        predictions = self._ready_predictions(sel)
+        key = (sel.run, entry.stamp, tuple(sorted(predictions)))
+        if key != self._shown_run:
+            for viewer in (self.rerun, self.viser):
+                if viewer.service is not None and hasattr(viewer.service, "show_run"):
+                    viewer.service.show_run(entry.path, predictions)
+            self._shown_run = key
+        if self.viser.service is not None and hasattr(self.viser.service, "show_moment"):
+            self.viser.service.show_moment(
+                sel.frame, {m: v[sel.frame] for m, v in predictions.items()}
+            )
+        if self.rerun.service is not None and hasattr(self.rerun.service, "show_moment"):
+            self.rerun.service.show_moment(sel.frame)
+
+    def _ready_predictions(self, sel: Selection) -> dict[str, Any]:
+        """Predictions of the selected models that are ready; the others start computing."""
+        entry = self.store.get(sel.run)
+        out: dict[str, Any] = {}
+        for model in sel.models:
+            try:
+                result = self.live.run_predictions(model, entry)
+            except (KeyError, ValueError):
+                continue
+            if isinstance(result, Ready):
+                out[model] = result.values
+            else:  # look again when they are done
+                threading.Timer(1.0, self._retry, args=(sel,)).start()
+        return out
+
+    def _retry(self, sel: Selection) -> None:
+        if self._wanted == sel:
+            self._shown_run = None
+            self._wake.set()
+
+
+def _start(module: str, cls: str, starter: Any, args: tuple[Any, ...] = ()) -> Viewer:
+    """Import and start one viewer service; a failure is kept as the reason, not raised."""
+    import importlib
+
+    try:
+        service = getattr(importlib.import_module(module), cls)(*args)
+        if starter is not None:
+            starter(service)
+    except ModuleNotFoundError as e:
+        return Viewer(reason=f"{module} is not available ({e})")
+    except Exception as e:  # noqa: BLE001 - a viewer that cannot start leaves the API running
+        log.warning("%s could not start: %s", cls, e)
+        return Viewer(reason=f"{cls} could not start: {e}")
+    return Viewer(service=service, url=str(getattr(service, "url", "") or "") or None, reason=None)
