@@ -294,6 +294,9 @@ def _sync_signal(
     """
     st, sv = _signal(name, stream, notes)
     tol = gap_factor * max(period, _period(st))
+    if _period(st) > 5 * period:
+        notes.append(f"{name}: one sample every {_period(st):.3f} s (median) against the "
+                     f"camera's {period:.3f} s; values between samples are interpolated guesses")
     values, ok = _interpolate(st, sv, t, tol)
     _drop(f"no {name} sample within {tol:.3f} s on both sides", ~ok, keep, by)
     # a hole in the signal matters where frames fall into it (not where the camera paused too)
