@@ -1,0 +1,1 @@
+"""Importers: recordings from other tools (DonkeyCar tubs, ROS bags) -> multinet runs."""

@@ -1,0 +1,411 @@
+"""ROS1 bags and ROS2 bags (sqlite3 or mcap storage) -> runs, through the pure-Python `rosbags`.
+
+A topic map says which topic is the left image, the right image, steer, motor, the behavioral
+and the operation mode; topics not named are found by their names and types (see `_AUTO`).
+Images are sensor_msgs Image (rgb8, bgr8, rgba8, bgra8, mono8) or CompressedImage (JPEG, PNG);
+signals are std_msgs Float32, Float64, Int32 or String (numeric text), mapped linearly onto
+[0, 1]; modes are Int32 indices or String names. Each stream keeps its own timestamps, the
+header stamp (capture time) when the messages carry one, else the bag's receive time, and
+`multinet.ingest` brings them onto the left camera's frames.
+
+`rosbags` is the optional extra `import`; without it, a SourceError says how to install it.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from multinet.importers.common import LinearMap, ModeNames, SourceError, run_name, run_path
+from multinet.importers.plan import PlannedRun, Progress
+from multinet.ingest import FrameStream, IngestReport, ModeStream, SignalStream, ingest
+from multinet.runs import Encoding
+
+IMAGE = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+SIGNAL = ("std_msgs/msg/Float32", "std_msgs/msg/Float64", "std_msgs/msg/Int32",
+          "std_msgs/msg/String")
+MODE = ("std_msgs/msg/Int32", "std_msgs/msg/String")
+ROLES: dict[str, tuple[str, ...]] = {"left": IMAGE, "right": IMAGE, "steer": SIGNAL,
+                                     "motor": SIGNAL, "behavioral": MODE, "operation": MODE}
+# Topic names that a role is found by when the map does not name it.
+_AUTO = {"steer": r"steer|angle", "motor": r"motor|throttle", "behavioral": r"behavio",
+         "operation": r"operation|drive_?mode"}
+_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
+TimeSource = Literal["header", "bag"]
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str
+    count: int
+
+
+@dataclass(frozen=True)
+class TopicMap:
+    """Which topic plays which role; None means: find it by name and type."""
+
+    left: str | None = None
+    right: str | None = None
+    steer: str | None = None
+    motor: str | None = None
+    behavioral: str | None = None
+    operation: str | None = None
+    mono: bool = False  # ignore any right camera: the left image fills both sides
+
+
+@dataclass(frozen=True)
+class RosbagOptions:
+    """How a bag's values become a run's; the CLI flags of `import rosbag` map to these."""
+
+    steer_range: LinearMap = field(default_factory=LinearMap)  # raw LO -> 0, HI -> 1
+    motor_range: LinearMap = field(default_factory=LinearMap)
+    time_source: TimeSource = "header"  # header stamps where messages carry them, else bag
+    behavioral_map: Mapping[str, str] = field(default_factory=dict)  # recorded value -> mode
+    operation_map: Mapping[str, str] = field(default_factory=dict)
+    default_behavioral: int = 0
+    default_operation: int = 0
+    gap_factor: float = 2.0
+    size: tuple[int, int] = (94, 168)
+    encoding: Encoding = "jpeg"
+
+    def __post_init__(self) -> None:
+        ModeNames.behavioral(self.behavioral_map)  # raise ValueError naming a bad map item
+        ModeNames.operation(self.operation_map)
+        if self.time_source not in ("header", "bag"):
+            raise ValueError(f"time_source must be 'header' or 'bag', not {self.time_source!r}")
+        if not self.gap_factor > 1:
+            raise ValueError(f"gap_factor must be > 1 frame period, not {self.gap_factor}")
+
+
+def _anyreader() -> Any:
+    try:
+        from rosbags.highlevel import AnyReader
+    except ImportError:
+        raise SourceError("reading ROS bags needs the rosbags library: "
+                          "pip install 'multinet-view[import]'") from None
+    return AnyReader
+
+
+def bag_path(path: str | Path) -> Path:
+    """The path rosbags opens: a ROS1 .bag file, or a ROS2 bag folder (also from its .db3/.mcap)."""
+    p = Path(path)
+    if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
+        return p.parent
+    if not p.exists():
+        raise SourceError(f"{p}: no such bag")
+    if p.is_file() and p.suffix != ".bag":
+        raise SourceError(f"{p}: a ROS1 bag ends in .bag, a ROS2 bag is a folder")
+    return p
+
+
+class _Bag:
+    """An open bag; rosbags' errors become SourceErrors that name the bag."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            self.reader = _anyreader()([path])
+            self.reader.open()
+        except SourceError:
+            raise
+        except Exception as e:  # rosbags raises several types for unreadable bags
+            raise SourceError(f"{path}: not a readable ROS bag ({e})") from None
+
+    def topics(self) -> list[TopicInfo]:
+        return sorted((TopicInfo(n, t.msgtype or "?", t.msgcount)
+                       for n, t in self.reader.topics.items()), key=lambda t: t.name)
+
+    def messages(self, topics: set[str]) -> Iterator[tuple[str, int, Any]]:
+        """(topic, bag time ns, message) in bag order; a message that fails names its topic."""
+        conns = [c for c in self.reader.connections if c.topic in topics]
+        for conn, t_ns, raw in self.reader.messages(connections=conns):
+            try:
+                msg = self.reader.deserialize(raw, conn.msgtype)
+            except Exception as e:
+                raise SourceError(f"{self.path}: topic {conn.topic}: a message at bag time "
+                                  f"{t_ns / 1e9:.3f} s cannot be decoded ({e})") from None
+            yield conn.topic, t_ns, msg
+
+    def close(self) -> None:
+        self.reader.close()
+
+
+def list_topics(bag: str | Path) -> list[TopicInfo]:
+    """The bag's topics with their message types and counts, sorted by name."""
+    b = _Bag(bag_path(bag))
+    try:
+        return b.topics()
+    finally:
+        b.close()
+
+
+def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag") -> dict:
+    """role -> topic name (or None for an absent optional role), checked against the bag."""
+    by_name = {t.name: t for t in topics}
+    roles: dict[str, str | None] = {}
+    for role, types in ROLES.items():
+        name = getattr(given, role)
+        if name is None:
+            continue
+        if name not in by_name:
+            raise SourceError(f"{where}: topic {name!r} (--{role}) is not in the bag; its "
+                              f"topics are {', '.join(by_name) or 'none'}")
+        if by_name[name].msgtype not in types:
+            raise SourceError(f"{where}: topic {name!r} (--{role}) is {by_name[name].msgtype}; "
+                              f"{role} needs {' or '.join(types)}")
+        roles[role] = name
+    taken = set(roles.values())
+    free = [t for t in topics if t.name not in taken and t.count > 0]
+    if "left" not in roles:
+        roles.update(_auto_images(free, where, right_given="right" in roles))
+    elif "right" not in roles:
+        roles["right"] = _one_of([t for t in free if "right" in t.name.lower()
+                                       and t.msgtype in IMAGE], "right", where)
+    if given.mono:
+        roles["right"] = None
+    for role, pattern in _AUTO.items():
+        if role not in roles:
+            found = [t for t in free if t.msgtype in ROLES[role] and t.name not in roles.values()
+                     and re.search(pattern, t.name, re.IGNORECASE)]
+            roles[role] = _one_of(found, role, where) if len(found) != 1 else found[0].name
+    for role in ("left", "steer", "motor"):
+        if roles.get(role) is None:
+            raise SourceError(
+                f"{where}: no {role} topic found (looked for "
+                f"{_AUTO.get(role, 'image topics')} of type {' or '.join(ROLES[role])}); "
+                f"name it with --{role} TOPIC (--list shows the topics)")
+    return roles
+
+
+def _one_of(found: list[TopicInfo], role: str, where: str) -> str | None:
+    """One topic from candidates for a role; raw and compressed copies of one camera count once
+    (the raw one is taken: it is lossless). Several cameras are an error naming them."""
+    if not found:
+        return None
+    bases = {re.sub(r"/compressed$", "", t.name) for t in found}
+    if len(bases) > 1:
+        raise SourceError(f"{where}: several topics could be {role}: "
+                          f"{', '.join(t.name for t in found)}; choose one with --{role} TOPIC")
+    raw = [t for t in found if t.msgtype == IMAGE[0] or not t.name.endswith("/compressed")]
+    return (raw or found)[0].name
+
+
+def _auto_images(free: list[TopicInfo], where: str, right_given: bool) -> dict[str, str | None]:
+    images = [t for t in free if t.msgtype in IMAGE and "depth" not in t.name.lower()]
+    left = [t for t in images if "left" in t.name.lower()]
+    right = [t for t in images if "right" in t.name.lower()]
+    if left:
+        out = {"left": _one_of(left, "left", where)}
+        if not right_given:
+            out["right"] = _one_of(right, "right", where)
+        return out
+    if not right and images:  # one camera, not named left or right: mono
+        return {"left": _one_of(images, "left", where), "right": None}
+    return {"left": None}
+
+
+def decode_image(msg: Any, where: str) -> np.ndarray:
+    """A sensor_msgs Image or CompressedImage as HxWx3 uint8 RGB."""
+    if hasattr(msg, "format"):  # CompressedImage
+        if "depth" in msg.format.lower():
+            raise SourceError(f"{where}: compressed depth ({msg.format!r}) is not a camera image")
+        try:
+            with Image.open(io.BytesIO(msg.data.tobytes())) as img:
+                return np.asarray(img.convert("RGB"))
+        except (OSError, UnidentifiedImageError) as e:
+            raise SourceError(f"{where}: {msg.format!r} data cannot be decoded ({e})") from None
+    enc = msg.encoding.lower()
+    if enc not in _CHANNELS:
+        raise SourceError(f"{where}: image encoding {msg.encoding!r} is not supported "
+                          f"(supported: {', '.join(_CHANNELS)})")
+    c, h, w, step = _CHANNELS[enc], int(msg.height), int(msg.width), int(msg.step)
+    data = np.asarray(msg.data, np.uint8)
+    if step < w * c or data.size < h * step:
+        raise SourceError(f"{where}: {data.size} bytes cannot hold a {w}x{h} {enc} image "
+                          f"with row step {step}")
+    px = data[: h * step].reshape(h, step)[:, : w * c].reshape(h, w, c)
+    if enc == "mono8":
+        return np.repeat(px, 3, axis=2)
+    return np.ascontiguousarray(px[..., 2::-1] if enc.startswith("bgr") else px[..., :3])
+
+
+def _stamp(msg: Any) -> int | None:
+    header = getattr(msg, "header", None)
+    if header is None:
+        return None
+    ns = int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
+    return ns or None
+
+
+@dataclass
+class _Stream:
+    topic: str
+    bag_ns: list[int] = field(default_factory=list)
+    header_ns: list[int | None] = field(default_factory=list)
+    values: list[Any] = field(default_factory=list)
+
+    def times(self, source: TimeSource, notes: list[str]) -> np.ndarray:
+        """Seconds: header stamps when wanted and all present, else bag times (noted)."""
+        stamps = self.header_ns
+        if source == "header" and stamps and all(s is not None for s in stamps):
+            return np.asarray(stamps, np.int64) / 1e9
+        if source == "header" and any(s is not None for s in stamps):
+            notes.append(f"{self.topic}: some header stamps are zero; bag times used")
+        return np.asarray(self.bag_ns, np.int64) / 1e9
+
+
+def _value(role: str, topic: str, k: int, msg: Any, modes: dict[str, ModeNames]) -> Any:
+    if role in ("left", "right"):
+        return None  # frames are read again, lazily, when the run is written
+    data = msg.data
+    if role in modes:
+        index = modes[role].index(data)
+        if index is None:
+            raise modes[role].unknown(data, f"topic {topic} message {k}", f"--{role}-map")
+        return index
+    try:
+        return float(data)
+    except ValueError:
+        raise SourceError(f"topic {topic} message {k}: {data!r} is not a number "
+                          f"({role} needs numbers)") from None
+
+
+def _read_streams(bag: _Bag, roles: dict, opts: RosbagOptions) -> dict[str, _Stream]:
+    """One pass over the bag: every selected topic's times, and values for signals and modes."""
+    modes = {"behavioral": ModeNames.behavioral(opts.behavioral_map),
+             "operation": ModeNames.operation(opts.operation_map)}
+    streams = {role: _Stream(topic) for role, topic in roles.items() if topic}
+    by_topic: dict[str, list[str]] = {}
+    for role, topic in roles.items():
+        if topic:
+            by_topic.setdefault(topic, []).append(role)
+    for topic, t_ns, msg in bag.messages(set(by_topic)):
+        for role in by_topic[topic]:
+            s = streams[role]
+            s.values.append(_value(role, topic, len(s.bag_ns), msg, modes))
+            s.bag_ns.append(t_ns)
+            s.header_ns.append(_stamp(msg))
+    for role, s in streams.items():
+        if not s.bag_ns:
+            raise SourceError(f"{bag.path}: topic {s.topic} ({role}) has no messages")
+    return streams
+
+
+class _FrameCursor:
+    """Frames of one image topic by index, read forward through its own reader.
+
+    `ingest` asks for frames in time order, so a forward cursor reads the bag once; a request
+    for an earlier frame reopens the topic.
+    """
+
+    def __init__(self, path: Path, topic: str) -> None:
+        self.path, self.topic = path, topic
+        self._bag: _Bag | None = None
+        self._it: Iterator[tuple[str, int, Any]] | None = None
+        self._pos = -1
+        self._last: tuple[int, np.ndarray] | None = None
+
+    def get(self, i: int) -> np.ndarray:
+        if self._last is not None and self._last[0] == i:
+            return self._last[1]
+        if self._it is None or i <= self._pos:
+            self.close()
+            self._bag = _Bag(self.path)
+            self._it, self._pos = self._bag.messages({self.topic}), -1
+        msg = None
+        while self._pos < i:
+            _, _, msg = next(self._it)
+            self._pos += 1
+        img = decode_image(msg, f"topic {self.topic} message {i}")
+        self._last = (i, img)
+        return img
+
+    def close(self) -> None:
+        if self._bag is not None:
+            self._bag.close()
+        self._bag, self._it, self._last = None, None, None
+
+
+def _signal(s: _Stream, rng: LinearMap, role: str, opts: RosbagOptions,
+            notes: list[str]) -> SignalStream:
+    values, clipped = rng.apply(np.asarray(s.values, np.float64))
+    if clipped:
+        notes.append(f"{s.topic}: {clipped} {role} value(s) outside the range {rng} clipped")
+    return SignalStream(s.times(opts.time_source, notes), values)
+
+
+def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = None,
+                topics: TopicMap | None = None,
+                options: RosbagOptions | None = None) -> PlannedRun:
+    """Read and check a bag (topics, every signal and mode value); the run is written later.
+
+    Raises SourceError naming the topic for a missing, mistyped or undecodable topic, and
+    RunExistsError when the run name is taken.
+    """
+    opts = options or RosbagOptions()
+    path = bag_path(bag)
+    out = run_path(Path(runs_dir), run_name(name or path.resolve().stem))
+    b = _Bag(path)
+    try:
+        roles = resolve_topics(b.topics(), topics or TopicMap(), str(path))
+        streams = _read_streams(b, roles, opts)
+        ros = 2 if b.reader.is2 else 1
+    finally:
+        b.close()
+    notes: list[str] = []
+    left_t = streams["left"].times(opts.time_source, notes)
+    right_t = streams["right"].times(opts.time_source, notes) if "right" in streams else None
+    steer = _signal(streams["steer"], opts.steer_range, "steer", opts, notes)
+    motor = _signal(streams["motor"], opts.motor_range, "motor", opts, notes)
+    modes = {role: ModeStream(streams[role].times(opts.time_source, notes),
+                              np.asarray(streams[role].values, np.int64))
+             for role in ("behavioral", "operation") if role in streams}
+    attrs = {"import": {
+        "importer": "rosbag", "bag": path.name, "ros_version": ros,
+        "topics": {role: topic for role, topic in roles.items() if topic},
+        "steer_range": str(opts.steer_range), "motor_range": str(opts.motor_range),
+        "time_source": opts.time_source + " (header stamps where the messages carry them)",
+        "behavioral_map": dict(opts.behavioral_map), "operation_map": dict(opts.operation_map),
+    }}
+    if right_t is None:
+        attrs["stereo_from_mono"] = "one camera: its frame fills both sides (zero disparity)"
+
+    def write(progress: Progress | None) -> IngestReport:
+        cursors = [_FrameCursor(path, roles["left"])]
+        if right_t is not None:
+            cursors.append(_FrameCursor(path, roles["right"]))
+        try:
+            return ingest(
+                out, left=FrameStream(left_t, cursors[0].get),
+                right=None if right_t is None else FrameStream(right_t, cursors[1].get),
+                steer=steer, motor=motor, behavioral=modes.get("behavioral"),
+                operation=modes.get("operation"), default_behavioral=opts.default_behavioral,
+                default_operation=opts.default_operation, size=opts.size,
+                gap_factor=opts.gap_factor, source=f"ROS{ros} bag: {path.name}", attrs=attrs,
+                progress=progress, encoding=opts.encoding,
+            )
+        finally:
+            for c in cursors:
+                c.close()
+
+    return PlannedRun(out, f"{path} (ROS{ros} bag)", int(left_t.size), write, notes)
+
+
+__all__ = [
+    "RosbagOptions",
+    "TopicInfo",
+    "TopicMap",
+    "bag_path",
+    "decode_image",
+    "list_topics",
+    "plan_rosbag",
+    "resolve_topics",
+]
