@@ -80,6 +80,7 @@ class Job:
             "started",
             "finished",
             "exit_code",
+            "pid",
             "result",
             "log_tail",
         )

@@ -9,7 +9,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-JobKind = Literal["sample", "train", "experiment", "evaluate", "export"]
+JobKind = Literal["sample", "train", "experiment", "evaluate", "export", "validate"]
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Camera = Literal["left", "right"]
 MAX_FRAME = 2**31 - 1  # larger indices are refused as 422 before any lookup
@@ -167,6 +167,7 @@ class JobPublic(BaseModel):
     started: str | None
     finished: str | None
     exit_code: int | None
+    pid: int | None
     result: dict[str, Any] | None
     log_tail: str | None
 
@@ -197,6 +198,7 @@ class ViewerPublic(BaseModel):
     available: bool
     url: str | None
     reason: str | None
+    generation: int | None = None  # bumped when the viewer shows a new run: reload the iframe
 
 
 class SelectionPublic(BaseModel):

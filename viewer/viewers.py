@@ -61,20 +61,12 @@ class ViewServices:
     def start(self) -> None:
         s = self.settings
         if s.rerun:
-            self.rerun = _start(
-                "viewer.rerun_view",
-                "RerunService",
-                lambda svc: svc.start(s.host, s.rerun_grpc, s.rerun_web),
-            )
+            self.rerun = _start("viewer.rerun_view", "RerunService",
+                                (s.host, s.rerun_grpc, s.rerun_web))
         else:
             self.rerun = Viewer(reason="disabled (--no-rerun)")
         if s.viser:
-            self.viser = _start(
-                "viewer.viser_view",
-                "ViserScene",
-                None,
-                args=(s.host, s.viser_port_effective),
-            )
+            self.viser = _start("viewer.viser_view", "ViserScene", (s.host, s.viser_port_effective))
         else:
             self.viser = Viewer(reason="disabled (--no-viser)")
         self._thread = threading.Thread(target=self._apply_loop, name="views", daemon=True)
@@ -124,7 +116,7 @@ class ViewServices:
         if key != self._shown_run:
             for viewer in (self.rerun, self.viser):
                 if viewer.service is not None and hasattr(viewer.service, "show_run"):
-                    viewer.service.show_run(entry.path, predictions)
+                    viewer.service.show_run(entry.path, predictions=predictions)
             self._shown_run = key
         if self.viser.service is not None and hasattr(self.viser.service, "show_moment"):
             self.viser.service.show_moment(
@@ -154,17 +146,18 @@ class ViewServices:
             self._wake.set()
 
 
-def _start(module: str, cls: str, starter: Any, args: tuple[Any, ...] = ()) -> Viewer:
+def _start(module: str, cls: str, args: tuple[Any, ...]) -> Viewer:
     """Import and start one viewer service; a failure is kept as the reason, not raised."""
     import importlib
 
     try:
         service = getattr(importlib.import_module(module), cls)(*args)
-        if starter is not None:
-            starter(service)
+        if hasattr(service, "start"):
+            service.start()
     except ModuleNotFoundError as e:
         return Viewer(reason=f"{module} is not available ({e})")
     except Exception as e:  # noqa: BLE001 - a viewer that cannot start leaves the API running
         log.warning("%s could not start: %s", cls, e)
         return Viewer(reason=f"{cls} could not start: {e}")
-    return Viewer(service=service, url=str(getattr(service, "url", "") or "") or None, reason=None)
+    url = getattr(service, "viewer_url", None) or getattr(service, "url", None)
+    return Viewer(service=service, url=str(url) if url else None, reason=None)
