@@ -1,0 +1,165 @@
+"""The trainer on tiny real runs: losses, events, checkpoints, kill + resume, 2-process gloo."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import safetensors.torch
+import torch
+
+from multinet.checkpoints import list_models, load_predictor, read_meta
+from multinet.moments import MomentConfig
+from multinet.train import TrainConfig, TrainError, train
+
+TINY_MOMENTS = MomentConfig(segment_frames=30, val_fraction=0.5)  # per run: 1 of 2 segments
+
+
+@pytest.fixture
+def tiny_runs(make_run: Callable[..., Path], tmp_path: Path) -> list[str]:
+    """Two 60-frame runs; modes change every 5 frames, so every split segment holds all three."""
+    runs = []
+    for r in range(2):
+        i = np.arange(60)
+        runs.append(str(make_run(
+            n=60, name=f"run{r}.h5", behavioral=(i // 5 + r) % 3,
+            steer=0.5 + 0.3 * np.sin(i / 7.0 + r), motor=0.55 + 0.1 * ((i // 5 + r) % 3),
+        )))
+    return runs
+
+
+def _config(runs: list[str], folder: Path, **kw: object) -> TrainConfig:
+    base = dict(runs=tuple(runs), models_dir=str(folder), epochs=1, batch_size=6,
+                moments_per_epoch=12, moments=TINY_MOMENTS, threads=1, seed=3,
+                val_batch_size=64)
+    return TrainConfig(**{**base, **kw})  # type: ignore[arg-type]
+
+
+def test_multinet_trains_saves_and_emits_json_events(tiny_runs: list[str], tmp_path: Path) -> None:
+    events: list[dict] = []
+    result = train(_config(tiny_runs, tmp_path / "models", epochs=2), events.append)
+    json.dumps(events)  # every event is JSON-able, as the server streams them
+    kinds = [e["type"] for e in events]
+    assert kinds[0] == "start" and kinds[-1] == "done"
+    assert kinds.count("step") == 2 * 2 and kinds.count("epoch") == 2
+    last = result.history[-1]
+    assert set(last["val_loss_per_mode"]) == {"direct", "follow", "furtive"}
+    assert all(v is not None and v >= 0 for v in last["val_loss_per_mode"].values())
+    meta = read_meta(tmp_path / "models" / "multinet.safetensors")
+    assert meta["kind"] == "multinet" and meta["epoch"] == 2 and meta["seed"] == 3
+    assert meta["split_fingerprint"] and meta["metrics"]["epoch"] == 2
+    assert meta["train_config"]["batch_size"] == 6
+
+
+def test_mtl_trains_one_net_per_mode_listed_as_one_model(
+    tiny_runs: list[str], tmp_path: Path
+) -> None:
+    models = tmp_path / "models"
+    result = train(_config(tiny_runs, models, kind="mtl", name="mtl-tiny"))
+    assert [p.name for p in result.paths] == [
+        f"mtl-tiny-{m}.safetensors" for m in ("direct", "follow", "furtive")]
+    (info,) = list_models(models)
+    assert (info.name, info.kind) == ("mtl-tiny", "mtl")
+    predictor = load_predictor(info)
+    assert predictor(torch.zeros(2, 12, 94, 168), torch.tensor([0, 2])).shape == (2, 20)
+    assert set(result.history[-1]["train_loss_per_mode"]) == {"direct", "follow", "furtive"}
+
+
+def test_each_network_sees_the_same_number_of_moments(tiny_runs: list[str], tmp_path: Path) -> None:
+    steps: dict[str, int] = {}
+
+    def count(e: dict) -> None:
+        if e["type"] == "step":
+            steps[e["member"]] = steps.get(e["member"], 0) + 1
+
+    train(_config(tiny_runs, tmp_path, kind="mtl", save=False, models_dir=None), count)
+    train(_config(tiny_runs, tmp_path, kind="branched", save=False, models_dir=None), count)
+    assert steps == {"mtl-direct": 2, "mtl-follow": 2, "mtl-furtive": 2, "branched": 2}
+
+
+def test_seeded_runs_repeat_exactly(tiny_runs: list[str], tmp_path: Path) -> None:
+    a = train(_config(tiny_runs, tmp_path, save=False, models_dir=None))
+    b = train(_config(tiny_runs, tmp_path, save=False, models_dir=None))
+    c = train(_config(tiny_runs, tmp_path, save=False, models_dir=None, seed=4))
+    sa, sb, sc = (r.nets[0].state_dict() for r in (a, b, c))
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert not torch.equal(sa["conv1.conv.weight"], sc["conv1.conv.weight"])
+
+
+KILLER = """
+import json, os, signal, sys
+from multinet.train import TrainConfig, train
+config = TrainConfig.from_dict(json.loads(sys.argv[1]))
+def on_event(e):
+    if e["type"] == "state" and e["epoch"] == 1:  # a mid-epoch save of the 2nd epoch is on disk
+        os.kill(os.getpid(), signal.SIGKILL)
+train(config, on_event)
+"""
+
+
+def test_killed_mid_epoch_resumes_to_the_same_state(tiny_runs: list[str], tmp_path: Path) -> None:
+    kw = dict(epochs=2, moments_per_epoch=24, save_every_steps=2)  # 4 steps an epoch
+    straight = train(_config(tiny_runs, tmp_path / "a", **kw))
+    config = _config(tiny_runs, tmp_path / "b", **kw)
+    proc = subprocess.run([sys.executable, "-c", KILLER, json.dumps(config.to_dict())],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -9, proc.stderr  # SIGKILL: no cleanup ran
+    assert read_meta(tmp_path / "b" / "multinet.safetensors")["epoch"] == 1
+    events: list[dict] = []
+    resumed = train(config, events.append)
+    assert events[0]["resumed"] and (events[0]["epoch"], events[0]["step"]) == (1, 2)
+    assert sum(e["type"] == "step" for e in events) == 2  # only the steps not yet done
+    a = safetensors.torch.load_file(tmp_path / "a" / "multinet.safetensors")
+    b = safetensors.torch.load_file(tmp_path / "b" / "multinet.safetensors")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    for x, y in zip(straight.history, resumed.history, strict=True):
+        assert x["train_loss"] == pytest.approx(y["train_loss"], rel=1e-9)
+        assert x["val_loss_per_mode"] == y["val_loss_per_mode"]
+
+
+def test_resume_refuses_a_state_from_other_settings(tiny_runs: list[str], tmp_path: Path) -> None:
+    train(_config(tiny_runs, tmp_path))
+    with pytest.raises(TrainError, match="different training"):
+        train(_config(tiny_runs, tmp_path, seed=9, epochs=2))
+    train(_config(tiny_runs, tmp_path, seed=9, epochs=1, resume=False))  # --fresh works
+
+
+def test_a_mode_without_moments_is_a_clear_error(make_run: Callable[..., Path],
+                                                  tmp_path: Path) -> None:
+    run = str(make_run(n=60, behavioral=np.zeros(60, int)))  # direct only
+    with pytest.raises(TrainError, match="'follow'"):
+        train(_config([run], tmp_path, kind="mtl"))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_process_gloo_run_keeps_replicas_identical(tiny_runs: list[str],
+                                                       tmp_path: Path) -> None:
+    config = _config(tiny_runs, tmp_path / "models", batch_size=6, moments_per_epoch=12)
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(config.to_dict()))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc-per-node", "2",
+         "--master-addr", "127.0.0.1", "--master-port", str(_free_port()),
+         "-m", "multinet.train", str(path)],
+        capture_output=True, text=True, timeout=240, env=env)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    digests = dict(re.findall(r"rank (\d)/2 done: parameter digest (\w+)", proc.stdout))
+    assert set(digests) == {"0", "1"} and digests["0"] == digests["1"]
+    starts = [json.loads(line) for line in proc.stdout.splitlines() if '"start"' in line]
+    assert len(starts) == 1 and starts[0]["world_size"] == 2  # only rank 0 reports
+    assert read_meta(tmp_path / "models" / "multinet.safetensors")["epoch"] == 1
