@@ -140,10 +140,18 @@ def _check_offsets(key: str, offsets: np.ndarray, size: int) -> list[str]:
 
 def _check_jpeg_markers(key: str, ds: h5py.Dataset, offsets: np.ndarray) -> list[str]:
     """Every frame must start with the JPEG SOI marker and end with EOI: cheap, catches cut bytes."""
-    stream = ds[...]
     starts, ends = offsets[:-1], offsets[1:]
-    ok = (stream[starts] == 0xFF) & (stream[starts + 1] == 0xD8)
-    ok &= (stream[ends - 2] == 0xFF) & (stream[ends - 1] == 0xD9)
+    ok = np.empty(starts.size, bool)
+    step = 1 << 25  # read the stream 32 MiB at a time: an hour of driving is gigabytes
+    i = 0
+    while i < starts.size:
+        j = max(i + 1, int(np.searchsorted(ends, starts[i] + step, side="right")))
+        base = int(starts[i])
+        stream = ds[base : int(ends[j - 1])]
+        s, e = starts[i:j] - base, ends[i:j] - base
+        ok[i:j] = (stream[s] == 0xFF) & (stream[s + 1] == 0xD8)
+        ok[i:j] &= (stream[e - 2] == 0xFF) & (stream[e - 1] == 0xD9)
+        i = j
     bad = np.flatnonzero(~ok).tolist()
     if not bad:
         return []
