@@ -110,6 +110,13 @@ def load_labels(run: Run) -> Labels:
             f"{path}: labels belong to run {labels.run_id}, not to {run.path.name} ({run.run_id}); "
             "move the labels file away"
         )
+    n, n_modes = len(run), len(run.behavioral_names)
+    for e in labels.edits:  # a hand-edited sidecar must not crash, or silently mislabel, a run
+        if not (0 <= e.start < e.stop <= n and 0 <= e.mode < n_modes):
+            raise LabelFormatError(
+                f"{path}: edit of frames [{e.start}, {e.stop}) to mode {e.mode} does not fit a "
+                f"run of {n} frames and {n_modes} modes; move the labels file away"
+            )
     return labels
 
 

@@ -122,6 +122,19 @@ def test_broken_sidecar_is_a_clear_error(make_run, text: str, message: str) -> N
         load_labels(run)
 
 
+@pytest.mark.parametrize("edit", [{"start": 0, "stop": 9, "mode": 1},
+                                  {"start": 0, "stop": 2, "mode": 300}])
+def test_sidecar_edits_that_do_not_fit_the_run_are_refused(make_run, edit: dict) -> None:
+    path = make_run(n=5)
+    with Run(path) as run:
+        apply_edit(run, 0, 2, 1, version=0)
+        data = json.loads(labels_path(path).read_text())
+        data["edits"][0].update(edit)
+        labels_path(path).write_text(json.dumps(data))
+        with pytest.raises(LabelFormatError, match="does not fit a run of 5 frames and 3 modes"):
+            effective_behavioral(run)
+
+
 # --- kill safety: a child saves in a loop and is SIGKILLed at random moments ---------------
 
 
