@@ -283,15 +283,15 @@ def _behavioral(tub: Tub, records: list[TubRecord], opts: DonkeyOptions) -> np.n
     return out
 
 
-def _frame_reader(records: list[TubRecord]) -> FrameStream:
+def _frame_reader(tub: Path, records: list[TubRecord]) -> FrameStream:
     def get(i: int) -> np.ndarray:
         r = records[i]
         try:
             with Image.open(r.image) as img:
                 return np.asarray(img.convert("RGB"))
         except (OSError, UnidentifiedImageError) as e:
-            raise SourceError(f"record {r.index}: image {r.image.name} cannot be read ({e})") \
-                from None
+            raise SourceError(f"{tub}: record {r.index}: image {r.image.name} cannot be read "
+                              f"({e})") from None
 
     return FrameStream(np.array([r.timestamp for r in records]), get)
 
@@ -330,7 +330,7 @@ def _plan_session(tub: Tub, session: str, records: list[TubRecord], path: Path,
               (("angle", clip_s), ("throttle", clip_m)) if n]
     op = mark_corrections(op, t, opts.gap_factor)
     behavioral = _behavioral(tub, records, opts)
-    left = _frame_reader(records)
+    left = _frame_reader(tub.path, records)
     with Image.open(records[0].image) as first:
         source_hw = (first.height, first.width)
     attrs = _attrs(tub, session, records, opts, source_hw)
@@ -363,7 +363,11 @@ def plan_donkeycar(tub_path: str | Path, runs_dir: str | Path, *, name: str | No
     plans = []
     for k, (session, records) in enumerate(sessions):
         stem = base if len(sessions) == 1 else f"{base}_session{k}"
-        plans.append(_plan_session(tub, session, records, run_path(Path(runs_dir), stem), opts))
+        path = run_path(Path(runs_dir), stem)
+        try:
+            plans.append(_plan_session(tub, session, records, path, opts))
+        except SourceError as e:  # record-level messages gain the tub's name
+            raise SourceError(f"{tub.path}: {e}") from None
     return plans
 
 

@@ -85,13 +85,19 @@ class RosbagOptions:
             raise ValueError(f"gap_factor must be > 1 frame period, not {self.gap_factor}")
 
 
-def _anyreader() -> Any:
+def _anyreader(path: Path) -> Any:
+    """An unopened rosbags AnyReader for one bag.
+
+    ROS2 bags before Iron do not carry their message definitions, so the standard ones
+    (std_msgs, sensor_msgs: unchanged across distributions) come from rosbags' Humble store.
+    """
     try:
         from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
     except ImportError:
         raise SourceError("reading ROS bags needs the rosbags library: "
                           "pip install 'multinet-view[import]'") from None
-    return AnyReader
+    return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
 def bag_path(path: str | Path) -> Path:
@@ -112,7 +118,7 @@ class _Bag:
     def __init__(self, path: Path) -> None:
         self.path = path
         try:
-            self.reader = _anyreader()([path])
+            self.reader = _anyreader(path)
             self.reader.open()
         except SourceError:
             raise
@@ -324,7 +330,7 @@ class _FrameCursor:
         while self._pos < i:
             _, _, msg = next(self._it)
             self._pos += 1
-        img = decode_image(msg, f"topic {self.topic} message {i}")
+        img = decode_image(msg, f"{self.path}: topic {self.topic} message {i}")
         self._last = (i, img)
         return img
 
@@ -356,7 +362,11 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
     b = _Bag(path)
     try:
         roles = resolve_topics(b.topics(), topics or TopicMap(), str(path))
-        streams = _read_streams(b, roles, opts)
+        try:
+            streams = _read_streams(b, roles, opts)
+        except SourceError as e:
+            raise SourceError(str(e) if str(e).startswith(str(path)) else f"{path}: {e}") \
+                from None
         ros = 2 if b.reader.is2 else 1
     finally:
         b.close()
