@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
 from scipy import stats
 
-from multinet.moments import N_STEPS
+from multinet.checkpoints import ModelInfo, load_predictor
+from multinet.modes import BEHAVIORAL_NAMES
+from multinet.moments import N_STEPS, MomentConfig, MomentDataset
 
 STEER_10 = N_STEPS - 1  # output index of the 10th steer value
 MOTOR_10 = 2 * N_STEPS - 1  # output index of the 10th motor value
@@ -122,3 +125,28 @@ def intervals_overlap(a: tuple[float, float, float], b: tuple[float, float, floa
     if any(math.isnan(v) for v in (a[1], a[2], b[1], b[2])):
         return None
     return a[1] <= b[2] and b[1] <= a[2]
+
+
+def evaluate_model(info: ModelInfo, runs: Sequence[Path], *, moments: MomentConfig | None = None,
+                   batch_size: int = 256, device: str = "cpu") -> dict:
+    """Validation loss per mode and overall of a saved model on the validation split of runs.
+
+    The split is the one the model was trained with (its checkpoint's moment settings) unless
+    `moments` is given; the result names the split's fingerprint, so comparisons can be checked.
+    """
+    if moments is None:
+        saved = info.meta.get("train_config", {}).get("moments")
+        moments = MomentConfig(**saved) if saved else MomentConfig()
+    dataset = MomentDataset(list(runs), moments, split="val")
+    predictor = load_predictor(info, device)
+    lookup = torch.full((len(BEHAVIORAL_NAMES),), -1, dtype=torch.int64)
+    for i, name in enumerate(info.modes):
+        if name in BEHAVIORAL_NAMES:
+            lookup[BEHAVIORAL_NAMES.index(name)] = i
+    used = torch.nonzero(lookup[torch.as_tensor(dataset.behavioral)] >= 0).flatten().tolist()
+    batches = ({**b, "mode_index": lookup[b["mode_index"]]}
+               for b in (dataset.batch(used[i:i + batch_size])
+                         for i in range(0, len(used), batch_size)))
+    result = validation_loss(predictor, batches, info.modes)
+    return {"name": info.name, "kind": info.kind, "epoch": info.meta.get("epoch"),
+            "split_fingerprint": dataset.fingerprint(), **result}

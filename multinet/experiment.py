@@ -1,0 +1,242 @@
+"""The paper's experiment: MultiNet against one MTL network per mode, over seeded trials.
+
+Each trial trains every kind with the same seed and the same number of moments per epoch
+(MultiNet and each MTL network alike), and records the validation loss per mode and overall
+after every epoch. The summary gives, per kind, mode and epoch, the mean and 95% t-interval over
+trials; ΔLoss% = (MTL - MultiNet) / MultiNet x 100 per mode (from the means, and paired per
+trial with its own interval); whether the intervals overlap; and the parameter counts.
+
+Files (in `out_dir`, usually WORKSPACE/results/<name>/): experiment.json (everything),
+curves.csv, trials.csv, delta.csv, and plots loss_overall.png, loss_<mode>.png. Each finished
+(trial, kind) is kept in trials/, so an interrupted experiment re-run with the same settings
+goes on where it stopped.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+
+from multinet.checkpoints import write_atomic
+from multinet.evaluate import curve_ci, delta_loss_percent, intervals_overlap, mean_ci
+from multinet.nets import parameter_counts
+from multinet.train import TrainConfig, train
+
+OVERALL = "overall"
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Trials of each kind on the same data; `train` holds the shared training settings."""
+
+    out_dir: str
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(save=False))
+    trials: int = 8
+    kinds: tuple[str, ...] = ("multinet", "mtl")
+    base_seed: int = 0  # trial t uses seed base_seed + t, the same for every kind
+    jobs: int = 1  # trials in parallel processes (each gets cores // jobs threads)
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise ValueError(f"trials must be >= 1, got {self.trials}")
+        if self.jobs < 1:
+            raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+        if "multinet" not in self.kinds or len(self.kinds) < 2:
+            raise ValueError(
+                f"kinds {self.kinds} must hold multinet and a baseline (mtl, branched)")
+        object.__setattr__(self, "kinds", tuple(self.kinds))
+        object.__setattr__(self, "train", replace(self.train, save=False, models_dir=None))
+
+    def trial_config(self, trial: int, kind: str) -> TrainConfig:
+        return replace(self.train, kind=kind, seed=self.base_seed + trial,  # type: ignore[arg-type]
+                       name=f"{kind}-trial{trial}")
+
+    def key(self) -> str:
+        d = self.train.to_dict()
+        for k in ("device", "threads", "num_workers", "val_batch_size"):
+            d.pop(k, None)
+        return json.dumps(d, sort_keys=True)
+
+
+def _curves(history: list[dict], modes: tuple[str, ...]) -> dict[str, list[float | None]]:
+    out = {m: [r["val_loss_per_mode"].get(m) for r in history] for m in modes}
+    out[OVERALL] = [r["val_loss"] for r in history]
+    return out
+
+
+def run_trial(config_dict: dict, threads: int | None = None) -> dict:
+    """One (trial, kind) training with no checkpoints; returns its per-epoch curves."""
+    config = TrainConfig.from_dict(config_dict)
+    if threads:
+        config = replace(config, threads=threads)
+    result = train(config)
+    return {"kind": config.kind, "seed": config.seed, "parameters": result.parameters,
+            "curves": _curves(result.history, config.mode_names),
+            "train_loss": [r["train_loss"] for r in result.history],
+            "seconds": sum(r["seconds"] for r in result.history)}
+
+
+def _trial_path(config: ExperimentConfig, trial: int, kind: str) -> Path:
+    return Path(config.out_dir) / "trials" / f"trial{trial:02d}-{kind}.json"
+
+
+def _load_done(config: ExperimentConfig, trial: int, kind: str) -> dict | None:
+    path = _trial_path(config, trial, kind)
+    if not path.exists():
+        return None
+    done = json.loads(path.read_text())
+    return done["result"] if done.get("key") == config.key() else None
+
+
+def run_experiment(config: ExperimentConfig,
+                   on_event: Callable[[dict], None] | None = None) -> dict:
+    """Run (or finish) every trial, then write and return the summary."""
+    emit = on_event or (lambda e: None)
+    jobs = [(t, k) for t in range(config.trials) for k in config.kinds]
+    results: dict[tuple[int, int | str], dict] = {}
+    todo = []
+    for t, k in jobs:
+        done = _load_done(config, t, k)
+        if done is None:
+            todo.append((t, k))
+        else:
+            results[(t, k)] = done
+    emit({"type": "start", "trials": config.trials, "kinds": list(config.kinds),
+          "jobs": len(jobs), "done": len(results)})
+
+    def finish(t: int, k: str, result: dict) -> None:
+        results[(t, k)] = result
+        write_atomic(_trial_path(config, t, k), json.dumps(
+            {"key": config.key(), "result": result}).encode())
+        emit({"type": "trial", "trial": t, "kind": k, "done": len(results), "jobs": len(jobs),
+              "val_loss": result["curves"][OVERALL][-1], "seconds": result["seconds"]})
+
+    if config.jobs == 1:
+        for t, k in todo:
+            finish(t, k, run_trial(config.trial_config(t, k).to_dict()))
+    else:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
+        threads = max(1, cores // config.jobs)
+        with ProcessPoolExecutor(config.jobs, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(run_trial, config.trial_config(t, k).to_dict(), threads): (t, k)
+                       for t, k in todo}
+            for fut in as_completed(futures):
+                finish(*futures[fut], fut.result())
+    summary = summarize(config, results)
+    write_results(config, summary)
+    emit({"type": "done", "out_dir": config.out_dir, "delta_loss_percent": summary["delta"]})
+    return summary
+
+
+def summarize(config: ExperimentConfig, results: dict) -> dict:
+    """Mean and 95% CI per kind, mode and epoch; ΔLoss% and overlaps per mode and baseline."""
+    modes = (*config.train.mode_names, OVERALL)
+    curves = {k: {m: curve_ci([results[(t, k)]["curves"][m] for t in range(config.trials)])
+                  for m in modes} for k in config.kinds}
+    delta: dict[str, dict] = {}
+    for base in (k for k in config.kinds if k != "multinet"):
+        for m in modes:
+            mn = [results[(t, "multinet")]["curves"][m][-1] for t in range(config.trials)]
+            bl = [results[(t, base)]["curves"][m][-1] for t in range(config.trials)]
+            a, b = mean_ci(mn), mean_ci(bl)
+            paired = [delta_loss_percent(y, x) for x, y in zip(mn, bl, strict=True)
+                      if x is not None and y is not None]
+            delta.setdefault(base, {})[m] = {
+                "multinet": a, "baseline": b,
+                "delta_loss_percent": delta_loss_percent(b[0], a[0]),
+                "paired_delta_loss_percent": mean_ci(paired),
+                "multinet_lower": a[0] < b[0], "intervals_overlap": intervals_overlap(a, b),
+            }
+    return {
+        "config": {"trials": config.trials, "kinds": list(config.kinds),
+                   "base_seed": config.base_seed, "train": config.train.to_dict()},
+        "parameters": parameter_counts(config.train.mode_names),
+        "epochs": config.train.epochs, "modes": list(modes), "curves": curves, "delta": delta,
+        "trials": {f"{t}-{k}": r for (t, k), r in sorted(results.items())},
+    }
+
+
+def _csv(rows: list[list]) -> bytes:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue().encode()
+
+
+def _clean(x: object) -> object:
+    """JSON has no NaN: undefined intervals become null."""
+    if isinstance(x, float) and math.isnan(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def write_results(config: ExperimentConfig, summary: dict) -> list[Path]:
+    """experiment.json, curves.csv, trials.csv, delta.csv and the PNG plots, all atomic."""
+    out = Path(config.out_dir)
+    files = {"experiment.json": json.dumps(_clean(summary), indent=1).encode()}
+    rows: list[list] = [["kind", "mode", "epoch", "mean", "ci95_low", "ci95_high", "trials"]]
+    for k, per_mode in summary["curves"].items():
+        for m, c in per_mode.items():
+            rows += [[k, m, e + 1, c["mean"][e], c["low"][e], c["high"][e], c["n"]]
+                     for e in range(len(c["mean"]))]
+    files["curves.csv"] = _csv(rows)
+    rows = [["trial", "kind", "seed", "mode", "epoch", "val_loss"]]
+    for name, r in summary["trials"].items():
+        for m, curve in r["curves"].items():
+            rows += [[name.split("-")[0], r["kind"], r["seed"], m, e + 1, v]
+                     for e, v in enumerate(curve)]
+    files["trials.csv"] = _csv(rows)
+    rows = [["baseline", "mode", "multinet_mean", "baseline_mean", "delta_loss_percent",
+             "paired_delta_mean", "paired_delta_low", "paired_delta_high", "intervals_overlap"]]
+    for base, per_mode in summary["delta"].items():
+        rows += [[base, m, d["multinet"][0], d["baseline"][0], d["delta_loss_percent"],
+                  *d["paired_delta_loss_percent"], d["intervals_overlap"]]
+                 for m, d in per_mode.items()]
+    files["delta.csv"] = _csv(rows)
+    for m in summary["modes"]:
+        files[f"loss_{m}.png"] = plot_mode(summary, m)
+    for name, data in files.items():
+        write_atomic(out / name, data)
+    return [out / name for name in files]
+
+
+COLORS = {"multinet": "#1f77b4", "mtl": "#d62728", "branched": "#2ca02c"}
+LABELS = {"multinet": "MultiNet", "mtl": "MTL (one net per mode)", "branched": "Branched"}
+
+
+def plot_mode(summary: dict, mode: str) -> bytes:
+    """Validation loss against epoch with 95% CI bands, one line per kind: PNG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    for kind, per_mode in summary["curves"].items():
+        c = per_mode[mode]
+        epochs = list(range(1, len(c["mean"]) + 1))
+        mean = [math.nan if v is None else v for v in c["mean"]]
+        ax.plot(epochs, mean, color=COLORS.get(kind), label=LABELS.get(kind, kind), marker=".")
+        ax.fill_between(epochs, c["low"], c["high"], color=COLORS.get(kind), alpha=0.2)
+    n = next(iter(summary["curves"].values()))[mode]["n"]
+    title = "all modes" if mode == OVERALL else f"{mode} mode"
+    ax.set(xlabel="epoch", ylabel="validation loss (MSE, 10th steer & motor)",
+           title=f"Validation loss, {title} (mean, 95% CI, {n} trials)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()

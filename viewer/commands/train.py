@@ -1,0 +1,144 @@
+"""`multinet-view train WORKSPACE --kind multinet|mtl|branched`: train on the workspace's runs.
+
+Checkpoints go to WORKSPACE/models/ (`<name>.safetensors`; MTL `<name>-<mode>.safetensors`),
+the resume state beside them; run it again after an interruption and it goes on where it stopped
+(`--fresh` starts over). Under torchrun (`torchrun --nproc-per-node 4 -m viewer.cli train ...`)
+it trains on several GPUs or nodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from viewer.commands import CommandError
+
+HELP = "train MultiNet, the MTL networks (one per mode) or the branched net on a workspace"
+
+
+def add_data_arguments(p: argparse.ArgumentParser) -> None:
+    """Flags shared with `experiment`: data moments, batches, device (TrainConfig fields)."""
+    p.add_argument("workspace", type=Path, metavar="WORKSPACE", help="folder with runs/")
+    p.add_argument("--epochs", type=int, default=24, help="epochs (default 24, as the paper)")
+    p.add_argument("--batch-size", type=int, default=64, help="moments per batch (default 64)")
+    p.add_argument("--moments-per-epoch", type=int, default=None,
+                   help="moments each network sees per epoch (default: the training split size)")
+    p.add_argument("--modes", default="direct,follow,furtive",
+                   help="behavioral modes to train on, comma-separated (default all three)")
+    p.add_argument("--stride", type=int, default=1, help="frames between predicted steps")
+    p.add_argument("--flip", action="store_true", help="add mirrored moments to training")
+    p.add_argument("--val-fraction", type=float, default=0.1, help="validation share (0.1)")
+    p.add_argument("--segment-frames", type=int, default=300, help="split unit in frames (300)")
+    p.add_argument("--split-seed", type=int, default=0, help="seed of the train/val split")
+    p.add_argument("--operation-modes", default="expert,correctional",
+                   help="whose driving to learn from (default expert,correctional)")
+    p.add_argument("--device", default="auto", help="auto (cuda if present), cpu, cuda, cuda:1")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")
+    p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (0)")
+    p.add_argument("--amp", choices=["off", "bf16"], default="off", help="bf16 autocast")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_data_arguments(p)
+    p.add_argument("--kind", choices=["multinet", "mtl", "branched"], default="multinet")
+    p.add_argument("--name", default=None, help="checkpoint name (default: the kind)")
+    p.add_argument("--seed", type=int, default=0, help="seed of initialisation and batches")
+    p.add_argument("--fresh", action="store_true", help="ignore a saved state; start over")
+    p.add_argument("--fp16", action="store_true", help="store checkpoints as float16 (half size)")
+    p.add_argument("--save-every", type=int, default=100, help="steps between resume saves")
+    p.add_argument("--discard-state", action="store_true",
+                   help="delete the resume state when training completes")
+
+
+def workspace_runs(workspace: Path) -> list[Path]:
+    """The run files of WORKSPACE/runs (or of WORKSPACE itself when it has no runs/)."""
+    from multinet.runs import list_runs
+
+    if not workspace.is_dir():
+        raise CommandError(f"no such workspace folder: {workspace}")
+    folder = workspace / "runs" if (workspace / "runs").is_dir() else workspace
+    runs = list_runs(folder)
+    if not runs:
+        raise CommandError(f"no run files (*.h5) in {folder}; record or simulate some first")
+    return runs
+
+
+def train_config_from(args: argparse.Namespace, **fields: object):  # noqa: ANN201
+    """A TrainConfig from the shared flags; bad values become one-line CommandErrors."""
+    from multinet.moments import MomentConfig
+    from multinet.train import TrainConfig
+
+    try:
+        moments = MomentConfig(
+            stride=args.stride, flip=args.flip, val_fraction=args.val_fraction,
+            segment_frames=args.segment_frames, split_seed=args.split_seed,
+            operation_modes=tuple(m.strip() for m in args.operation_modes.split(",")))
+        return TrainConfig(
+            runs=tuple(str(p) for p in workspace_runs(args.workspace)), moments=moments,
+            mode_names=tuple(m.strip() for m in args.modes.split(",") if m.strip()),
+            epochs=args.epochs, batch_size=args.batch_size,
+            moments_per_epoch=args.moments_per_epoch, device=args.device,
+            threads=args.threads, num_workers=args.workers, amp=args.amp, **fields)
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+
+
+def format_losses(record: dict) -> str:
+    per_mode = "  ".join(f"{m} {v:.5f}" if v is not None else f"{m} -"
+                         for m, v in record["val_loss_per_mode"].items())
+    val = record["val_loss"]
+    return f"train {record['train_loss']:.5f}  val {val:.5f}  ({per_mode})" if val is not None \
+        else f"train {record['train_loss']:.5f}  val -"
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from multinet.moments import MomentError
+    from multinet.runs import RunFormatError
+    from multinet.train import TrainError, train
+
+    config = train_config_from(
+        args, kind=args.kind, name=args.name, seed=args.seed, resume=not args.fresh,
+        models_dir=str(args.workspace / "models"), save_every_steps=args.save_every,
+        checkpoint_dtype="float16" if args.fp16 else "float32",
+        keep_state=not args.discard_state)
+    bar: tqdm | None = None
+
+    def on_event(e: dict) -> None:
+        nonlocal bar
+        if e["type"] == "start":
+            total = e["steps"] * e["epochs"]
+            bar = tqdm(total=total, initial=e["epoch"] * e["steps"] + e["step"], unit="step",
+                       desc=f"{e['name']} ({e['kind']})", dynamic_ncols=True)
+            what = "resuming" if e["resumed"] else "training"
+            bar.write(f"{what} {e['name']}: {e['parameters']:,} parameters, "
+                      f"{e['train_moments']} training / {e['val_moments']} validation moments, "
+                      f"{e['device']}" + (f" x {e['world_size']}" if e["world_size"] > 1 else ""))
+        elif e["type"] == "step" and bar is not None:
+            bar.update(1)
+            bar.set_postfix(epoch=e["epoch"] + 1, loss=f"{e['train_loss']:.4f}")
+        elif e["type"] == "epoch" and bar is not None:
+            bar.write(f"epoch {e['epoch']:3d}/{e['epochs']}  {format_losses(e)}")
+
+    try:
+        result = train(config, on_event)
+    except (TrainError, MomentError, RunFormatError) as e:
+        raise CommandError(str(e)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    print(summary_text(result))
+    return 0
+
+
+def summary_text(result) -> str:  # noqa: ANN001 - a multinet.train.TrainResult
+    lines = [f"\n{result.name} ({result.kind}, {result.parameters:,} parameters)"]
+    if result.history:
+        best = min(result.history, key=lambda r: r["val_loss"] if r["val_loss"] is not None
+                   else float("inf"))
+        last = result.history[-1]
+        lines.append(f"  last  epoch {last['epoch']}: {format_losses(last)}")
+        lines.append(f"  best  epoch {best['epoch']}: val {best['val_loss']}")
+    lines += [f"  saved {p}" for p in result.paths]
+    return "\n".join(lines)
