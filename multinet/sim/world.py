@@ -111,6 +111,9 @@ class World:
         _, (ix, iy) = ndimage.distance_transform_edt(label < 0, return_indices=True)
         self.grid_origin = lo
         self.grid = label[ix, iy]  # (GX, GY) int32
+        self._gx0, self._gy0 = float(lo[0]), float(lo[1])
+        self._centre = self.centerline.tolist()  # Python floats for the scalar queries
+        self._tangent = self.tangent.tolist()
 
     def nearest_index(self, xy: np.ndarray) -> np.ndarray:
         """Index of the (approximately) nearest centreline sample for points (..., 2)."""
@@ -127,30 +130,41 @@ class World:
         return s, lat
 
     def locate(self, x: float, y: float) -> tuple[float, float, int]:
-        """(s along the path, lateral offset to the left of the centre, nearest sample index)."""
-        s, lat = self._locate_points(np.array([x, y]))
-        return float(s), float(lat), int(self.nearest_index(np.array([x, y])))
+        """(s along the path, lateral offset to the left of the centre, nearest sample index).
+
+        Plain Python arithmetic: called several times a frame for one point, where numpy's
+        per-call overhead would cost more than the work.
+        """
+        x, y = float(x), float(y)
+        gx = min(max(int((x - self._gx0) * (1.0 / GRID_RES)), 0), self.grid.shape[0] - 1)
+        gy = min(max(int((y - self._gy0) * (1.0 / GRID_RES)), 0), self.grid.shape[1] - 1)
+        k = int(self.grid[gx, gy])
+        cx, cy = self._centre[k]
+        tx, ty = self._tangent[k]
+        rx, ry = x - cx, y - cy
+        s = (k * DS + rx * tx + ry * ty) % self.length
+        return s, ry * tx - rx * ty, k
 
     def index_at(self, s: float | np.ndarray) -> np.ndarray:
         return (np.round(np.asarray(s) / DS).astype(int)) % len(self.centerline)
 
     def point_at(self, s: float, lat: float = 0.0) -> np.ndarray:
         """The world point at arc length s and lateral offset lat (left positive), (2,)."""
-        m = len(self.centerline)
+        m = len(self._centre)
         f = (s % self.length) / DS
         i0 = int(f) % m
         i1 = (i0 + 1) % m
         w = f - int(f)
-        c = self.centerline[i0] * (1 - w) + self.centerline[i1] * w
-        n = self.normal[i0] * (1 - w) + self.normal[i1] * w
-        return c + lat * n
+        (ax, ay), (bx, by) = self._centre[i0], self._centre[i1]
+        tx, ty = self._tangent[i0]
+        return np.array([ax + (bx - ax) * w - lat * ty, ay + (by - ay) * w + lat * tx])
 
     def heading_at(self, s: float) -> float:
-        t = self.tangent[int(self.index_at(s))]
-        return math.atan2(t[1], t[0])
+        tx, ty = self._tangent[int(round(s / DS)) % len(self._centre)]
+        return math.atan2(ty, tx)
 
     def half_width_at(self, s: float) -> float:
-        return float(self.half_width[int(self.index_at(s))])
+        return float(self.half_width[int(round(s / DS)) % len(self._centre)])
 
     def max_curvature(self, s: float, ahead: float) -> float:
         """The largest |curvature| between s and s + ahead, 1/metres."""
