@@ -11,6 +11,9 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.middleware.trustedhost import TrustedHostMiddleware
@@ -20,6 +23,7 @@ from multinet.runs import RunFormatError
 from viewer.jobs import JobNotFound
 from viewer.live import ModelError, ModelNotFound
 from viewer.routers import ROUTERS
+from viewer.schemas import ErrorPublic
 from viewer.services import Services
 from viewer.settings import Settings
 from viewer.store import RunNotFound
@@ -74,6 +78,7 @@ def create_app(settings: Settings, services: Services | None = None) -> FastAPI:
     for router in ROUTERS:
         app.include_router(router, prefix=API_PREFIX)
     _add_error_handlers(app)
+    _use_one_error_shape(app)
     _mount_web(app)
     return app
 
@@ -87,6 +92,41 @@ def _add_error_handlers(app: FastAPI) -> None:
 
     for exc_type, status in ERROR_STATUS:
         app.add_exception_handler(exc_type, handler(status))
+
+
+def validation_detail(errors: list[dict]) -> str:
+    """FastAPI's list of validation errors as one sentence: `index: Input should be ...`."""
+    parts = []
+    for e in errors:
+        loc = ".".join(str(x) for x in e.get("loc", ())[1:]) or "request"
+        parts.append(f"{loc}: {e.get('msg', 'invalid')}")
+    return "; ".join(parts) or "invalid request"
+
+
+def _use_one_error_shape(app: FastAPI) -> None:
+    """422 from validation looks like every other error: `detail` a string (plus `errors`).
+
+    The web page shows `detail` whatever went wrong; the OpenAPI spec says the same.
+    """
+
+    async def handle(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = jsonable_encoder(exc.errors())
+        body = {"detail": validation_detail(errors), "errors": errors}
+        return JSONResponse(body, status_code=422)
+
+    app.add_exception_handler(RequestValidationError, handle)  # type: ignore[arg-type]
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = get_openapi(title=app.title, version=app.version, summary=app.summary,
+                                 routes=app.routes)
+            components = schema.setdefault("components", {}).setdefault("schemas", {})
+            components["HTTPValidationError"] = ErrorPublic.model_json_schema()
+            components.pop("ValidationError", None)
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def _mount_web(app: FastAPI) -> None:

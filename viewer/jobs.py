@@ -10,6 +10,7 @@ killed only becomes `failed`, with its log tail; cancel terminates the whole pro
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -17,7 +18,7 @@ import sys
 import threading
 import time
 import uuid
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ TICK_S = 0.1
 KILL_AFTER_S = 5.0  # SIGTERM, then SIGKILL if the group is still there
 LOG_TAIL_LINES = 30
 OUTPUT_FOLDERS = ("runs", "models", "results", "recordings")
+log = logging.getLogger("multinet_view.jobs")
 
 
 class JobNotFound(KeyError):
@@ -87,10 +89,9 @@ class Job:
         return {k: getattr(self, k) for k in keys}
 
     def record(self) -> dict[str, Any]:
-        d = asdict(self)
-        for k in ("proc", "cancel_at", "events_offset", "before"):
-            d.pop(k)
-        return d
+        """What job.json keeps: everything but the live process and the monitor's bookkeeping."""
+        skip = ("proc", "cancel_at", "events_offset", "before")
+        return {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in skip}
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
@@ -210,11 +211,14 @@ class JobManager:
 
     def _monitor(self) -> None:
         while not self._stop.wait(TICK_S):
-            with self._lock:
-                for job in list(self._jobs.values()):
-                    if job.proc is not None:
-                        self._poll(job)
-                self._schedule()
+            try:
+                with self._lock:
+                    for job in list(self._jobs.values()):
+                        if job.proc is not None:
+                            self._poll(job)
+                    self._schedule()
+            except Exception:  # noqa: BLE001 - the queue must outlive any one bad job
+                log.exception("the job monitor hit an error; it goes on")
 
     def _schedule(self) -> None:
         running = [j for j in self._jobs.values() if j.state == "running"]

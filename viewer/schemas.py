@@ -16,7 +16,10 @@ MAX_FRAME = 2**31 - 1  # larger indices are refused as 422 before any lookup
 
 
 class ErrorPublic(BaseModel):
+    """Every error: `detail` says what was wrong; request validation errors list `errors` too."""
+
     detail: str
+    errors: list[dict[str, Any]] | None = None
 
 
 class HealthPublic(BaseModel):

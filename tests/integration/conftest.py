@@ -36,7 +36,9 @@ def frame_image(i: int, camera: int, height: int = 94, width: int = 168) -> np.n
     return img
 
 
-def write_run(path: Path, n: int = N_FRAMES, *, encoding: str = "jpeg", autonomous: bool = False) -> Path:
+def write_run(
+    path: Path, n: int = N_FRAMES, *, encoding: str = "jpeg", autonomous: bool = False
+) -> Path:
     """A run: behavioral direct / follow / furtive in thirds; with `autonomous`, the network
     drives with two corrections (frames 20-29 and 60-64)."""
     behavioral = np.repeat([0, 1, 2], -(-n // 3))[:n]
@@ -48,9 +50,13 @@ def write_run(path: Path, n: int = N_FRAMES, *, encoding: str = "jpeg", autonomo
     with RunWriter(path, encoding=encoding, source="test") as w:
         for i in range(n):
             w.append(
-                frame_image(i, 0), frame_image(i, 1), timestamp=i / 30.0,
-                steer=0.5 + 0.3 * np.sin(i / 10), motor=0.6,
-                behavioral=int(behavioral[i]), operation=int(operation[i]),
+                frame_image(i, 0),
+                frame_image(i, 1),
+                timestamp=i / 30.0,
+                steer=0.5 + 0.3 * np.sin(i / 10),
+                motor=0.6,
+                behavioral=int(behavioral[i]),
+                operation=int(operation[i]),
             )
     return path
 
@@ -67,14 +73,25 @@ def write_model(folder: Path, name: str = "multinet_test", kind: str = "multinet
     if kind == "mtl":
         for mode in modes:
             net = build_net(NetConfig(kind="mtl"))
-            save_checkpoint(folder / f"{name}-{mode}.safetensors", net,
-                            {"kind": "mtl", "group": name, "mode": mode, "modes": modes, "epoch": 1,
-                             "metrics": {"val_loss": 0.5}})
+            save_checkpoint(
+                folder / f"{name}-{mode}.safetensors",
+                net,
+                {
+                    "kind": "mtl",
+                    "group": name,
+                    "mode": mode,
+                    "modes": modes,
+                    "epoch": 1,
+                    "metrics": {"val_loss": 0.5},
+                },
+            )
     else:
         net = build_net(NetConfig(kind="multinet"))
-        save_checkpoint(folder / f"{name}.safetensors", net,
-                        {"kind": "multinet", "modes": modes, "epoch": 3,
-                         "metrics": {"val_loss": 0.25}})
+        save_checkpoint(
+            folder / f"{name}.safetensors",
+            net,
+            {"kind": "multinet", "modes": modes, "epoch": 3, "metrics": {"val_loss": 0.25}},
+        )
 
 
 def make_workspace(root: Path) -> Path:
@@ -88,7 +105,9 @@ def make_workspace(root: Path) -> Path:
     (root / "runs" / "broken.h5").write_bytes(b"not an hdf5 file")
     write_model(root / "models")
     write_model(root / "models", "mtl_test", kind="mtl")
-    (root / "results" / "exp1" / "summary.json").write_text(json.dumps({"delta_loss_percent": 12.5}))
+    (root / "results" / "exp1" / "summary.json").write_text(
+        json.dumps({"delta_loss_percent": 12.5})
+    )
     (root / "results" / "exp1" / "losses.csv").write_text("mode,loss\ndirect,0.1\n")
     (root / "secret.txt").write_text("outside the served folders")
     return root
@@ -105,11 +124,19 @@ class Server:
         return httpx.Client(base_url=self.url, timeout=30, **kw)
 
 
-def start_server(workspace: Path, *extra: str, env: dict | None = None, timeout: float = 60) -> Server:
+def start_server(
+    workspace: Path, *extra: str, env: dict | None = None, timeout: float = 60
+) -> Server:
     """`multinet-view serve WORKSPACE --port 0` in a child process; waits until it answers."""
     cmd = [sys.executable, "-m", "viewer.cli", "serve", str(workspace), "--port", "0", *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, **(env or {})}, start_new_session=True)
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, **(env or {})},
+        start_new_session=True,
+    )
     deadline = time.monotonic() + timeout
     line = proc.stdout.readline()  # type: ignore[union-attr]
     match = re.search(r"at (http://127\.0\.0\.1:\d+)/", line)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from conftest import write_run
 
 
@@ -30,16 +29,22 @@ def test_edit_undo_and_stale(client, fresh_run):
         {"start": 15, "stop": 20, "mode": "direct"},
     ]
     # a second tab still on version 0 is refused, with the reason
-    stale = client.post(f"{base}/edits", json={"start": 0, "stop": 2, "mode": "follow", "version": 0})
+    stale = client.post(
+        f"{base}/edits", json={"start": 0, "stop": 2, "mode": "follow", "version": 0}
+    )
     assert stale.status_code == 409 and "version 0" in stale.json()["detail"]
     # the effective labels flow into signals and the run summary
     signals = client.get(f"/api/v1/runs/{fresh_run}/signals").json()
     assert signals["behavioral"][5:15] == [2] * 10 and signals["recorded_behavioral"][5] == 0
     summary = client.get(f"/api/v1/runs/{fresh_run}").json()
     assert summary["labels_version"] == 1
-    assert abs(summary["mode_seconds"]["furtive"] - 30 / 30) < 1e-6  # 20 recorded + 10 edited frames
+    assert (
+        abs(summary["mode_seconds"]["furtive"] - 30 / 30) < 1e-6
+    )  # 20 recorded + 10 edited frames
     undone = client.post(f"{base}/undo", json={"version": 1})
-    assert undone.status_code == 200 and undone.json()["version"] == 2 and undone.json()["edits"] == []
+    assert (
+        undone.status_code == 200 and undone.json()["version"] == 2 and undone.json()["edits"] == []
+    )
     assert client.post(f"{base}/undo", json={"version": 1}).status_code == 409  # stale
     nothing = client.post(f"{base}/undo", json={"version": 2})
     assert nothing.status_code == 409 and "nothing to undo" in nothing.json()["detail"]

@@ -7,7 +7,6 @@ import os
 
 import httpx
 import pytest
-
 from conftest import write_run
 
 ATTEMPTS = [
@@ -80,7 +79,9 @@ def test_result_files_are_served_inside(client):
     r = client.get("/api/v1/results/exp1/summary.json")
     assert r.status_code == 200 and r.json() == {"delta_loss_percent": 12.5}
     assert r.headers["content-type"].startswith("application/json")
-    assert client.get("/api/v1/results/exp1/losses.csv").headers["content-type"].startswith("text/csv")
+    assert (
+        client.get("/api/v1/results/exp1/losses.csv").headers["content-type"].startswith("text/csv")
+    )
     assert client.get("/api/v1/results/exp1/nope.json").status_code == 404
     assert client.get("/api/v1/results/nope/summary.json").status_code == 404
 

@@ -102,8 +102,8 @@ async def _events(jobs: JobManager, job_id: str, request: Request) -> AsyncItera
 
 @router.get(
     "/{job_id}/log",
-    response_class=PlainTextResponse,
-    responses={200: {"content": {"text/plain": {}}}, **JOB_NOT_FOUND},
+    response_model=None,
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}, **JOB_NOT_FOUND},
 )
 def read_job_log(job_id: JobId, jobs: JobsDep) -> PlainTextResponse:
     """The job's output so far (its command's stdout and stderr)."""
