@@ -1,0 +1,105 @@
+"""`multinet-view export-model CKPT --format onnx|torchscript --out FILE`: a model for the car.
+
+Writes one file that runs without multinet-view (onnxruntime or torch.jit; see
+examples/car_loop.py), after checking it against PyTorch on real moments (max abs difference
+<= 1e-4) and timing both at batch 1. An MTL checkpoint exports its whole group (one network
+per mode, in one file). The report is printed and written beside the file as FILE.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from viewer.commands import CommandError
+
+HELP = "export a trained model as ONNX or TorchScript for a car, checked against PyTorch"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("checkpoint", type=Path, metavar="CKPT",
+                   help="a checkpoint (.safetensors) in a models/ folder; MTL: any member")
+    p.add_argument("--format", choices=["onnx", "torchscript"], default="onnx",
+                   help="onnx (onnxruntime, the 'export' extra) or torchscript (torch.jit)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE",
+                   help="output file (default: beside CKPT, .onnx or .pt)")
+    p.add_argument("--runs", type=Path, nargs="*", default=None, metavar="RUN",
+                   help="run files or folders for the parity check (default: the workspace's "
+                        "runs/ next to models/, else the runs the model was trained on)")
+    p.add_argument("--moments", type=int, default=32, help="moments in the parity check (32)")
+    p.add_argument("--repeats", type=int, default=200, help="timed batch-1 calls (200)")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all)")
+
+
+def parity_runs(args: argparse.Namespace, meta: dict) -> list[Path]:
+    """Runs for the parity check: --runs, else WORKSPACE/runs, else the training runs."""
+    from multinet.runs import list_runs
+
+    if args.runs:
+        found: list[Path] = []
+        for p in args.runs:
+            if p.is_dir():
+                found += list_runs(p)
+            elif p.is_file():
+                found.append(p)
+            else:
+                raise CommandError(f"--runs: no such file or folder {p}")
+        if not found:
+            raise CommandError(f"--runs: no run files (*.h5) in {', '.join(map(str, args.runs))}")
+        return found
+    folder = args.checkpoint.resolve().parent.parent / "runs"
+    if folder.is_dir() and list_runs(folder):
+        return list_runs(folder)
+    trained = meta.get("train_config", {}).get("runs", [])
+    return [Path(r) for r in trained if Path(r).is_file()]
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from multinet.checkpoints import CheckpointError
+    from multinet.export_model import ExportError, export_model, model_for_checkpoint
+    from multinet.moments import MomentError
+    from viewer.progress import report
+
+    if args.moments < 1 or args.repeats < 1:
+        raise CommandError("--moments and --repeats must be at least 1")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    suffix = ".onnx" if args.format == "onnx" else ".pt"
+    out = args.out or args.checkpoint.with_suffix(suffix)
+    try:
+        info = model_for_checkpoint(args.checkpoint)
+        runs = parity_runs(args, info.meta)
+        if not runs:
+            print("note: no run files found; the parity check uses random inputs")
+        report(0.1, f"exporting {info.name} as {args.format}")
+        result = export_model(info, out, args.format, runs=runs, moments=args.moments,
+                              repeats=args.repeats)
+    except (CheckpointError, ExportError, MomentError, OSError) as e:
+        raise CommandError(str(e)) from None
+    summary = result.to_dict()
+    sidecar = out.with_name(out.name + ".json")
+    from multinet.checkpoints import write_atomic
+
+    write_atomic(sidecar, json.dumps(summary, indent=1).encode())
+    print(format_report(summary))
+    report(1.0, "exported", path=str(out), report=str(sidecar), **{
+        k: summary[k] for k in ("parity_max_abs", "latency_ms", "pytorch_latency_ms")})
+    return 0
+
+
+def format_report(r: dict) -> str:
+    ratio = r["pytorch_latency_ms"] / r["latency_ms"] if r["latency_ms"] else float("nan")
+    return "\n".join([
+        f"exported {r['name']} ({r['kind']}, modes {', '.join(r['modes'])}) as {r['format']}: "
+        f"{r['path']} ({r['bytes'] / 1e6:.1f} MB)",
+        f"  parity   max |exported - pytorch| = {r['parity_max_abs']:.2e} on "
+        f"{r['parity_moments']} {r['parity_source']} (tolerance {r['tolerance']:g}): "
+        f"{'ok' if r['ok'] else 'FAILED'}",
+        f"  latency  batch 1, median: {r['format']} {r['latency_ms']:.2f} ms, pytorch eager "
+        f"{r['pytorch_latency_ms']:.2f} ms ({ratio:.2f}x), {r['threads']} threads",
+        f"  input    images (1, 12, 94, 168) float32, mode (1,) int64 index into {r['modes']}; "
+        "output (1, 20): actuate [9] steer, [19] motor",
+    ])
