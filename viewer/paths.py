@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multinet.moments import N_STEPS, target_frames
 from multinet.runs import Run
 from multinet.trajectory import (
     CameraParams,
@@ -24,8 +25,16 @@ from multinet.trajectory import (
     steer_to_wheel_angle,
 )
 
-N_STEPS = 10  # steer and motor values per moment (the paper's 10 + 10 outputs)
 STRIDE = 1  # frames between a moment's values: the paper's 33 ms at 30 Hz
+# Colours of the series, the same in Rerun and viser: readable on camera frames and on light and
+# dark backgrounds alike. Models take MODEL_COLORS in the order they are given.
+GT_COLOR = (20, 200, 120)
+MODEL_COLORS = ((255, 140, 0), (40, 120, 255), (230, 50, 200), (240, 210, 0), (230, 40, 40))
+
+
+def series_color(index: int) -> tuple[int, int, int]:
+    """The colour of the `index`-th model."""
+    return MODEL_COLORS[index % len(MODEL_COLORS)]
 
 
 @dataclass(frozen=True)
@@ -92,11 +101,12 @@ def future_controls(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The recorded next 10 steer and motor values of every frame: (N, 10) each.
 
-    Frame t gets values t, t+stride, ... (the moment's targets). Near the end of a run, where
-    the recording stops, the last value is held, so every frame still has a path.
+    Frame t gets the values at its moment's target frames, t + k * stride for k = 1..10
+    (`multinet.moments.target_frames`). Near the end of a run, where the recording stops, the
+    last value is held, so every frame still has a path.
     """
     n = len(steer)
-    idx = np.minimum(np.arange(n)[:, None] + stride * np.arange(N_STEPS)[None, :], n - 1)
+    idx = np.minimum(target_frames(np.arange(n), stride), n - 1)  # (N, 10)
     return np.asarray(steer)[idx], np.asarray(motor)[idx]  # (N, 10), (N, 10)
 
 
@@ -122,6 +132,8 @@ def image_strips(
 
 
 __all__ = [
+    "GT_COLOR",
+    "MODEL_COLORS",
     "N_STEPS",
     "STRIDE",
     "RunGeometry",
@@ -129,5 +141,6 @@ __all__ = [
     "image_strips",
     "predict_paths",
     "run_geometry",
+    "series_color",
     "split_prediction",
 ]

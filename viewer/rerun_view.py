@@ -44,11 +44,14 @@ from multinet.labels import effective_behavioral
 from multinet.modes import OperationMode, to_segments
 from multinet.runs import CAMERAS, Run
 from viewer.paths import (
+    GT_COLOR,
     N_STEPS,
+    STRIDE,
     future_controls,
     image_strips,
     predict_paths,
     run_geometry,
+    series_color,
     split_prediction,
 )
 
@@ -59,9 +62,6 @@ GROUND_TRUTH = "ground_truth"
 # Frames per images chunk: about 3 MB of 94x168 JPEG, so gRPC messages stay small, the viewer
 # shows the first frames while the rest arrive, and progress can be reported per block.
 IMAGE_BLOCK = 512
-# Colours readable on camera frames and on the viewer's light and dark themes alike.
-GT_COLOR = (20, 200, 120)
-MODEL_COLORS = ((255, 140, 0), (40, 120, 255), (230, 50, 200), (240, 210, 0), (230, 40, 40))
 BEHAVIORAL_COLORS = {"direct": 0x4C9BE8FF, "follow": 0x57B35AFF, "furtive": 0xE8A33DFF}
 OPERATION_COLORS = {"expert": 0x9E9E9EFF, "autonomous": 0x42A5F5FF, "correctional": 0xEF5350FF}
 CORRECTION = "correction"
@@ -80,11 +80,6 @@ class PortInUseError(OSError):
 
 
 # ---------------------------------------------------------------------------------- logging
-
-
-def series_color(index: int) -> tuple[int, int, int]:
-    """The colour of the `index`-th model, the same in Rerun, viser and the web page."""
-    return MODEL_COLORS[index % len(MODEL_COLORS)]
 
 
 def entity_part(name: str) -> str:
@@ -164,18 +159,25 @@ def _log_controls(rec: rr.RecordingStream, run: Run) -> None:
 
 
 def _log_prediction(rec: rr.RecordingStream, run: Run, name: str, pred: np.ndarray,
-                    color: tuple[int, int, int]) -> None:
-    """A model's first predicted steer and motor at every moment it has a prediction for."""
-    frames = np.flatnonzero(np.isfinite(pred).all(axis=1))
-    steer, motor = split_prediction(pred[frames])  # (F, 10) each
-    _log_series(rec, run, "steer", name, frames, steer[:, 0], color)
-    _log_series(rec, run, "motor", name, frames, motor[:, 0], color)
+                    color: tuple[int, int, int], stride: int) -> None:
+    """A model's first predicted steer and motor, drawn at the frame they predict.
+
+    A moment at frame t predicts frame t + stride first, so the value is logged there and the
+    curve lies over the ground truth it should match; a lag or a bias is then plain to see.
+    """
+    moments = np.flatnonzero(np.isfinite(pred).all(axis=1))
+    frames = moments + stride
+    keep = frames < len(run)
+    steer, motor = split_prediction(pred[moments[keep]])  # (F, 10) each
+    _log_series(rec, run, "steer", name, frames[keep], steer[:, 0], color)
+    _log_series(rec, run, "motor", name, frames[keep], motor[:, 0], color)
 
 
 def _log_paths(rec: rr.RecordingStream, run: Run, name: str, frames: np.ndarray,
-               steer: np.ndarray, motor: np.ndarray, color: tuple[int, int, int]) -> None:
+               steer: np.ndarray, motor: np.ndarray, color: tuple[int, int, int],
+               stride: int) -> None:
     """Paths on the ground from (F, 10) steer and motor, drawn into both camera images."""
-    geo = run_geometry(run)
+    geo = run_geometry(run, stride)
     paths = predict_paths(steer, motor, car=geo.car, dt=geo.dt)  # (F, 11, 2) metres
     for side in CAMERAS:
         uv, ok = image_strips(paths, geo.camera, side)  # (F, 11, 2) pixels, (F, 11)
@@ -234,11 +236,13 @@ def _check_inputs(run: Run, predictions: Predictions | None,
 
 def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions | None = None,
             behavioral: np.ndarray | None = None,
-            progress: Callable[[float], None] | None = None) -> None:
+            progress: Callable[[float], None] | None = None, stride: int = STRIDE) -> None:
     """Log a whole run, and (N, 20) predictions per model (NaN rows: no moment), to `rec`.
 
     `behavioral` is the effective per-frame behavioral modes (labels applied); None reads the
-    run's labels. Sends the blueprint too, so whatever sink `rec` has shows the intended layout.
+    run's labels. `stride` is the frames between a moment's values (the models' training
+    stride). Sends the blueprint too, so whatever sink `rec` has shows the intended layout.
+    `progress` gets the fraction done, as the images (most of the work) are sent.
     """
     with Run(run_path) as run:
         preds, behavioral = _check_inputs(run, predictions, behavioral)
@@ -249,13 +253,13 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
         _log_modes(rec, run, behavioral)
         _log_controls(rec, run)
         all_frames = np.arange(len(run))
-        steer, motor = future_controls(run.steer, run.motor)  # (N, 10) each
-        _log_paths(rec, run, GROUND_TRUTH, all_frames, steer, motor, GT_COLOR)
+        steer, motor = future_controls(run.steer, run.motor, stride)  # (N, 10) each
+        _log_paths(rec, run, GROUND_TRUTH, all_frames, steer, motor, GT_COLOR, stride)
         for i, (name, pred) in enumerate(preds.items()):
-            _log_prediction(rec, run, name, pred, series_color(i))
-            frames = np.flatnonzero(np.isfinite(pred).all(axis=1))
-            p_steer, p_motor = split_prediction(pred[frames])
-            _log_paths(rec, run, name, frames, p_steer, p_motor, series_color(i))
+            _log_prediction(rec, run, name, pred, series_color(i), stride)
+            moments = np.flatnonzero(np.isfinite(pred).all(axis=1))
+            p_steer, p_motor = split_prediction(pred[moments])  # (F, 10) each
+            _log_paths(rec, run, name, moments, p_steer, p_motor, series_color(i), stride)
         _log_images(rec, run, progress)
 
 
@@ -264,7 +268,8 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
 
 def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | None = None,
                behavioral: np.ndarray | None = None,
-               progress: Callable[[float], None] | None = None, overwrite: bool = False) -> Path:
+               progress: Callable[[float], None] | None = None, overwrite: bool = False,
+               stride: int = STRIDE) -> Path:
     """Write a run (and predictions) to an .rrd file; returns its path.
 
     The file is written under a hidden temporary name in the same folder, flushed, closed (which
@@ -280,7 +285,8 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
     rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
     try:
         rec.set_sinks(rr.FileSink(tmp))
-        log_run(run_path, rec, predictions=predictions, behavioral=behavioral, progress=progress)
+        log_run(run_path, rec, predictions=predictions, behavioral=behavioral, progress=progress,
+                stride=stride)
         rec.flush()
         rec.disconnect()
         with open(tmp, "rb+") as fh:
@@ -354,9 +360,13 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child before e
 class RerunService:
     """The live Rerun view beside the web page: gRPC and web viewer, both on `host` only.
 
-    `show_run` logs the run into a new recording whose `GrpcServerSink` replaces the previous
-    one on the same port, so a viewer that (re)loads `viewer_url` sees that run alone; the web
-    page reloads its iframe after selecting a run (the `generation` counter says when).
+    Each `show_run` logs the run into a new recording with its own `GrpcServerSink`, and
+    `viewer_url` changes to point at it: a viewer opening that URL sees that run alone, never an
+    earlier one (a gRPC server hands every recording it holds to each new viewer, and the web
+    viewer opens the first). The web page reloads its iframe when `viewer_url` (or
+    `generation`) changes. The gRPC port asked for is used whenever it is free; while a viewer
+    is still connected to the previous server (the port stays bound until it leaves), the new
+    server takes a free port instead.
     """
 
     def __init__(self, host: str = "127.0.0.1", grpc_port: int = 0, web_port: int = 0, *,
@@ -389,9 +399,9 @@ class RerunService:
         with self._lock:
             if self._proc is not None:
                 return
-            self.grpc_port = pick_port(self.host, self._ports[0], "Rerun gRPC")
+            grpc_port = pick_port(self.host, self._ports[0], "Rerun gRPC")
             self.web_port = pick_port(self.host, self._ports[1], "Rerun web viewer")
-            self._serve(self._welcome_recording())
+            self._serve(self._welcome_recording(), grpc_port)
             self._start_web_viewer()
 
     def _welcome_recording(self) -> rr.RecordingStream:
@@ -400,19 +410,26 @@ class RerunService:
         rec.log("help", rr.TextDocument("Select a run in the multinet-view page."), static=True)
         return rec
 
-    def _serve(self, rec: rr.RecordingStream) -> None:
-        """Move the gRPC server to `rec`: the old server stops, the new one binds the port."""
-        if self._rec is not None:
-            with contextlib.suppress(Exception):
-                self._rec.flush(timeout_sec=5.0)
-            self._rec.disconnect()
+    def _next_port(self) -> int:
+        """The asked-for gRPC port if it is free again, else a free one."""
+        try:
+            return pick_port(self.host, self._ports[0], "Rerun gRPC")
+        except PortInUseError:
+            return pick_port(self.host, 0, "Rerun gRPC")
+
+    def _serve(self, rec: rr.RecordingStream, port: int) -> None:
+        """Serve `rec` from a new gRPC server on `port`; the previous server stops serving."""
         origins = [f"http://{_url_host(self.host)}:{self.web_port}",
                    f"http://localhost:{self.web_port}"]
         rec.set_sinks(rr.GrpcServerSink(
-            bind_ip=self.host, port=self.grpc_port,
+            bind_ip=self.host, port=port,
             server_memory_limit=self.server_memory_limit, cors_allow_origin=origins))
-        self._rec = rec
-        self._wait_listening(self.grpc_port, "Rerun gRPC server")
+        self._wait_listening(port, "Rerun gRPC server")
+        old, self._rec, self.grpc_port = self._rec, rec, port
+        if old is not None:  # its server ends once the last viewer on it goes
+            with contextlib.suppress(Exception):
+                old.flush(timeout_sec=5.0)
+            old.disconnect()
 
     def _wait_listening(self, port: int, what: str) -> None:
         deadline = time.monotonic() + self.start_timeout
@@ -448,15 +465,21 @@ class RerunService:
         raise RerunViewError(f"the Rerun web viewer did not answer at {url}")
 
     def show_run(self, run_path: Path, *, predictions: Predictions | None = None,
-                 behavioral: np.ndarray | None = None) -> None:
+                 behavioral: np.ndarray | None = None, stride: int = STRIDE) -> None:
         """Replace what the viewer shows with this run (and predictions)."""
         rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
         # logged into the new recording's buffer first: the old run stays on show meanwhile
-        log_run(run_path, rec, predictions=predictions, behavioral=behavioral)
+        log_run(run_path, rec, predictions=predictions, behavioral=behavioral, stride=stride)
         with self._lock:
             if self._proc is None:
                 raise RerunViewError("the Rerun view is not started; call start() first")
-            self._serve(rec)
+            old = self._rec
+            if old is not None:  # free the asked-for port first when no viewer holds it
+                with contextlib.suppress(Exception):
+                    old.flush(timeout_sec=5.0)
+                old.disconnect()
+                self._rec = None
+            self._serve(rec, self._next_port())
             self.generation += 1
             self.current_run = Path(run_path)
 
@@ -501,5 +524,4 @@ __all__ = [
     "log_run",
     "make_blueprint",
     "pick_port",
-    "series_color",
 ]
