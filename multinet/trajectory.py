@@ -49,7 +49,9 @@ class CarParams:
             if not getattr(self, name) > 0:
                 raise ParamsError(f"CarParams.{name} must be positive, got {getattr(self, name)}")
         if not 0 < self.max_steer_deg < 80:
-            raise ParamsError(f"CarParams.max_steer_deg must be in (0, 80), got {self.max_steer_deg}")
+            raise ParamsError(
+                f"CarParams.max_steer_deg must be in (0, 80), got {self.max_steer_deg}"
+            )
         if self.speed_lag_s < 0:
             raise ParamsError(f"CarParams.speed_lag_s must be >= 0, got {self.speed_lag_s}")
 
@@ -155,12 +157,14 @@ def bicycle_step(
     v_mean = 0.5 * (v + v_new)
     yaw_rate = v_mean / car.wheelbase_m * math.tan(float(steer_to_wheel_angle(steer, car)))
     mid = yaw + 0.5 * yaw_rate * dt
-    return np.array([
-        x + v_mean * math.cos(mid) * dt,
-        y + v_mean * math.sin(mid) * dt,
-        yaw + yaw_rate * dt,
-        v_new,
-    ])
+    return np.array(
+        [
+            x + v_mean * math.cos(mid) * dt,
+            y + v_mean * math.sin(mid) * dt,
+            yaw + yaw_rate * dt,
+            v_new,
+        ]
+    )
 
 
 def predict_path(
@@ -180,7 +184,9 @@ def predict_path(
     car = car or CarParams()
     steer, motor = np.asarray(steer, dtype=np.float64), np.asarray(motor, dtype=np.float64)
     if steer.shape != motor.shape or steer.ndim != 1:
-        raise ValueError(f"steer and motor must be 1-D of one length, got {steer.shape}, {motor.shape}")
+        raise ValueError(
+            f"steer and motor must be 1-D of one length, got {steer.shape}, {motor.shape}"
+        )
     v0 = float(motor_to_speed(motor[0], car)) if speed0 is None else float(speed0)
     state = np.array([0.0, 0.0, 0.0, v0])
     out = np.zeros((steer.size + 1, 2))

@@ -63,17 +63,29 @@ class Trace:
 class Episode:
     """One drive's moving parts: world, car, lead car (follow mode only), expert, safety driver."""
 
-    def __init__(self, world: World, mode: BehavioralMode, *, seed: int, start_s: float | None,
-                 car: CarParams, safety: SafetyConfig | None = None, noise: float = 1.0) -> None:
+    def __init__(
+        self,
+        world: World,
+        mode: BehavioralMode,
+        *,
+        seed: int,
+        start_s: float | None,
+        car: CarParams,
+        safety: SafetyConfig | None = None,
+        noise: float = 1.0,
+    ) -> None:
         self.world, self.mode, self.car = world, mode, car
         self.rng = np.random.default_rng([int(seed), int(mode), 0xD21E])
         s0 = float(self.rng.uniform(0, world.length)) if start_s is None else float(start_s)
         side = -1 if self.rng.random() < 0.6 else 1
-        start_lat = side * (world.half_width_at(s0) - 0.4) if mode == BehavioralMode.FURTIVE else 0.0
+        start_lat = (
+            side * (world.half_width_at(s0) - 0.4) if mode == BehavioralMode.FURTIVE else 0.0
+        )
         self.vehicle = Vehicle.on_path(world, s0, start_lat, speed=0.0, car=car)
         self.lead = (
             LeadCar(world, self.rng, s=(s0 + FOLLOW_GAP_M) % world.length)
-            if mode == BehavioralMode.FOLLOW else None
+            if mode == BehavioralMode.FOLLOW
+            else None
         )
         self.expert = Expert(world, mode, self.rng, car=car, noise=noise, side=side)
         self.safety = SafetyDriver(world, mode, car=car, config=safety or SafetyConfig())
@@ -99,8 +111,15 @@ class Episode:
             self.lead.step(s)
 
 
-def simulate(world: World, mode: BehavioralMode | int, *, seconds: float, seed: int = 0,
-             start_s: float | None = None, car: CarParams | None = None) -> Trace:
+def simulate(
+    world: World,
+    mode: BehavioralMode | int,
+    *,
+    seconds: float,
+    seed: int = 0,
+    start_s: float | None = None,
+    car: CarParams | None = None,
+) -> Trace:
     """An expert drive without cameras or files: fast, for statistics (about 20,000 frames/s)."""
     ep = Episode(world, BehavioralMode(mode), seed=seed, start_s=start_s, car=car or CarParams())
     for _ in range(_frames(seconds)):
@@ -111,11 +130,19 @@ def simulate(world: World, mode: BehavioralMode | int, *, seconds: float, seed: 
 
 
 def drive_expert(
-    world: World, mode: BehavioralMode | int, *, seconds: float, out_path: str | os.PathLike[str],
-    seed: int = 0, start_s: float | None = None, car: CarParams | None = None,
-    camera: CameraParams | None = None, jpeg_quality: int = 90, overwrite: bool = False,
+    world: World,
+    mode: BehavioralMode | int,
+    *,
+    seconds: float,
+    out_path: str | os.PathLike[str],
+    seed: int = 0,
+    start_s: float | None = None,
+    car: CarParams | None = None,
+    camera: CameraParams | None = None,
+    jpeg_quality: int = 90,
+    overwrite: bool = False,
 ) -> Path:
-    """Record a simulated expert driving `seconds` in one behavioral mode; returns the run's path."""
+    """Record a simulated expert driving `seconds` in one behavioral mode; returns the path."""
     car, camera, mode = car or CarParams(), camera or CameraParams(), BehavioralMode(mode)
     ep = Episode(world, mode, seed=seed, start_s=start_s, car=car)
     renderer = Renderer(world, camera)
@@ -123,8 +150,15 @@ def drive_expert(
         for i in range(_frames(seconds)):
             left, right = renderer.render(ep.vehicle.pose, ep.lead.pose if ep.lead else None)
             steer, motor = ep.expert.command(ep.vehicle, ep.lead)
-            w.append(left, right, timestamp=i * DT, steer=steer, motor=motor, behavioral=int(mode),
-                     operation=OperationMode.EXPERT)
+            w.append(
+                left,
+                right,
+                timestamp=i * DT,
+                steer=steer,
+                motor=motor,
+                behavioral=int(mode),
+                operation=OperationMode.EXPERT,
+            )
             ep.record(steer, motor, OperationMode.EXPERT)
             ep.advance(steer, motor)
         _finish(w, world, ep)
@@ -132,11 +166,21 @@ def drive_expert(
 
 
 def drive_autonomous(
-    world: World, policy: Policy, mode: BehavioralMode | int, *, seconds: float,
-    out_path: str | os.PathLike[str], seed: int = 0, start_s: float | None = None,
-    safety: SafetyConfig | None = None, car: CarParams | None = None,
-    camera: CameraParams | None = None, jpeg_quality: int = 90, overwrite: bool = False,
-    policy_name: str | None = None, torch_threads: int | None = 1,
+    world: World,
+    policy: Policy,
+    mode: BehavioralMode | int,
+    *,
+    seconds: float,
+    out_path: str | os.PathLike[str],
+    seed: int = 0,
+    start_s: float | None = None,
+    safety: SafetyConfig | None = None,
+    car: CarParams | None = None,
+    camera: CameraParams | None = None,
+    jpeg_quality: int = 90,
+    overwrite: bool = False,
+    policy_name: str | None = None,
+    torch_threads: int | None = 1,
 ) -> Path:
     """Let `policy` drive for `seconds` with a safety driver correcting it; returns the run's path.
 
@@ -152,19 +196,40 @@ def drive_autonomous(
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)
     try:
-        return _drive_autonomous(world, policy, mode, seconds=seconds, out_path=out_path, seed=seed,
-                                 start_s=start_s, safety=safety, car=car, camera=camera,
-                                 jpeg_quality=jpeg_quality, overwrite=overwrite,
-                                 policy_name=policy_name)
+        return _drive_autonomous(
+            world,
+            policy,
+            mode,
+            seconds=seconds,
+            out_path=out_path,
+            seed=seed,
+            start_s=start_s,
+            safety=safety,
+            car=car,
+            camera=camera,
+            jpeg_quality=jpeg_quality,
+            overwrite=overwrite,
+            policy_name=policy_name,
+        )
     finally:
         torch.set_num_threads(threads)
 
 
 def _drive_autonomous(
-    world: World, policy: Policy, mode: BehavioralMode | int, *, seconds: float,
-    out_path: str | os.PathLike[str], seed: int, start_s: float | None,
-    safety: SafetyConfig | None, car: CarParams | None, camera: CameraParams | None,
-    jpeg_quality: int, overwrite: bool, policy_name: str | None,
+    world: World,
+    policy: Policy,
+    mode: BehavioralMode | int,
+    *,
+    seconds: float,
+    out_path: str | os.PathLike[str],
+    seed: int,
+    start_s: float | None,
+    safety: SafetyConfig | None,
+    car: CarParams | None,
+    camera: CameraParams | None,
+    jpeg_quality: int,
+    overwrite: bool,
+    policy_name: str | None,
 ) -> Path:
     car, camera, mode = car or CarParams(), camera or CameraParams(), BehavioralMode(mode)
     ep = Episode(world, mode, seed=seed, start_s=start_s, car=car, safety=safety)
@@ -173,8 +238,9 @@ def _drive_autonomous(
     renderer = Renderer(world, camera)
     name = policy_name or getattr(policy, "name", type(policy).__name__)
     prev: tuple[np.ndarray, np.ndarray] | None = None
-    with _writer(out_path, world, ep, camera, seed, f"autonomous:{name}", jpeg_quality,
-                 overwrite) as w:
+    with _writer(
+        out_path, world, ep, camera, seed, f"autonomous:{name}", jpeg_quality, overwrite
+    ) as w:
         for i in range(_frames(seconds)):
             left, right = renderer.render(ep.vehicle.pose, ep.lead.pose if ep.lead else None)
             lp, rp = prev if prev is not None else (left, right)
@@ -186,18 +252,28 @@ def _drive_autonomous(
             else:
                 steer, motor = _actuated(policy(images_to_input(lp, rp, left, right), int(mode)))
                 op = OperationMode.AUTONOMOUS
-            w.append(left, right, timestamp=i * DT, steer=steer, motor=motor, behavioral=int(mode),
-                     operation=op)
+            w.append(
+                left,
+                right,
+                timestamp=i * DT,
+                steer=steer,
+                motor=motor,
+                behavioral=int(mode),
+                operation=op,
+            )
             ep.record(steer, motor, op)
             ep.advance(steer, motor)
-        w.set_attrs(takeovers=[{"frame": f, "reason": r} for f, r in ep.safety.takeovers],
-                    policy=name)
+        w.set_attrs(
+            takeovers=[{"frame": f, "reason": r} for f, r in ep.safety.takeovers], policy=name
+        )
         _finish(w, world, ep)
     return Path(out_path)
 
 
 def _actuated(out: Sequence[float]) -> tuple[float, float]:
-    values = np.asarray(out.detach().cpu() if isinstance(out, torch.Tensor) else out, dtype=np.float64)
+    values = np.asarray(
+        out.detach().cpu() if isinstance(out, torch.Tensor) else out, dtype=np.float64
+    )
     values = values.reshape(-1)
     if values.size != 20 or not np.isfinite(values).all():
         raise PolicyError(
@@ -221,16 +297,35 @@ def run_identity(*parts: Any) -> tuple[str, str]:
     return digest[:32], created.isoformat(timespec="seconds")
 
 
-def _writer(out_path: str | os.PathLike[str], world: World, ep: Episode, camera: CameraParams,
-            seed: int, kind: str, jpeg_quality: int, overwrite: bool) -> RunWriter:
+def _writer(
+    out_path: str | os.PathLike[str],
+    world: World,
+    ep: Episode,
+    camera: CameraParams,
+    seed: int,
+    kind: str,
+    jpeg_quality: int,
+    overwrite: bool,
+) -> RunWriter:
     run_id, created = run_identity(world.seed, world.condition.name, int(ep.mode), seed, kind)
     return RunWriter(
-        out_path, height=camera.height, width=camera.width, jpeg_quality=jpeg_quality,
-        frame_rate=FRAME_RATE, source=SOURCE, overwrite=overwrite, run_id=run_id, created=created,
+        out_path,
+        height=camera.height,
+        width=camera.width,
+        jpeg_quality=jpeg_quality,
+        frame_rate=FRAME_RATE,
+        source=SOURCE,
+        overwrite=overwrite,
+        run_id=run_id,
+        created=created,
         attrs={
-            "car": ep.car.to_attrs(), "camera": camera.to_attrs(),
-            "condition": world.condition.name, "world_seed": int(world.seed),
-            "surface": world.surface, "drive_seed": int(seed), "drive": kind,
+            "car": ep.car.to_attrs(),
+            "camera": camera.to_attrs(),
+            "condition": world.condition.name,
+            "world_seed": int(world.seed),
+            "surface": world.surface,
+            "drive_seed": int(seed),
+            "drive": kind,
         },
     )
 
@@ -246,6 +341,14 @@ def _finish(w: RunWriter, world: World, ep: Episode) -> None:
 
 
 __all__ = [
-    "Episode", "MOTOR_INDEX", "Policy", "PolicyError", "STEER_INDEX", "Trace", "drive_autonomous",
-    "drive_expert", "run_identity", "simulate",
+    "Episode",
+    "MOTOR_INDEX",
+    "Policy",
+    "PolicyError",
+    "STEER_INDEX",
+    "Trace",
+    "drive_autonomous",
+    "drive_expert",
+    "run_identity",
+    "simulate",
 ]

@@ -124,7 +124,9 @@ class Expert:
         fx, fy = math.cos(yaw) * dx + math.sin(yaw) * dy, math.cos(yaw) * dy - math.sin(yaw) * dx
         kappa = 2 * fy / max(fx * fx + fy * fy, 1e-6)
         angle = math.atan(kappa * self.car.wheelbase_m)
-        return float(wheel_angle_to_steer(angle, self.car)), float(speed_to_motor(aim.speed, self.car))
+        return float(wheel_angle_to_steer(angle, self.car)), float(
+            speed_to_motor(aim.speed, self.car)
+        )
 
     def command(self, vehicle: Vehicle, lead: LeadCar | None) -> tuple[float, float]:
         """What the person's hands do now: the ideal command from a moment ago, plus noise."""

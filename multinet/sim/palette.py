@@ -31,13 +31,27 @@ N_TABLE = TREELINE + 1
 LEAF_DARK, LEAF, LEAF_LIGHT, CONE_ORANGE, CONE_WHITE, CARDBOARD, TAPE = range(7)
 CAR_BODY, CAR_WINDOW, TYRE, CAR_LIGHT, BARK = range(7, 12)
 
-_MATERIALS = np.array([
-    [40, 80, 32], [58, 108, 42], [88, 138, 58],  # leaves
-    [235, 100, 20], [240, 240, 235],  # cone
-    [170, 128, 78], [205, 180, 120],  # box
-    [200, 30, 35], [25, 28, 35], [18, 18, 18], [255, 60, 40], [90, 66, 44],  # car, bark
-    [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0],
-], dtype=np.float64)
+_MATERIALS = np.array(
+    [
+        [40, 80, 32],
+        [58, 108, 42],
+        [88, 138, 58],  # leaves
+        [235, 100, 20],
+        [240, 240, 235],  # cone
+        [170, 128, 78],
+        [205, 180, 120],  # box
+        [200, 30, 35],
+        [25, 28, 35],
+        [18, 18, 18],
+        [255, 60, 40],
+        [90, 66, 44],  # car, bark
+        [0, 0, 0],
+        [0, 0, 0],
+        [0, 0, 0],
+        [0, 0, 0],
+    ],
+    dtype=np.float64,
+)
 
 
 @dataclass(frozen=True)
@@ -81,8 +95,20 @@ def look_for(condition: Condition, surface: str) -> Look:
     }[lighting]
     if ground == "wet" and lighting == "day":
         sky = ((175, 180, 188), (130, 138, 150), (55, 66, 62), 0.8, (0.95, 0.98, 1.02))
-    return Look(sky[0], sky[1], sky[2], grass, dirt, path, puddle, sky[3], sky[4],
-                lighting == "night", dirt_patches, path_patches)
+    return Look(
+        sky[0],
+        sky[1],
+        sky[2],
+        grass,
+        dirt,
+        path,
+        puddle,
+        sky[3],
+        sky[4],
+        lighting == "night",
+        dirt_patches,
+        path_patches,
+    )
 
 
 def _light(colour: np.ndarray, level: np.ndarray, look: Look) -> np.ndarray:
@@ -100,8 +126,13 @@ def build_table(look: Look) -> np.ndarray:
 
 
 def _ground(look: Look) -> np.ndarray:
-    b, d, p, li = np.meshgrid(np.arange(N_BLEND), np.arange(N_DETAIL), np.arange(N_PATCH),
-                              np.arange(N_LIGHT), indexing="ij")
+    b, d, p, li = np.meshgrid(
+        np.arange(N_BLEND),
+        np.arange(N_DETAIL),
+        np.arange(N_PATCH),
+        np.arange(N_LIGHT),
+        indexing="ij",
+    )
     b, d, p, li = (a.reshape(-1, 1).astype(np.float64) for a in (b, d, p, li))
     dn = d / (N_DETAIL - 1) * 2 - 1  # texture in [-1, 1]; level 0 is a crack or a joint
     dirt_w = np.clip((p - (N_PATCH - 1 - look.dirt_patches)) / max(look.dirt_patches, 1), 0, 1)
@@ -116,8 +147,9 @@ def _ground(look: Look) -> np.ndarray:
 
 
 def _objects(look: Look) -> np.ndarray:
-    m, s, li = np.meshgrid(np.arange(N_MATERIAL), np.arange(N_SHADE), np.arange(N_LIGHT),
-                           indexing="ij")
+    m, s, li = np.meshgrid(
+        np.arange(N_MATERIAL), np.arange(N_SHADE), np.arange(N_LIGHT), indexing="ij"
+    )
     m, s, li = (a.reshape(-1, 1) for a in (m, s, li))
     base = _MATERIALS[m[:, 0]]
     shade = 0.5 + 0.7 * s / (N_SHADE - 1)

@@ -32,12 +32,16 @@ class NoisyExpertPolicy:
     def attach(self, episode: Episode) -> None:
         rng = np.random.default_rng([self.seed, 0xBAD])
         self._episode = episode
-        self._expert = Expert(episode.world, episode.mode, rng, car=episode.car, side=episode.expert.side)
+        self._expert = Expert(
+            episode.world, episode.mode, rng, car=episode.car, side=episode.expert.side
+        )
         self._noise = Smooth(self.drift, self.tau_s, rng)
 
     def __call__(self, images: torch.Tensor, mode: int) -> Sequence[float]:
         if self._episode is None:
-            raise RuntimeError("NoisyExpertPolicy reads the car's state: pass it to drive_autonomous")
+            raise RuntimeError(
+                "NoisyExpertPolicy reads the car's state: pass it to drive_autonomous"
+            )
         ep = self._episode
         steer, motor = self._expert.command(ep.vehicle, ep.lead)
         steer = float(np.clip(steer + self._noise.step(DT), 0, 1))

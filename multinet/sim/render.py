@@ -44,7 +44,9 @@ def _atlas(rng: np.random.Generator) -> np.ndarray:
     z = (np.arange(ATLAS)[:, None] + 0.5) / ATLAS  # 0 ground .. 1 top
     a = (np.arange(ATLAS)[None, :] + 0.5) / ATLAS * 2 - 1  # -1 left edge .. 1 right edge
     out = np.full((4, ATLAS, ATLAS), -1, dtype=np.int16)
-    leaves = rng.choice([pal.LEAF_DARK, pal.LEAF, pal.LEAF_LIGHT], (ATLAS, ATLAS), p=[0.3, 0.45, 0.25])
+    leaves = rng.choice(
+        [pal.LEAF_DARK, pal.LEAF, pal.LEAF_LIGHT], (ATLAS, ATLAS), p=[0.3, 0.45, 0.25]
+    )
     leaves = np.where(z < 0.25, np.minimum(leaves, pal.LEAF), leaves)
     dome = z < 0.2 + 0.8 * np.sqrt(np.clip(1 - a**2, 0, 1))
     out[SHRUB_KIND] = np.where(dome, leaves, -1)
@@ -56,7 +58,9 @@ def _atlas(rng: np.random.Generator) -> np.ndarray:
     out[BOX_KIND] = np.where(z > 0.93, pal.TAPE, box)
     car = np.full((ATLAS, ATLAS), pal.CAR_BODY)
     car = np.where((z < 0.38) & (np.abs(a) > 0.58), pal.TYRE, car)
-    car = np.where((z > 0.45) & (z < 0.6) & (np.abs(a) > 0.5) & (np.abs(a) < 0.85), pal.CAR_LIGHT, car)
+    car = np.where(
+        (z > 0.45) & (z < 0.6) & (np.abs(a) > 0.5) & (np.abs(a) < 0.85), pal.CAR_LIGHT, car
+    )
     car = np.where((z > 0.7) & (np.abs(a) < 0.7), pal.CAR_WINDOW, car)
     car = np.where((z > 0.7) & (np.abs(a) >= 0.7), -1, car)
     out[CAR_KIND] = car
@@ -95,12 +99,16 @@ class Renderer:
         self.detail = _periodic_noise(rng, 512, 0.8).astype(np.float32).reshape(-1)
         # patch levels as floats; a frame adds fine detail before quantising, so puddle and mud
         # edges are ragged instead of following the coarse texels
-        patch = np.clip((_periodic_noise(rng, 256, 1.8) * 0.6 + 0.5) * pal.N_PATCH, 0, pal.N_PATCH - 0.6)
+        patch = np.clip(
+            (_periodic_noise(rng, 256, 1.8) * 0.6 + 0.5) * pal.N_PATCH, 0, pal.N_PATCH - 0.6
+        )
         self.patch = patch.astype(np.float32).reshape(-1)
         line = _periodic_noise(rng, 1024, 1.2)[0] + 0.5 * _periodic_noise(rng, 1024, 2.0)[0]
         self.treeline = np.clip(0.03 + 0.05 * line, 0.0, 0.14)  # tan of its elevation per azimuth
         w = self.world
-        self.cx, self.cy = (np.ascontiguousarray(w.centerline[:, i], dtype=np.float32) for i in (0, 1))
+        self.cx, self.cy = (
+            np.ascontiguousarray(w.centerline[:, i], dtype=np.float32) for i in (0, 1)
+        )
         self.tx, self.ty = (np.ascontiguousarray(w.tangent[:, i], dtype=np.float32) for i in (0, 1))
         self.half_width = w.half_width.astype(np.float32)
         self.s_plus = (w.s + 1200.0).astype(np.float32)  # positive, a multiple of the slab length
@@ -231,8 +239,9 @@ class Renderer:
         np.clip(pq, 0, pal.N_PATCH - 1, out=pq)
         return ((bq * pal.N_DETAIL + dq) * pal.N_PATCH + pq) * pal.N_LIGHT + self.ground_light
 
-    def _objects(self, idx: np.ndarray, x: float, y: float, yaw: float,
-                 lead: Sequence[float] | None) -> None:
+    def _objects(
+        self, idx: np.ndarray, x: float, y: float, yaw: float, lead: Sequence[float] | None
+    ) -> None:
         """Intersect every image column with the upright objects in view; draw the nearest."""
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = self.obj_xy[:, 0] - np.float32(x), self.obj_xy[:, 1] - np.float32(y)
@@ -263,10 +272,19 @@ class Renderer:
         tcol = np.take_along_axis(t, j[..., None], axis=2)[..., 0]  # (2, W)
         self._draw_columns(idx, j, tcol, ox, oy, r, h, kind, yaw)
 
-    def _draw_columns(self, idx: np.ndarray, j: np.ndarray, tcol: np.ndarray, ox: np.ndarray,
-                      oy: np.ndarray, r: np.ndarray, h: np.ndarray, kind: np.ndarray,
-                      yaw: float) -> None:
-        """Per column: shade, light and atlas column; per pixel: height on the object -> material."""
+    def _draw_columns(
+        self,
+        idx: np.ndarray,
+        j: np.ndarray,
+        tcol: np.ndarray,
+        ox: np.ndarray,
+        oy: np.ndarray,
+        r: np.ndarray,
+        h: np.ndarray,
+        kind: np.ndarray,
+        yaw: float,
+    ) -> None:
+        """Per column: shade, light, atlas column; per pixel: height on the object -> material."""
         hit = tcol < 1e4
         cox = np.take_along_axis(ox, j, axis=1)  # (2, W) object centre relative to the camera
         coy = np.take_along_axis(oy, j, axis=1)
@@ -278,7 +296,9 @@ class Renderer:
             lit = -(nx * dxc + ny * dyc)
         else:
             c, s = math.cos(yaw), math.sin(yaw)
-            lit = nx * (c * self.sun[0] + s * self.sun[1]) + ny * (c * self.sun[1] - s * self.sun[0])
+            lit = nx * (c * self.sun[0] + s * self.sun[1]) + ny * (
+                c * self.sun[1] - s * self.sun[0]
+            )
         shade = np.clip((lit * 0.5 + 0.5) * pal.N_SHADE, 0, pal.N_SHADE - 1).astype(np.int32)
         col_add = shade * pal.N_LIGHT + self._light_level(tcol, self.col_az)  # (2, W)
         col_atlas = kind[j] * (ATLAS * ATLAS) + ((across + 1) * (ATLAS / 2)).astype(np.int32)

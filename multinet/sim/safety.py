@@ -2,10 +2,10 @@
 
 This is how the paper measured autonomy in closed loop: a person walks behind the car and
 corrects it when it goes wrong. Here the person takes over (operation mode correctional) when
-the car leaves the path, is about to hit a shrub, an obstacle or the lead car, or (follow mode)
-loses the lead car; drives as the mode's expert until the car is back near the path centre,
-heading along it, clear of obstacles and (follow) at a sensible gap, for at least
-`min_correction_s`; then hands back. Each takeover is logged with its reason.
+the car leaves the path or turns the wrong way, is about to hit a shrub, an obstacle or the
+lead car, or (follow mode) loses the lead car; drives as the mode's expert until the car is
+back near the path centre, heading along it, clear of obstacles and (follow) at a sensible
+gap, for at least `min_correction_s`; then hands back. Each takeover is logged with its reason.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ class SafetyConfig:
     min_correction_s: float = 1.0  # a correction lasts at least this long
     back_fraction: float = 0.6  # hand back once |offset| < this fraction of the half width
     back_heading_rad: float = 0.25  # and the heading is this close to the path's
+    wrong_way_rad: float = 1.2  # take over when the car turns this far from the path's heading
 
     def __post_init__(self) -> None:
         for name in ("horizon_s", "lost_gap_m", "min_correction_s", "back_fraction"):
@@ -62,6 +63,9 @@ class SafetyDriver:
         hw = self.world.half_width_at(s)
         if abs(lat) > hw + self.config.off_path_m:
             return "off path"
+        err = (yaw - self.world.heading_at(s) + math.pi) % (2 * math.pi) - math.pi
+        if abs(err) > self.config.wrong_way_rad:
+            return "wrong way"
         reach = 0.12 + self.car.length_m / 2 + max(vehicle.speed, 0.0) * horizon_s
         if self._ahead(vehicle, self._obj_xy, self._obj_r, reach):
             return "about to hit something"
@@ -75,7 +79,7 @@ class SafetyDriver:
         return None
 
     def _ahead(self, vehicle: Vehicle, xy: np.ndarray, r: np.ndarray, reach: float) -> bool:
-        """Does anything lie within reach along the arc the car is steering, closer than its side?"""
+        """Does anything lie within reach along the arc the car steers, closer than its side?"""
         x, y, yaw = vehicle.pose
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = xy[:, 0] - x, xy[:, 1] - y
@@ -83,7 +87,9 @@ class SafetyDriver:
         near = (fx > -0.1) & (fx < reach + r) & (np.abs(fy) < reach + r)
         if not near.any():
             return False
-        kappa = math.tan(float(steer_to_wheel_angle(vehicle.steer, self.car))) / self.car.wheelbase_m
+        kappa = (
+            math.tan(float(steer_to_wheel_angle(vehicle.steer, self.car))) / self.car.wheelbase_m
+        )
         d = np.linspace(0.0, reach, 12)  # the arc ahead, sampled
         heading = kappa * d
         ax = np.where(abs(kappa) < 1e-6, d, np.sin(heading) / (kappa or 1.0))

@@ -25,8 +25,9 @@ class Vehicle:
     steer: float = 0.5  # the last steer applied, so others can predict where the car goes
 
     @staticmethod
-    def on_path(world: World, s: float, lat: float = 0.0, speed: float = 0.0,
-                car: CarParams | None = None) -> Vehicle:
+    def on_path(
+        world: World, s: float, lat: float = 0.0, speed: float = 0.0, car: CarParams | None = None
+    ) -> Vehicle:
         """A car standing on the path at arc length s, facing along it."""
         x, y = world.point_at(s, lat)
         return Vehicle(car or CarParams(), np.array([x, y, world.heading_at(s), speed]))
@@ -81,8 +82,9 @@ class LeadCar:
         return float(x), float(y), self.world.heading_at(self.s)
 
 
-def avoid_obstacles(world: World, s: float, lat: float, half_width: float,
-                    ahead: float = 7.0, behind: float = 0.5) -> float:
+def avoid_obstacles(
+    world: World, s: float, lat: float, half_width: float, ahead: float = 7.0, behind: float = 0.5
+) -> float:
     """The lateral offset to aim for, for a car at arc length s, moved aside for an obstacle.
 
     An obstacle less than `ahead` metres in front of the car (or `behind` metres behind it)

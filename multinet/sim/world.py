@@ -195,16 +195,36 @@ class World:
         m = len(centre)
         half_width = _smooth_noise(rng, m, 400, 0.75, 1.5)
         surface: Surface = "sidewalk" if rng.random() < 0.5 else "trail"
-        world = World(seed, cond, surface, centre, half_width, np.zeros((0, 3)), np.zeros(0),
-                      np.zeros((0, 4)), np.full((m, 2), np.nan))
+        world = World(
+            seed,
+            cond,
+            surface,
+            centre,
+            half_width,
+            np.zeros((0, 3)),
+            np.zeros(0),
+            np.zeros((0, 4)),
+            np.full((m, 2), np.nan),
+        )
         shrubs, heights, edge = _line_with_shrubs(rng, world)
         decor, decor_h = _scatter_decor(rng, world)
         obstacles = _place_obstacles(rng, world)
-        return World(seed, cond, surface, centre, half_width, np.concatenate([shrubs, decor]),
-                     np.concatenate([heights, decor_h]), obstacles, edge)
+        return World(
+            seed,
+            cond,
+            surface,
+            centre,
+            half_width,
+            np.concatenate([shrubs, decor]),
+            np.concatenate([heights, decor_h]),
+            obstacles,
+            edge,
+        )
 
 
-def _smooth_noise(rng: np.random.Generator, m: int, period: int, lo: float, hi: float) -> np.ndarray:
+def _smooth_noise(
+    rng: np.random.Generator, m: int, period: int, lo: float, hi: float
+) -> np.ndarray:
     """Periodic smooth noise over m samples, correlated over about `period` samples, in [lo, hi]."""
     n = max(2, m // period)
     knots = rng.uniform(lo, hi, n)
@@ -285,7 +305,7 @@ def _scatter_decor(rng: np.random.Generator, world: World) -> tuple[np.ndarray, 
     n = int(world.length / 6)
     s = rng.uniform(0, world.length, n)
     lat = rng.choice([-1, 1], n) * rng.uniform(4.0, 18.0, n)
-    pts = np.array([world.point_at(a, b) for a, b in zip(s, lat)]).reshape(-1, 2)
+    pts = np.array([world.point_at(a, b) for a, b in zip(s, lat, strict=True)]).reshape(-1, 2)
     radius = rng.uniform(0.4, 1.2, n)
     # keep them off the loop's other parts: every decor point must be far from all of the path
     k = world.nearest_index(pts)

@@ -49,19 +49,39 @@ def plan(minutes: float) -> list[PlannedRun]:
         PlannedRun(f"sim-{i + 1:02d}-{mode}-{cond}-expert", mode, cond, off, each)
         for i, (mode, cond, off) in enumerate(EXPERT_PLAN)
     ]
-    runs.append(PlannedRun(f"sim-{len(runs) + 1:02d}-direct-day-autonomous", "direct", "day", 2,
-                           auto, autonomous=True))
+    runs.append(
+        PlannedRun(
+            f"sim-{len(runs) + 1:02d}-direct-day-autonomous",
+            "direct",
+            "day",
+            2,
+            auto,
+            autonomous=True,
+        )
+    )
     return runs
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, default=Path("sample_data"),
-                   help="workspace folder; runs go to OUT/runs (default: ./sample_data)")
-    p.add_argument("--minutes", type=float, default=3.6,
-                   help="minutes of driving in all (default 3.6: 3.1 expert, 0.5 autonomous)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("sample_data"),
+        help="workspace folder; runs go to OUT/runs (default: ./sample_data)",
+    )
+    p.add_argument(
+        "--minutes",
+        type=float,
+        default=3.6,
+        help="minutes of driving in all (default 3.6: 3.1 expert, 0.5 autonomous)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of worlds and drives (default 0)")
-    p.add_argument("--quality", type=int, default=60,
-                   help="JPEG quality of the frames (default 60, keeps the default sample < 40 MB)")
+    p.add_argument(
+        "--quality",
+        type=int,
+        default=60,
+        help="JPEG quality of the frames (default 60, keeps the default sample < 40 MB)",
+    )
     p.add_argument("--force", action="store_true", help="replace sample runs already in OUT/runs")
 
 
@@ -79,7 +99,9 @@ def run(args: argparse.Namespace) -> int:
     runs = plan(args.minutes)
     taken = [r.name for r in runs if (folder / f"{r.name}.h5").exists()]
     if taken and not args.force:
-        raise CommandError(f"{folder} already holds {taken[0]}.h5; pass --force to replace, or pick --out")
+        raise CommandError(
+            f"{folder} already holds {taken[0]}.h5; pass --force to replace, or pick --out"
+        )
     folder.mkdir(parents=True, exist_ok=True)
     for i, r in enumerate(tqdm(runs, desc="sample runs", unit="run")):
         world = World.generate(args.seed + r.world_offset, r.condition)
@@ -88,11 +110,26 @@ def run(args: argparse.Namespace) -> int:
         seed = args.seed * 100 + i
         if r.autonomous:
             policy = NoisyExpertPolicy(drift=0.1, seed=seed)
-            drive_autonomous(world, policy, mode, seconds=r.seconds, out_path=out, seed=seed,
-                             jpeg_quality=args.quality, overwrite=args.force)
+            drive_autonomous(
+                world,
+                policy,
+                mode,
+                seconds=r.seconds,
+                out_path=out,
+                seed=seed,
+                jpeg_quality=args.quality,
+                overwrite=args.force,
+            )
         else:
-            drive_expert(world, mode, seconds=r.seconds, out_path=out, seed=seed,
-                         jpeg_quality=args.quality, overwrite=args.force)
+            drive_expert(
+                world,
+                mode,
+                seconds=r.seconds,
+                out_path=out,
+                seed=seed,
+                jpeg_quality=args.quality,
+                overwrite=args.force,
+            )
     size = sum((folder / f"{r.name}.h5").stat().st_size for r in runs)
     print(f"{len(runs)} runs, {args.minutes:g} minutes of driving, {size / 1e6:.1f} MB in {folder}")
     return 0
