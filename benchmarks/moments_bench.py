@@ -6,20 +6,24 @@ mode-equalized moments:
 
 1. baseline: a plain loop that reads each moment's four JPEG frames from h5py and decodes them;
 2. the Dataset in one process, whole batches (`MomentDataset.batch`) and one moment at a time;
-3. a DataLoader with 2 workers, fetching whole batches (`moment_loader`) and the default
-   per-moment collation (`batch_sampler=`, which goes through `__getitems__`);
+3. a DataLoader with 2 workers, fetching whole batches (`moment_loader`), the same with uint8
+   images (scaled on the consumer's GPU), and the default per-moment collation
+   (`batch_sampler=`, which goes through `__getitems__`);
 4. a sequential pass (validation order), where neighbouring moments share frames.
 
-and prints moments/s, the ratio to the baseline, and the bytes per frame on disk.
+and prints moments/s (best of interleaved rounds), the ratio to the baseline, the CPU time per
+moment (this process plus its workers: what the data costs, whatever else the machine runs;
+2 cores / that = the rate two idle cores would give), and the bytes per frame on disk.
 Run: python benchmarks/moments_bench.py [--frames 3000] [--batches 24] [--batch-size 64]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from pathlib import Path
 
 import h5py
@@ -73,23 +77,74 @@ def plain_read(path: Path, moments: np.ndarray) -> None:
                     simplejpeg.decode_jpeg(stream[off[frame] : off[frame + 1]].tobytes())
 
 
-def rate(fn: Callable[[], int]) -> float:
-    """Moments per second of fn, which returns how many moments it delivered."""
-    start = time.perf_counter()
+def _cpu_of(pids: list[int]) -> float:
+    """CPU seconds (user + system) used so far by processes `pids` (DataLoader workers)."""
+    total = 0
+    for pid in pids:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += int(fields[11]) + int(fields[12])  # utime, stime in clock ticks
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def timed(fn: Callable[[], int]) -> tuple[float, float]:
+    """(moments/s, CPU us per moment) of fn in this process; fn returns the moments it made."""
+    wall, cpu = time.perf_counter(), time.process_time()
     n = fn()
-    return n / (time.perf_counter() - start)
+    return n / (time.perf_counter() - wall), (time.process_time() - cpu) / n * 1e6
 
 
-def consume(loader: Iterable[dict[str, torch.Tensor]], n_batches: int) -> tuple[float, float]:
-    """(moments/s after the first batch, seconds to the first batch): workers start first."""
+def timed_loader(loader: torch.utils.data.DataLoader) -> tuple[float, float]:
+    """One epoch after its first batch (workers start and prefetch first): rate, CPU us/moment.
+
+    CPU counts this process and the workers, so CPU us/moment says what the data costs
+    whatever else the machine was doing meanwhile.
+    """
     it = iter(loader)
-    start = time.perf_counter()
+    pids = [w.pid for w in getattr(it, "_workers", [])]
     next(it)
-    first = time.perf_counter() - start
-    start, n = time.perf_counter(), 0
-    for _ in range(n_batches):
-        n += len(next(it)["frame"])
-    return n / (time.perf_counter() - start), first
+    wall, cpu, n = time.perf_counter(), time.process_time() + _cpu_of(pids), 0
+    for batch in it:
+        n += len(batch["frame"])
+    cpu = time.process_time() + _cpu_of(pids) - cpu
+    return n / (time.perf_counter() - wall), cpu / n * 1e6
+
+
+Method = Callable[[], tuple[float, float]]
+
+
+def methods(path: Path, ds: MomentDataset, batches: list[list[int]], workers: int,
+            batch_size: int, stats: dict[str, float]) -> dict[str, Method]:
+    """Each method delivers the same moments (the loaders: whole epochs of the same sampler)."""
+    moments = ds.frame_index[np.concatenate(batches)]
+    quarter = batches[: max(1, len(batches) // 4)]
+    loader = moment_loader(ds, batch_size, num_workers=workers, seed=1)
+    pixels = moment_loader(MomentDataset([path], image_dtype="uint8"), batch_size,
+                           num_workers=workers, seed=1)
+    default = torch.utils.data.DataLoader(
+        ds, batch_sampler=ModeBalancedBatchSampler(ds.behavioral, batch_size, seed=1),
+        num_workers=workers, persistent_workers=True,
+    )
+
+    def sequential() -> int:
+        val = MomentDataset([path])  # fresh readers: a pass in frame order from the start
+        seq = np.arange(min(len(val), moments.size))
+        for i in range(0, seq.size, batch_size):
+            val.batch(seq[i : i + batch_size])
+        stats["decodes"] = sum(r.decoded for r in val._readers.values()) / seq.size
+        return seq.size
+
+    return {
+        "plain h5py read + JPEG decode loop (baseline)": lambda: timed(
+            lambda: (plain_read(path, moments), moments.size)[1]),
+        "Dataset.batch, 1 process": lambda: timed(
+            lambda: sum(len(ds.batch(b)["frame"]) for b in batches)),
+        "Dataset[i] one moment at a time, 1 process": lambda: timed(
+            lambda: sum(1 for b in quarter for i in b if ds[i] is not None)),
+        f"moment_loader (whole batches), {workers} workers": lambda: timed_loader(loader),
+        f"moment_loader, uint8 images, {workers} workers": lambda: timed_loader(pixels),
+        f"DataLoader(batch_sampler=) + collate, {workers} workers": lambda: timed_loader(default),
+        "Dataset.batch in frame order (validation), 1 process": lambda: timed(sequential),
+    }
 
 
 def main() -> None:
@@ -99,6 +154,7 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=24)
     ap.add_argument("--batch-size", type=int, default=64)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved repeats; best is shown")
     args = ap.parse_args()
     torch.set_num_threads(1)  # one process is one core; on 2 shared cores threads only contend
 
@@ -107,46 +163,25 @@ def main() -> None:
         start = time.perf_counter()
         ds = MomentDataset([path])
         index_s = time.perf_counter() - start
-        sampler = ModeBalancedBatchSampler(ds.behavioral, args.batch_size, seed=1)
-        batches = list(sampler)[: args.batches]
-        moments = ds.frame_index[np.concatenate(batches)]  # the same frames for every method
-        n_moments = moments.size
+        batches = list(ModeBalancedBatchSampler(ds.behavioral, args.batch_size, seed=1))
+        stats: dict[str, float] = {}
+        table = methods(path, ds, batches[: args.batches], args.workers, args.batch_size, stats)
+        best = {name: (0.0, float("inf")) for name in table}
+        for _ in range(args.rounds):  # interleaved, so a busy spell slows every method alike
+            for name, fn in table.items():
+                r, cpu = fn()
+                best[name] = (max(best[name][0], r), min(best[name][1], cpu))
 
-        rows: list[tuple[str, float]] = []
-        base = rate(lambda: (plain_read(path, moments), n_moments)[1])
-        rows.append(("plain h5py read + decode, 1 process (baseline)", base))
-        rows.append(("Dataset.batch, 1 process", rate(lambda: sum(
-            len(ds.batch(b)["frame"]) for b in batches))))
-        rows.append(("Dataset[i] one by one, 1 process", rate(lambda: sum(
-            1 for b in batches[: max(1, len(batches) // 4)] for i in b if ds[i] is not None))))
-        loader = moment_loader(ds, args.batch_size, num_workers=args.workers, seed=1)
-        r, first = consume(loader, args.batches)
-        rows.append((f"moment_loader, {args.workers} workers (first batch {first:.2f} s)", r))
-        del loader
-        default = torch.utils.data.DataLoader(
-            ds, batch_sampler=ModeBalancedBatchSampler(ds.behavioral, args.batch_size, seed=1),
-            num_workers=args.workers, persistent_workers=True,
-        )
-        r, first = consume(default, args.batches)
-        rows.append((f"DataLoader(batch_sampler=), {args.workers} workers (first {first:.2f} s)",
-                     r))
-        del default
-        val = MomentDataset([path])  # fresh readers: a sequential pass from the start
-        seq = np.arange(min(len(val), args.batches * args.batch_size))
-        rows.append(("Dataset.batch, sequential order, 1 process", rate(lambda: sum(
-            len(val.batch(seq[i : i + args.batch_size])["frame"])
-            for i in range(0, seq.size, args.batch_size)))))
-        decodes = sum(r.decoded for r in val._readers.values()) / seq.size
-
+        base = next(iter(best.values()))[0]
         size = path.stat().st_size
-        print(f"run: {args.frames} frames {HEIGHT}x{WIDTH} JPEG, {len(ds)} moments, "
-              f"index built in {index_s * 1e3:.0f} ms, batch size {args.batch_size}")
-        print(f"{'method':<62} {'moments/s':>10} {'x baseline':>10}")
-        for name, value in rows:
-            print(f"{name:<62} {value:>10.0f} {value / base:>10.2f}")
-        print(f"sequential pass decoded {decodes:.2f} frames per moment (4 without reuse)")
-        print(f"bytes per frame on disk: {size / args.frames:.0f} per stereo pair, "
-              f"{size / args.frames / 2:.0f} per image (raw {HEIGHT * WIDTH * 3})")
+        print(f"run: {args.frames} frames {HEIGHT}x{WIDTH} JPEG, {len(ds)} moments, index built "
+              f"in {index_s * 1e3:.0f} ms; batch size {args.batch_size}; best of {args.rounds}")
+        print(f"{'method':<56} {'moments/s':>9} {'x base':>7} {'CPU us/moment':>14}")
+        for name, (r, cpu) in best.items():
+            print(f"{name:<56} {r:>9.0f} {r / base:>7.2f} {cpu:>14.0f}")
+        print(f"frame-order pass: {stats['decodes']:.2f} frames decoded a moment (4 without reuse)")
+        print(f"bytes per frame on disk: {size / args.frames:.0f} a stereo pair, "
+              f"{size / args.frames / 2:.0f} an image (raw: {HEIGHT * WIDTH * 3})")
 
 
 if __name__ == "__main__":

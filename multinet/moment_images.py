@@ -3,46 +3,136 @@
 Decoding JPEG is most of what a moment costs (about 150 us a 94x168 frame on the project's
 2-core machine; a moment needs four). So a reader keeps the frames of the last moment it made,
 and a moment that follows it (t after t-1, as in validation or playback) decodes only its two
-new frames. Frames are decoded into a reused uint8 buffer and converted to float in one pass per
-moment, straight into the caller's output tensor, which keeps the work in cache.
+new frames. Frames t-1 and t lie side by side in a camera's JPEG stream, so one read fetches
+both, straight from the file (`JpegStreams`). Frames are decoded into a reused uint8 buffer and
+converted to float in one pass per moment, into the caller's output tensor.
 """
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
+import h5py
 import numpy as np
 import simplejpeg
 import torch
 import torch.nn.functional as F
 
-from multinet.runs import Run
+from multinet.runs import CAMERAS, Run
 
 INPUT_SIZE = (94, 168)  # the network's frame size, H x W (the 12x94x168 input of Z2Color)
 FLIP_SLOTS = [1, 0, 3, 2]  # flipped moment: [R(t-1), L(t-1), R(t), L(t)], each mirrored
 _MINUS_HALF = torch.tensor(-0.5)
 
 
+def _decode(data: bytes | memoryview, out: np.ndarray) -> None:
+    """JPEG -> HxWx3 uint8 into `out`, with libjpeg-turbo's fast integer DCT.
+
+    Measured on the benchmark's frames: 137 us against 160 us a frame, and a mean error against
+    the frame before JPEG of 3.13 levels against 3.02 (the JPEG's own); at most 4 levels from
+    the exact decode that Run.frame (and so the viewer) gives.
+    """
+    simplejpeg.decode_jpeg(data, fastdct=True, buffer=out)
+
+
+def _chunk_positions(ds: h5py.Dataset) -> np.ndarray | None:
+    """File position of each chunk of an uncompressed 1-D chunked dataset, in order; else None."""
+    if ds.chunks is None or ds.id.get_create_plist().get_nfilters() != 0:
+        return None
+    size = ds.chunks[0]
+    where = np.full(-(-ds.shape[0] // size), -1, dtype=np.int64)
+
+    def visit(chunk: h5py.h5d.StoreInfo) -> None:
+        where[chunk.chunk_offset[0] // size] = chunk.byte_offset
+
+    if hasattr(ds.id, "chunk_iter"):  # HDF5 >= 1.12.3: one pass over the chunk index
+        ds.id.chunk_iter(visit)
+    else:
+        for i in range(ds.id.get_num_chunks()):
+            visit(ds.id.get_chunk_info(i))
+    return None if (where < 0).any() else where
+
+
+class JpegStreams:
+    """The JPEG bytes of a run's frames, read from the file with one os.pread per request.
+
+    Format v1 keeps each camera's JPEG frames as one uncompressed, chunked byte stream, and a
+    run file never changes once written; so where each chunk lies in the file is looked up once
+    (HDF5's chunk index) and a run of consecutive frames is read without going through h5py:
+    measured about 3 us a read against 30 to 50 us for an h5py slice. `open` returns None when a
+    file's streams are not laid out that way (compressed, say); the caller then uses Run.jpeg.
+    """
+
+    def __init__(self, path: Path, offsets: dict[str, np.ndarray], chunks: dict[str, tuple]):
+        self._file = open(path, "rb", buffering=0)  # closed with the object, unlike os.open
+        self._offsets = offsets  # camera -> (n + 1,) byte offsets of frames in the stream
+        self._chunks = chunks  # camera -> (chunk length, (n_chunks,) file position per chunk)
+
+    @staticmethod
+    def open(path: Path) -> JpegStreams | None:
+        offsets: dict[str, np.ndarray] = {}
+        chunks: dict[str, tuple] = {}
+        with h5py.File(path, "r") as f:
+            for camera in CAMERAS:
+                ds = f[f"camera/{camera}"]
+                where = _chunk_positions(ds)
+                if where is None:
+                    return None
+                offsets[camera] = f[f"camera/{camera}_offsets"][...]
+                chunks[camera] = (ds.chunks[0], where)
+        return JpegStreams(path, offsets, chunks)
+
+    def frames(self, camera: str, first: int, count: int) -> list[memoryview]:
+        """The JPEG bytes of frames first .. first + count - 1 of one camera."""
+        off = self._offsets[camera]
+        start, stop = int(off[first]), int(off[first + count])
+        size, where = self._chunks[camera]
+        pieces = []
+        for k in range(start // size, (stop - 1) // size + 1):  # usually one chunk, at most two
+            lo, hi = max(start, k * size), min(stop, (k + 1) * size)
+            pieces.append(os.pread(self._file.fileno(), hi - lo, int(where[k]) + lo - k * size))
+        data = memoryview(pieces[0] if len(pieces) == 1 else b"".join(pieces))
+        return [data[off[i] - start : off[i + 1] - start] for i in range(first, first + count)]
+
+    def close(self) -> None:
+        self._file.close()
+
+
 class MomentImages:
     """Writes the 12x94x168 input of moments of one run: [L(t-1), R(t-1), L(t), R(t)], RGB each.
 
     Values are x / 255 - 0.5, in [-0.5, 0.5]: what `multinet.moments.images_to_input` gives for
-    the same frames, within 1e-7 (one rounding). Frames of another size are area-resized to
-    94x168 before the scaling, as there.
+    the same frames, within 1e-7 (one rounding); or the pixels x as uint8 (see `write`). Frames
+    of another size are area-resized to 94x168 before the scaling, as there.
     """
 
     def __init__(self, run: Run) -> None:
         self.run = run
+        self._streams = JpegStreams.open(run.path) if run.encoding == "jpeg" else None
         self._buf = np.empty((4, run.height, run.width, 3), np.uint8)  # [Lp, Rp, L, R] HxWx3
         self._held = -2  # the t whose frames are in the buffer; -2: none
         self.decoded = 0  # frames decoded so far, to measure what the reuse saves
 
-    def _read(self, frame: int, slot: int) -> None:
-        for k, camera in enumerate(("left", "right")):
-            out = self._buf[slot + k]
-            if self.run.encoding == "jpeg":
-                simplejpeg.decode_jpeg(self.run.jpeg(frame, camera), buffer=out)
+    def close(self) -> None:
+        if self._streams is not None:
+            self._streams.close()
+        self.run.close()
+
+    def _read(self, first: int, count: int, slot: int) -> None:
+        """Frames first .. first + count - 1 of both cameras into slots slot, slot + 1, ..."""
+        for c, camera in enumerate(CAMERAS):
+            outs = [self._buf[slot + 2 * j + c] for j in range(count)]
+            if self._streams is not None:
+                for data, out in zip(self._streams.frames(camera, first, count), outs, strict=True):
+                    _decode(data, out)
             else:
-                out[...] = self.run.frame(frame, camera)
-            self.decoded += 1
+                for j, out in enumerate(outs):
+                    if self.run.encoding == "jpeg":
+                        _decode(self.run.jpeg(first + j, camera), out)
+                    else:
+                        out[...] = self.run.frame(first + j, camera)
+            self.decoded += count
 
     def load(self, t: int) -> np.ndarray:
         """The frames of moment t as (4, H, W, 3) uint8 [L(t-1), R(t-1), L(t), R(t)].
@@ -50,25 +140,27 @@ class MomentImages:
         t = 0 has no previous frame; frame 0 stands in for it (the viewer asks for frame 0 too).
         The array is the reader's buffer: valid until the next call.
         """
-        prev = max(t - 1, 0)
         if t == self._held:
             return self._buf
-        if prev == self._held and prev != t:  # the next moment: frames t-1 are already here
+        if t == 0:
+            self._read(0, 1, 2)
             self._buf[0:2] = self._buf[2:4]
-        elif t == self._held - 1 and prev != t:  # the moment before: its frames t are here
+        elif t - 1 == self._held:  # the next moment: frames t-1 are already here
+            self._buf[0:2] = self._buf[2:4]
+            self._read(t, 1, 2)
+        elif t == self._held - 1:  # the moment before: its frames t are here
             self._buf[2:4] = self._buf[0:2]
-            self._read(prev, 0)
-            self._held = t
-            return self._buf
+            self._read(t - 1, 1, 0)
         else:
-            self._read(prev, 0)
-        self._read(t, 2)
+            self._read(t - 1, 2, 0)
         self._held = t
         return self._buf
 
     def write(self, t: int, out: torch.Tensor, *, flip: bool = False) -> None:
-        """Fill `out` (12, 94, 168) float32 with moment t's input, mirrored when `flip`.
+        """Fill `out` (12, 94, 168) with moment t's input, mirrored when `flip`.
 
+        float32 `out`: x / 255 - 0.5 (`scale_images`); uint8 `out`: the pixels x themselves, for
+        a consumer that scales on its GPU (a quarter of the bytes to move).
         Flipped: left and right swap and each is mirrored, so the scene is the mirror image seen
         by the same stereo rig (the caller mirrors the steering to match).
         """
@@ -80,9 +172,26 @@ class MomentImages:
         if (h, w) != INPUT_SIZE:
             x = src.reshape(12, h, w).float()  # (12, H, W)
             src = F.interpolate(x[None], size=INPUT_SIZE, mode="area")[0].view(4, 3, *INPUT_SIZE)
-        # x / 255 - 0.5 as one pass that also does uint8 -> float32 and HWC -> CHW: measured
-        # 136 us a moment against 210 us for copy, divide, subtract (values agree within 1e-7)
-        torch.add(_MINUS_HALF, src, alpha=1.0 / 255.0, out=out.view(4, 3, *INPUT_SIZE))
+            if out.dtype == torch.uint8:
+                src = src.round_()
+        dst = out.view(4, 3, *INPUT_SIZE)
+        if out.dtype == torch.uint8:
+            dst.copy_(src)  # HWC -> CHW
+        else:
+            scale_images(src, out=dst)
 
 
-__all__ = ["FLIP_SLOTS", "INPUT_SIZE", "MomentImages"]
+def scale_images(pixels: torch.Tensor, *, out: torch.Tensor | None = None) -> torch.Tensor:
+    """Pixels 0..255 (uint8 or float, any shape) -> float32 x / 255 - 0.5, in [-0.5, 0.5].
+
+    One pass that also converts uint8 to float32 (and, given a strided view, lays out CHW):
+    measured 136 us a moment against 210 us for copy, divide, subtract. It agrees with
+    `images_to_input` within 1e-7 (one rounding).
+    """
+    minus_half = _MINUS_HALF.to(pixels.device)
+    if out is None:
+        return torch.add(minus_half, pixels, alpha=1.0 / 255.0)
+    return torch.add(minus_half, pixels, alpha=1.0 / 255.0, out=out)
+
+
+__all__ = ["FLIP_SLOTS", "INPUT_SIZE", "JpegStreams", "MomentImages", "scale_images"]

@@ -24,7 +24,7 @@ import torch.utils.data
 
 from multinet.labels import load_labels
 from multinet.modes import BEHAVIORAL_NAMES, OPERATION_NAMES
-from multinet.moment_images import MomentImages
+from multinet.moment_images import MomentImages, scale_images
 from multinet.runs import Run
 from multinet.sampling import ModeBalancedBatchSampler, validation_frames
 
@@ -238,16 +238,16 @@ def moment_at(run: Run, t: int, behavioral: np.ndarray, stride: int = 1) -> dict
     }
 
 
-def _batch_tensor(shape: tuple[int, ...]) -> torch.Tensor:
-    """An empty float32 tensor; in a DataLoader worker, made in shared memory at once.
+def _batch_tensor(shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+    """An empty tensor; in a DataLoader worker, made in shared memory at once.
 
     A worker's result travels to the trainer through shared memory; a tensor made elsewhere is
     copied there when sent. Making it there saves that copy, as default_collate does too.
     """
     if torch.utils.data.get_worker_info() is None:
-        return torch.empty(shape)
-    storage = torch.empty(0)._typed_storage()._new_shared(math.prod(shape))
-    return torch.empty(0).new(storage).view(shape)
+        return torch.empty(shape, dtype=dtype)
+    like = torch.empty(0, dtype=dtype)
+    return like.new(like._typed_storage()._new_shared(math.prod(shape))).view(shape)
 
 
 class MomentDataset(torch.utils.data.Dataset):
@@ -264,7 +264,9 @@ class MomentDataset(torch.utils.data.Dataset):
     int64; targets (20,) float32, 10 steer then 10 motor at t + k * stride, k = 1..10;
     operation () int64; run () int64 (index into .runs); frame () int64 (t); flipped () bool.
     Index with a list of ints to get one batch of (B, ...) tensors built in one pass: faster
-    than collating single moments (see `moment_loader`).
+    than collating single moments (see `moment_loader`). With image_dtype="uint8", images are
+    the pixels 0..255 in the same layout, a quarter of the bytes to move through worker
+    processes and to a GPU; `scale_images` (on the GPU) then gives the float32 input exactly.
     """
 
     def __init__(
@@ -272,6 +274,8 @@ class MomentDataset(torch.utils.data.Dataset):
         runs: Sequence[Path | str],
         config: MomentConfig = MomentConfig(),  # noqa: B008 (a dataclass copied below, not shared)
         split: Split = "all",
+        *,
+        image_dtype: Literal["float32", "uint8"] = "float32",
     ) -> None:
         if split not in ("train", "val", "all"):
             raise ValueError(f"split must be 'train', 'val' or 'all', got {split!r}")
@@ -279,6 +283,9 @@ class MomentDataset(torch.utils.data.Dataset):
             raise ValueError("a MomentDataset needs at least one run file")
         self.config = replace(config)
         self.split = split
+        if image_dtype not in ("float32", "uint8"):
+            raise ValueError(f"image_dtype must be 'float32' or 'uint8', got {image_dtype!r}")
+        self.image_dtype = torch.float32 if image_dtype == "float32" else torch.uint8
         self.runs = [Path(p) for p in runs]
         index = [index_run(p, self.config, split) for p in self.runs]
         self.run_ids = [r.run_id for r in index]
@@ -319,7 +326,7 @@ class MomentDataset(torch.utils.data.Dataset):
         reader = self._readers.get(r)
         if reader is None:
             if len(self._readers) >= MAX_OPEN_RUNS:
-                self._readers.popitem(last=False)[1].run.close()
+                self._readers.popitem(last=False)[1].close()
             reader = self._readers[r] = MomentImages(Run(self.runs[r]))
         self._readers.move_to_end(r)
         return reader
@@ -337,7 +344,7 @@ class MomentDataset(torch.utils.data.Dataset):
         idx = self._check(np.asarray(indices, dtype=np.int64).reshape(-1))  # (B,)
         runs, frames = self.run_index[idx], self.frame_index[idx]
         flipped = idx >= self._n_recorded
-        images = _batch_tensor((idx.size, *INPUT_SHAPE))  # (B, 12, 94, 168)
+        images = _batch_tensor((idx.size, *INPUT_SHAPE), self.image_dtype)  # (B, 12, 94, 168)
         for b in np.lexsort((frames, runs)):  # in frame order per run, so neighbours share frames
             self._reader(int(runs[b])).write(int(frames[b]), images[b], flip=bool(flipped[b]))
         modes = torch.from_numpy(self.behavioral[idx])  # (B,)
@@ -430,6 +437,7 @@ __all__ = [
     "mode_to_input",
     "moment_at",
     "moment_loader",
+    "scale_images",
     "target_frames",
     "valid_moments",
 ]

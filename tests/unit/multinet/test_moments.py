@@ -5,6 +5,7 @@ from __future__ import annotations
 import pickle
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -12,6 +13,7 @@ from conftest import known_frame
 
 from multinet.labels import apply_edit
 from multinet.modes import BehavioralMode, OperationMode
+from multinet.moment_images import JpegStreams
 from multinet.moments import (
     INPUT_SHAPE,
     MODE_SHAPE,
@@ -21,6 +23,7 @@ from multinet.moments import (
     images_to_input,
     moment_at,
     moment_loader,
+    scale_images,
     valid_moments,
 )
 from multinet.runs import Run, RunWriter
@@ -268,3 +271,50 @@ def test_loader_with_two_worker_processes_delivers_the_same_moments(make_run) ->
     default = torch.utils.data.DataLoader(ds, batch_size=4, num_workers=2)
     first = next(iter(default))
     assert torch.equal(first["images"], ds[[0, 1, 2, 3]]["images"])
+
+
+def test_uint8_images_scale_to_exactly_the_float_input(make_run) -> None:
+    path = make_run(n=N, encoding="jpeg")
+    floats = MomentDataset([path])[[0, 9, 30]]["images"]
+    pixels = MomentDataset([path], image_dtype="uint8")[[0, 9, 30]]["images"]
+    assert pixels.dtype == torch.uint8 and pixels.shape == (3, *INPUT_SHAPE)
+    assert torch.equal(scale_images(pixels), floats)
+    with pytest.raises(ValueError, match="image_dtype"):
+        MomentDataset([path], image_dtype="float16")  # type: ignore[arg-type]
+
+
+def recompressed(src: Path, dst: Path) -> Path:
+    """A copy of a JPEG run whose camera streams are gzip-compressed (another writer's choice)."""
+    with h5py.File(src, "r") as a, h5py.File(dst, "w") as b:
+        for key, value in a.attrs.items():
+            b.attrs[key] = value
+        for name in a:
+            a.copy(a[name], b, name=name)
+        for camera in ("left", "right"):
+            data = a[f"camera/{camera}"][...]
+            del b[f"camera/{camera}"]
+            b.create_dataset(f"camera/{camera}", data=data, chunks=(4096,), compression="gzip")
+    return dst
+
+
+def test_direct_jpeg_reads_match_h5py_and_other_layouts_fall_back(make_run, tmp_path: Path) -> None:
+    path = make_run(n=N, encoding="jpeg")
+    streams = JpegStreams.open(path)
+    assert streams is not None
+    with Run(path) as run:
+        got = streams.frames("right", 10, 3)
+        assert [bytes(g) for g in got] == [run.jpeg(i, "right") for i in (10, 11, 12)]
+    streams.close()
+    other = recompressed(path, tmp_path / "gzip.h5")
+    assert JpegStreams.open(other) is None
+    picks = [0, 5, 6, 40]
+    fallback, direct = MomentDataset([other])[picks], MomentDataset([path])[picks]
+    assert torch.equal(fallback["images"], direct["images"])
+
+
+def test_open_run_files_are_capped(make_run, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("multinet.moments.MAX_OPEN_RUNS", 1)
+    ds = MomentDataset([make_run(n=N, name="a.h5"), make_run(n=N, name="b.h5")])
+    a, b = ds[0]["images"], ds[len(ds) - 1]["images"]
+    assert len(ds._readers) == 1
+    assert torch.equal(ds[0]["images"], a) and torch.equal(ds[len(ds) - 1]["images"], b)
