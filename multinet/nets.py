@@ -35,6 +35,7 @@ from multinet.moments import INPUT_SHAPE, MODE_SHAPE, N_STEPS
 Kind = Literal["multinet", "mtl", "branched"]
 KINDS: tuple[str, ...] = get_args(Kind)
 N_OUTPUTS = 2 * N_STEPS  # 10 steer then 10 motor
+OUTPUT_WEIGHT_SCALE = 0.1  # the last layer's initial weights, scaled: outputs start near 0.5
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,12 @@ class Head(nn.Module):
         self.fc1 = nn.Linear(in_features, width)
         self.bn = nn.BatchNorm1d(width)
         self.fc2 = nn.Linear(width, outputs)
+        # Steer and motor are in [0, 1] with 0.5 = straight / stopped. PyTorch's default init
+        # starts the outputs at about +-0.6 around 0 (loss ~0.6); starting at 0.5 with small
+        # weights (loss ~0.05) spares the first epochs learning that offset. Same for all kinds.
+        with torch.no_grad():
+            self.fc2.weight.mul_(OUTPUT_WEIGHT_SCALE)
+            self.fc2.bias.fill_(0.5)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.fc2(self.bn(torch.relu(self.fc1(x))))  # (B, 20)
