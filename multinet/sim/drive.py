@@ -181,6 +181,7 @@ def drive_autonomous(
     overwrite: bool = False,
     policy_name: str | None = None,
     torch_threads: int | None = 1,
+    distance_m: float | None = None,
 ) -> Path:
     """Let `policy` drive for `seconds` with a safety driver correcting it; returns the run's path.
 
@@ -191,6 +192,8 @@ def drive_autonomous(
     such as `NoisyExpertPolicy`, read the car's state from it). torch runs on `torch_threads`
     threads meanwhile (None leaves it alone): per-frame tensors are small, and on a busy 2-core
     machine two torch threads measured 150 ms per input against 2 ms for one.
+    `distance_m` ends the drive once the car has travelled that far (odometer, metres);
+    `seconds` is then the longest it may take (closed-loop evaluation drives routes of a length).
     """
     threads = torch.get_num_threads()
     if torch_threads is not None:
@@ -210,6 +213,7 @@ def drive_autonomous(
             jpeg_quality=jpeg_quality,
             overwrite=overwrite,
             policy_name=policy_name,
+            distance_m=distance_m,
         )
     finally:
         torch.set_num_threads(threads)
@@ -230,6 +234,7 @@ def _drive_autonomous(
     jpeg_quality: int,
     overwrite: bool,
     policy_name: str | None,
+    distance_m: float | None = None,
 ) -> Path:
     car, camera, mode = car or CarParams(), camera or CameraParams(), BehavioralMode(mode)
     ep = Episode(world, mode, seed=seed, start_s=start_s, car=car, safety=safety)
@@ -238,6 +243,7 @@ def _drive_autonomous(
     renderer = Renderer(world, camera)
     name = policy_name or getattr(policy, "name", type(policy).__name__)
     prev: tuple[np.ndarray, np.ndarray] | None = None
+    travelled = 0.0  # metres, for distance_m
     with _writer(
         out_path, world, ep, camera, seed, f"autonomous:{name}", jpeg_quality, overwrite
     ) as w:
@@ -263,6 +269,9 @@ def _drive_autonomous(
             )
             ep.record(steer, motor, op)
             ep.advance(steer, motor)
+            travelled += abs(ep.vehicle.speed) * DT
+            if distance_m is not None and travelled >= distance_m:
+                break
         w.set_attrs(
             takeovers=[{"frame": f, "reason": r} for f, r in ep.safety.takeovers], policy=name
         )
