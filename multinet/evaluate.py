@@ -89,9 +89,10 @@ def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, f
     """Mean and the two-sided t-distribution confidence interval: (mean, low, high).
 
     half-width = t_{(1+c)/2, n-1} x s / sqrt(n), with s the sample standard deviation (ddof=1).
-    With one value the interval is undefined and returned as (mean, nan, nan).
+    With one value the interval is undefined and returned as (mean, nan, nan); None and nan
+    values (a mode with no validation moments) are left out.
     """
-    x = np.asarray([v for v in values if v is not None], dtype=np.float64)
+    x = np.asarray([v for v in values if v is not None and not math.isnan(v)], dtype=np.float64)
     if x.size == 0:
         return (math.nan, math.nan, math.nan)
     mean = float(x.mean())
@@ -103,7 +104,8 @@ def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, f
 
 def curve_ci(curves: Sequence[Sequence[float]], confidence: float = 0.95) -> dict[str, list]:
     """Per-epoch mean and CI over trials: curves (trials, epochs) -> {"mean","low","high","n"}."""
-    arr = np.asarray(curves, dtype=np.float64)  # (T, E)
+    arr = np.asarray([[math.nan if v is None else v for v in c] for c in curves],
+                     dtype=np.float64)  # (T, E); None (a mode with no moments) -> nan, skipped
     cols = [mean_ci(arr[:, e].tolist(), confidence) for e in range(arr.shape[1])]
     return {
         "mean": [c[0] for c in cols],
