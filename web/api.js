@@ -1,0 +1,120 @@
+// The HTTP API of multinet-view (docs/API.md), as small async functions.
+// Every failure becomes an ApiError whose message is readable by a person: the server's
+// `detail` when it gave one, otherwise what went wrong and with which request.
+
+export const API = '/api/v1';
+
+export class ApiError extends Error {
+  constructor(message, { status = 0, path = '', detail = null } = {}) {
+    super(message);
+    this.name = 'ApiError';
+    this.status = status;
+    this.path = path;
+    this.detail = detail;
+  }
+}
+
+/** The reason in a FastAPI error body: a string, or the first of a 422 list. */
+function reasonOf(body) {
+  if (!body || body.detail === undefined) return null;
+  const d = body.detail;
+  if (typeof d === 'string') return d;
+  if (Array.isArray(d) && d.length) {
+    return d.map((e) => `${(e.loc || []).slice(1).join('.') || 'request'}: ${e.msg}`).join('; ');
+  }
+  return JSON.stringify(d);
+}
+
+async function send(path, { method = 'GET', body, signal, accept202 = false } = {}) {
+  const init = { method, signal, headers: {} };
+  if (body !== undefined) {
+    init.headers['Content-Type'] = 'application/json';
+    init.body = JSON.stringify(body);
+  }
+  let response;
+  try {
+    response = await fetch(API + path, init);
+  } catch (e) {
+    if (e.name === 'AbortError') throw e;
+    throw new ApiError(`the server did not answer ${method} ${path} (is multinet-view serve running?)`,
+      { path });
+  }
+  let data = null;
+  const type = response.headers.get('Content-Type') || '';
+  if (type.includes('application/json')) {
+    try { data = await response.json(); } catch { data = null; }
+  }
+  if (!response.ok) {
+    const reason = reasonOf(data) || `${response.status} ${response.statusText}`;
+    throw new ApiError(reason, { status: response.status, path, detail: data && data.detail });
+  }
+  if (response.status === 202 && !accept202) {
+    throw new ApiError(`${path} is still being computed`, { status: 202, path });
+  }
+  return { status: response.status, data };
+}
+
+export const getJson = async (path, opts) => (await send(path, opts)).data;
+export const postJson = async (path, body, opts) =>
+  (await send(path, { ...opts, method: 'POST', body })).data;
+
+const enc = encodeURIComponent;
+
+export const getHealth = () => getJson('/health');
+export const listRuns = () => getJson('/runs');
+export const getRun = (run) => getJson(`/runs/${enc(run)}`);
+export const getSignals = (run) => getJson(`/runs/${enc(run)}/signals`);
+export const frameUrl = (run, index, camera) =>
+  `${API}/runs/${enc(run)}/frames/${index}?camera=${camera}`;
+
+export const getLabels = (run) => getJson(`/runs/${enc(run)}/labels`);
+export const editLabels = (run, edit) => postJson(`/runs/${enc(run)}/labels/edits`, edit);
+export const undoLabels = (run, version) => postJson(`/runs/${enc(run)}/labels/undo`, { version });
+
+export const listModels = () => getJson('/models');
+
+/**
+ * A model's predictions for a whole run. The server answers 202 while it computes them;
+ * poll until ready, telling `onProgress(fraction)` how far it is.
+ */
+export async function getPredictions(run, model, { onProgress, signal, everyMs = 400 } = {}) {
+  const path = `/runs/${enc(run)}/predictions?model=${enc(model)}`;
+  for (;;) {
+    const { status, data } = await send(path, { signal, accept202: true });
+    if (status === 200) return data;
+    if (onProgress) onProgress(Number(data && data.progress) || 0);
+    await new Promise((resolve, reject) => {
+      const t = setTimeout(resolve, everyMs);
+      if (signal) signal.addEventListener('abort', () => { clearTimeout(t); reject(new DOMException('aborted', 'AbortError')); }, { once: true });
+    });
+  }
+}
+
+export const getTrajectories = (run, frame, models, signal) =>
+  getJson(`/runs/${enc(run)}/trajectories/${frame}?models=${enc(models.join(','))}`, { signal });
+
+export const listJobs = () => getJson('/jobs');
+export const getJob = (id) => getJson(`/jobs/${enc(id)}`);
+export const startJob = (kind, params) => postJson('/jobs', { kind, params });
+export const cancelJob = (id) => postJson(`/jobs/${enc(id)}/cancel`, {});
+export const jobLog = async (id) => {
+  const r = await fetch(`${API}/jobs/${enc(id)}/log`);
+  if (!r.ok) throw new ApiError(`the log of job ${id} could not be read (${r.status})`, { status: r.status });
+  return r.text();
+};
+export const jobEventsUrl = (id) => `${API}/jobs/${enc(id)}/events`;
+
+export const listRecordings = () => getJson('/recordings');
+export const startExport = (run, models) => postJson('/recordings', { run, models });
+export const recordingUrl = (file) => `${API}/recordings/${enc(file)}`;
+
+export const listResults = () => getJson('/results');
+export const resultUrl = (name, file) => `${API}/results/${enc(name)}/${enc(file)}`;
+export async function getResultText(name, file) {
+  const r = await fetch(resultUrl(name, file));
+  if (!r.ok) throw new ApiError(`result ${name}/${file} could not be read (${r.status})`, { status: r.status });
+  return r.text();
+}
+
+export const getViews = () => getJson('/views');
+export const selectView = (selection) => postJson('/views/select', selection);

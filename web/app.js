@@ -1,0 +1,111 @@
+// The page: wires the views to the shared state and opens the run the address names.
+// Each view lives in its own module; this one only starts them and opens runs.
+
+import { getHealth, getLabels, getRun, getSignals } from './api.js';
+import { guarded, installGlobalHandlers, showError } from './errors.js';
+import { defaultChoice, initCompare, refreshModels } from './compare.js';
+import { initEvaluate, refreshResults } from './evaluate.js';
+import { initExport, refreshRecordings } from './export.js';
+import { initLabels } from './labels.js';
+import { initMoment, openMoment } from './moment.js';
+import { initPlayback } from './playback.js';
+import { initPlots } from './plots.js';
+import { initPredictions } from './predictions.js';
+import { initRuns, refreshRuns } from './runs.js';
+import { initTabs } from './tabs.js';
+import { initTimeline } from './timeline.js';
+import { initTrain } from './train.js';
+import { readUrl, installUrlState } from './url-state.js';
+import { initViews } from './views.js';
+import { clampFrame, notify, state, update } from './state.js';
+
+const $ = (sel) => {
+  const el = document.querySelector(sel);
+  if (!el) throw new Error(`the page lacks ${sel}`);
+  return el;
+};
+
+let opening = 0;
+
+function typedSignals(s) {
+  return {
+    ...s,
+    steer: Float32Array.from(s.steer),
+    motor: Float32Array.from(s.motor),
+    behavioral: Uint8Array.from(s.behavioral),
+    recorded_behavioral: Uint8Array.from(s.recorded_behavioral),
+    operation: Uint8Array.from(s.operation),
+  };
+}
+
+/** Open a run at a frame: its detail, signals and labels, then the moment view. */
+export async function openRun(name, frame = 0) {
+  const token = ++opening;
+  document.body.dataset.loading = 'run';
+  try {
+    const [detail, signals, labels] = await Promise.all([getRun(name), getSignals(name), getLabels(name)]);
+    if (token !== opening) return;
+    update({ playing: false, selection: null });
+    state.frames = detail.frames;
+    state.frame = Math.max(0, Math.min(detail.frames - 1, frame));
+    update({ run: name, detail, signals: typedSignals(signals), labels });
+    openMoment(name, detail.frames);
+    notify('frame');
+    $('[data-run-title]').textContent = name;
+    $('[data-run-facts]').textContent = runFacts(detail);
+    document.title = `${name} · multinet-view`;
+    document.body.dataset.run = name;
+  } catch (err) {
+    showError(err, `opening run ${name}`);
+  } finally {
+    if (token === opening) delete document.body.dataset.loading;
+  }
+}
+
+function runFacts(d) {
+  const auto = d.autonomy === null ? 'expert only' : `autonomy ${d.autonomy.toFixed(1)} %`;
+  return `${d.frames} frames · ${d.duration_s.toFixed(1)} s at ${d.frame_rate} Hz · ${d.corrections} corrections · ${auto} · ${d.source || 'unknown source'}`;
+}
+
+async function start() {
+  installGlobalHandlers();
+  initTabs($('#panels'));
+  initRuns($('#runs'), (name) => openRun(name, 0));
+  initTimeline($('#timeline'));
+  initMoment($('#moment'));
+  initPlots($('#plots'));
+  initPredictions();
+  initLabels($('#tab-labels'));
+  initCompare($('#tab-compare'));
+  initTrain($('#tab-train'));
+  initEvaluate($('#tab-evaluate'));
+  initExport($('#tab-export'));
+  initViews($('#views'));
+  initPlayback($('button[data-play]'));
+  const wanted = readUrl();
+  if (wanted.models.length) update({ chosen: wanted.models });
+  const health = await guarded('reaching the server', getHealth);
+  if (health) $('[data-health]').textContent = `${health.workspace} · v${health.version}`;
+  const [runs] = await Promise.all([
+    guarded('listing the runs', refreshRuns),
+    guarded('listing the models', refreshModels),
+    guarded('listing the results', refreshResults),
+    guarded('listing the recordings', refreshRecordings),
+  ]);
+  if (!wanted.models.length) defaultChoice();
+  installUrlState();
+  const names = (runs || []).filter((r) => !r.error).map((r) => r.name);
+  if (wanted.run && !names.includes(wanted.run) && runs) {
+    showError(new Error(`the address names run “${wanted.run}”, which this workspace does not have`), 'opening the linked run');
+  }
+  const name = names.includes(wanted.run) ? wanted.run : names[0];
+  if (name) await openRun(name, wanted.run === name ? wanted.frame : 0);
+  window.addEventListener('popstate', () => {
+    const w = readUrl();
+    if (w.run && w.run !== state.run) openRun(w.run, w.frame);
+    else if (w.run) update({ frame: clampFrame(w.frame) });
+  });
+  document.body.dataset.ready = 'true';
+}
+
+start();

@@ -1,0 +1,214 @@
+// Evaluating: start the paper's experiment (MultiNet against one MTL network per mode over seeded
+// trials) or a validation of saved models, follow it, and read the results as the paper shows
+// them: validation loss per mode with 95% confidence intervals, ΔLoss %, curves over epochs.
+
+import { getResultText, jobLog, listResults, resultUrl, startJob } from './api.js';
+import { guarded, showError } from './errors.js';
+import { announce, followJob, jobCard } from './jobs.js';
+import { lineChart } from './charts.js';
+import { modeColor } from './modes.js';
+import { state } from './state.js';
+
+const KIND_COLORS = { multinet: '#3f7fe0', mtl: '#e5484d', branched: '#2fa36b' };
+const KIND_NAMES = { multinet: 'MultiNet', mtl: 'MTL', branched: 'Branched' };
+let root;
+
+export class EvaluateError extends Error {
+  constructor(message) {
+    super(message);
+    this.name = 'EvaluateError';
+  }
+}
+
+const fmt = (v) => (v === null || v === undefined || !Number.isFinite(v) ? '–' : v.toFixed(5));
+const ci = (t) => (Array.isArray(t) ? `${fmt(t[0])} [${fmt(t[1])}, ${fmt(t[2])}]` : '–');
+
+function cellRow(cells, tag = 'td') {
+  const tr = document.createElement('tr');
+  for (const c of cells) {
+    const td = document.createElement(tag);
+    if (c instanceof Node) td.append(c);
+    else td.textContent = c;
+    tr.append(td);
+  }
+  return tr;
+}
+
+function modeCell(mode) {
+  const span = document.createElement('span');
+  const sw = document.createElement('i');
+  sw.className = 'swatch';
+  sw.style.background = mode === 'all' || mode === 'overall' ? '#555' : modeColor(mode);
+  span.append(sw, mode);
+  return span;
+}
+
+/** The paper's table: per mode, MultiNet and the baseline (mean [95% CI]) and ΔLoss %. */
+function deltaTable(summary) {
+  const wrap = document.createElement('div');
+  for (const [base, perMode] of Object.entries(summary.delta || {})) {
+    const table = document.createElement('table');
+    table.className = 'results-table';
+    table.dataset.resultTable = base;
+    const caption = document.createElement('caption');
+    const trials = summary.config ? summary.config.trials : '?';
+    caption.textContent = `Validation loss after ${summary.epochs} epochs, mean [95% CI] over ${trials} trials`;
+    table.append(caption);
+    const thead = document.createElement('thead');
+    thead.append(cellRow(['mode', 'MultiNet', KIND_NAMES[base] || base, 'ΔLoss %', 'CIs overlap'], 'th'));
+    const tbody = document.createElement('tbody');
+    for (const [mode, d] of Object.entries(perMode)) {
+      const tr = cellRow([modeCell(mode), ci(d.multinet), ci(d.baseline),
+        Number.isFinite(d.delta_loss_percent) ? d.delta_loss_percent.toFixed(1) : '–', d.intervals_overlap ? 'yes' : 'no']);
+      if (d.multinet_lower) tr.classList.add('multinet-better');
+      tbody.append(tr);
+    }
+    table.append(thead, tbody);
+    wrap.append(table);
+  }
+  return wrap;
+}
+
+function curvePlots(summary) {
+  const box = document.createElement('div');
+  box.className = 'result-plots';
+  for (const mode of summary.modes || []) {
+    const series = Object.entries(summary.curves || {}).map(([kind, perMode]) => {
+      const c = perMode[mode];
+      return {
+        name: KIND_NAMES[kind] || kind,
+        color: KIND_COLORS[kind] || '#555',
+        points: c.mean.map((v, e) => [e + 1, v]),
+        band: c.mean.map((_, e) => [e + 1, c.low[e], c.high[e]]),
+      };
+    });
+    box.append(lineChart(series, { title: mode === 'all' || mode === 'overall' ? 'all modes' : `${mode} mode`, xLabel: 'epoch', yLabel: 'val loss', width: 300, height: 170 }));
+  }
+  return box;
+}
+
+function csvTable(text, name) {
+  const rows = text.trim().split('\n').map((l) => l.split(','));
+  const table = document.createElement('table');
+  table.className = 'results-table';
+  table.dataset.resultTable = name;
+  const thead = document.createElement('thead');
+  thead.append(cellRow(rows[0], 'th'));
+  const tbody = document.createElement('tbody');
+  for (const r of rows.slice(1, 200)) tbody.append(cellRow(r.map((c) => (/^-?\d*\.\d{6,}/.test(c) ? Number(c).toFixed(5) : c))));
+  table.append(thead, tbody);
+  return table;
+}
+
+async function showResult(result, box) {
+  box.replaceChildren();
+  const names = result.files.map((f) => f.name);
+  const head = document.createElement('h4');
+  head.textContent = result.name;
+  box.append(head);
+  if (names.includes('experiment.json')) {
+    const summary = JSON.parse(await getResultText(result.name, 'experiment.json'));
+    box.append(deltaTable(summary), curvePlots(summary));
+  } else {
+    for (const f of result.files.filter((x) => x.name.endsWith('.csv')).slice(0, 3)) {
+      box.append(csvTable(await getResultText(result.name, f.name), f.name));
+    }
+  }
+  const pngs = result.files.filter((f) => f.name.endsWith('.png'));
+  if (pngs.length) {
+    const details = document.createElement('details');
+    const s = document.createElement('summary');
+    s.textContent = `plots as files (${pngs.length})`;
+    details.append(s);
+    for (const f of pngs) {
+      const img = document.createElement('img');
+      img.loading = 'lazy';
+      img.alt = f.name;
+      img.src = resultUrl(result.name, f.name);
+      img.className = 'result-png';
+      details.append(img);
+    }
+    box.append(details);
+  }
+  const links = document.createElement('p');
+  links.className = 'result-files';
+  links.append('files: ');
+  for (const f of result.files) {
+    const a = document.createElement('a');
+    a.href = resultUrl(result.name, f.name);
+    a.target = '_blank';
+    a.rel = 'noopener';
+    a.textContent = f.name;
+    links.append(a, ' ');
+  }
+  box.append(links);
+  box.dataset.result = result.name;
+}
+
+export async function refreshResults() {
+  const results = await listResults();
+  const select = root.querySelector('select[data-results]');
+  const keep = select.value;
+  select.replaceChildren(...results.map((r) => new Option(`${r.name} (${r.files.length} files)`, r.name)));
+  if (!results.length) select.append(new Option('no results yet', ''));
+  if (keep && results.some((r) => r.name === keep)) select.value = keep;
+  select.onchange = () => {
+    const r = results.find((x) => x.name === select.value);
+    if (r) guarded('showing the result', () => showResult(r, root.querySelector('[data-result-view]')));
+  };
+  if (select.value) select.onchange();
+  return results;
+}
+
+function experimentParams(form) {
+  const data = new FormData(form);
+  const trials = Number.parseInt(data.get('trials'), 10);
+  const epochs = Number.parseInt(data.get('epochs'), 10);
+  if (!(trials >= 2)) throw new EvaluateError('trials must be at least 2 (a confidence interval needs two)');
+  if (!(epochs >= 1)) throw new EvaluateError('epochs must be at least 1');
+  const name = String(data.get('name') || '').trim() || 'experiment';
+  const params = { trials, epochs, name };
+  const mpe = Number.parseInt(data.get('moments_per_epoch'), 10);
+  if (mpe > 0) params.moments_per_epoch = mpe;
+  return params;
+}
+
+async function run(kind, params, title, after) {
+  const job = await guarded(`starting ${title}`, () => startJob(kind, params));
+  if (!job) return;
+  const card = jobCard(root.querySelector('[data-eval-jobs]'), job, title);
+  const final = await followJob(job.id, card.update);
+  if (announce(final, title)) await after(final, card);
+}
+
+function startExperiment(e) {
+  e.preventDefault();
+  let params;
+  try { params = experimentParams(e.target); } catch (err) { showError(err, 'starting the experiment'); return; }
+  run('experiment', params, `experiment ${params.name}`, async () => {
+    await refreshResults();
+    root.querySelector('select[data-results]').value = params.name;
+    root.querySelector('select[data-results]').onchange();
+  });
+}
+
+function startEvaluation(e) {
+  e.preventDefault();
+  const models = state.chosen.length ? state.chosen : undefined;
+  run('evaluate', models ? { models } : {}, `validation of ${models ? models.join(', ') : 'all models'}`, async (job, card) => {
+    const log = await guarded('reading the evaluation', () => jobLog(job.id));
+    if (!log) return;
+    const pre = document.createElement('pre');
+    pre.className = 'eval-table';
+    pre.dataset.evaluation = job.id;
+    pre.textContent = log.split('\n').filter((l) => !l.startsWith('$ ') && !/it\/s|s\/it/.test(l)).join('\n').trim();
+    card.element.append(pre);
+  });
+}
+
+export function initEvaluate(el) {
+  root = el;
+  root.querySelector('form[data-experiment]').addEventListener('submit', startExperiment);
+  root.querySelector('form[data-evaluation]').addEventListener('submit', startEvaluation);
+  root.querySelector('button[data-refresh-results]').addEventListener('click', () => guarded('listing the results', refreshResults));
+}

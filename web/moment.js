@@ -1,0 +1,221 @@
+// The moment view: the four images of a data moment (left and right camera, t-1 and t), with the
+// ground-truth and predicted 10-step trajectories drawn on the left camera image at t.
+// Images come from the FrameCache (nearest loaded frame while the exact one loads); paths come
+// from /trajectories, one request at a time, latest playhead wins, cached per frame.
+
+import { getTrajectories } from './api.js';
+import { showError } from './errors.js';
+import { FrameCache } from './frames.js';
+import { GROUND_TRUTH_COLOR, modelColor } from './modes.js';
+import { addPainter, invalidate } from './render.js';
+import { state, subscribe } from './state.js';
+
+const VIEWS = [
+  { id: 'left-prev', camera: 'left', dt: -1, label: 'left, t−1' },
+  { id: 'right-prev', camera: 'right', dt: -1, label: 'right, t−1' },
+  { id: 'left-now', camera: 'left', dt: 0, label: 'left, t' },
+  { id: 'right-now', camera: 'right', dt: 0, label: 'right, t' },
+];
+const PATH_CACHE = 3000;
+
+export class MomentError extends Error {
+  constructor(message) {
+    super(message);
+    this.name = 'MomentError';
+  }
+}
+
+let canvases = {};
+let root;
+let frameErrors = 0;
+export const frames = new FrameCache({
+  onLoad: (index) => { if (Math.abs(index - state.frame) <= 2) invalidate(); },
+  onError: (err) => { frameErrors += 1; if (frameErrors <= 3) showError(err, 'loading a camera frame'); },
+});
+
+// trajectories: key `${frame}` -> response; one request in flight, the newest wanted next
+const paths = new Map();
+let pathsFor = '';
+let pathInFlight = null;
+let pathWanted = null;
+
+function pathKey() {
+  return `${state.run}|${state.chosen.join(',')}`;
+}
+
+function requestPaths(frame) {
+  if (!state.run) return;
+  if (pathKey() !== pathsFor) { paths.clear(); pathsFor = pathKey(); }
+  if (paths.has(frame)) return;
+  if (pathInFlight !== null) { pathWanted = frame; return; }
+  pathInFlight = frame;
+  const key = pathsFor;
+  getTrajectories(state.run, frame, state.chosen)
+    .then((data) => {
+      if (key !== pathsFor) return;
+      paths.set(frame, data);
+      if (paths.size > PATH_CACHE) paths.delete(paths.keys().next().value);
+      if (Math.abs(frame - state.frame) <= 3) invalidate();
+    })
+    .catch((err) => {
+      if (key !== pathsFor) return;
+      paths.set(frame, { error: err.message });
+      if (frame === state.frame) root.querySelector('[data-paths-error]').textContent = err.message;
+      if (err.status !== 404) showError(err, 'loading the trajectories');
+    })
+    .finally(() => {
+      pathInFlight = null;
+      const next = pathWanted;
+      pathWanted = null;
+      if (next !== null && next !== frame) requestPaths(next);
+      else if (state.frame !== frame) requestPaths(state.frame);
+    });
+}
+
+function nearestPaths(frame) {
+  for (let d = 0; d <= 3; d += 1) {
+    for (const f of d ? [frame - d, frame + d] : [frame]) {
+      const p = paths.get(f);
+      if (p && !p.error) return p;
+    }
+  }
+  return null;
+}
+
+function drawPath(g, pixels, sx, sy, color, width) {
+  g.strokeStyle = color;
+  g.lineWidth = width;
+  g.beginPath();
+  let open = false;
+  for (const p of pixels) {
+    if (!p) { open = false; continue; }
+    const [u, v] = p;
+    if (open) g.lineTo(u * sx, v * sy);
+    else g.moveTo(u * sx, v * sy);
+    open = true;
+  }
+  g.stroke();
+  g.fillStyle = color;
+  for (const p of pixels) {
+    if (p) g.fillRect(p[0] * sx - 1.5, p[1] * sy - 1.5, 3, 3);
+  }
+}
+
+function drawTrajectories(g, w, h) {
+  const data = nearestPaths(state.frame);
+  if (!data || !state.detail) return false;
+  const sx = w / state.detail.width;
+  const sy = h / state.detail.height;
+  g.save();
+  g.lineJoin = 'round';
+  g.lineCap = 'round';
+  if (data.ground_truth) {
+    drawPath(g, data.ground_truth.pixels, sx, sy, 'rgba(255,255,255,0.85)', 5);
+    drawPath(g, data.ground_truth.pixels, sx, sy, GROUND_TRUTH_COLOR, 2.5);
+  }
+  for (const [name, path] of Object.entries(data.models || {})) {
+    drawPath(g, path.pixels, sx, sy, modelColor(state.chosen, name), 2.5);
+  }
+  g.restore();
+  return true;
+}
+
+function paint() {
+  if (!state.run || !state.frames) return;
+  let exact = true;
+  for (const view of VIEWS) {
+    const c = canvases[view.id];
+    const g = c.getContext('2d');
+    const index = Math.max(0, state.frame + view.dt);
+    const hit = frames.nearest(index, view.camera);
+    if (!hit) {
+      g.fillStyle = '#2a2f36';
+      g.fillRect(0, 0, c.width, c.height);
+      exact = false;
+      continue;
+    }
+    g.drawImage(hit.bitmap, 0, 0, c.width, c.height);
+    if (hit.index !== index) exact = false;
+    if (view.id === 'left-now') {
+      const drawn = drawTrajectories(g, c.width, c.height);
+      root.dataset.paths = drawn ? 'drawn' : 'none';
+    }
+  }
+  root.dataset.shownFrame = String(state.frame);
+  root.dataset.exact = String(exact);
+  root.querySelector('[data-moment-label]').textContent = momentLabel();
+}
+
+function momentLabel() {
+  const sig = state.signals;
+  if (!sig) return '';
+  const i = state.frame;
+  const t = sig.timestamps[i] - sig.timestamps[0];
+  const mode = sig.behavioral_names[sig.behavioral[i]];
+  const op = sig.operation_names[sig.operation[i]];
+  return `frame ${i} / ${state.frames - 1} · ${t.toFixed(2)} s · ${mode} · ${op}`;
+}
+
+function buildLegend() {
+  const legend = root.querySelector('[data-legend]');
+  legend.replaceChildren();
+  const item = (color, text) => {
+    const span = document.createElement('span');
+    span.className = 'legend-item';
+    const sw = document.createElement('i');
+    sw.style.background = color;
+    span.append(sw, text);
+    legend.append(span);
+  };
+  item(GROUND_TRUTH_COLOR, 'ground truth');
+  for (const name of state.chosen) item(modelColor(state.chosen, name), name);
+}
+
+export function initMoment(el) {
+  root = el;
+  const grid = root.querySelector('[data-images]');
+  for (const view of VIEWS) {
+    const figure = document.createElement('figure');
+    const c = document.createElement('canvas');
+    c.width = 336;
+    c.height = 188;
+    c.dataset.view = view.id;
+    const cap = document.createElement('figcaption');
+    cap.textContent = view.label;
+    figure.append(c, cap);
+    grid.append(figure);
+    canvases[view.id] = c;
+  }
+  subscribe('frame', (frame) => {
+    frames.focus(frame);
+    requestPaths(frame);
+    root.querySelector('[data-paths-error]').textContent = '';
+    invalidate();
+  });
+  subscribe('chosen', () => { buildLegend(); requestPaths(state.frame); invalidate(); });
+  subscribe('detail', (detail) => {
+    if (!detail) return;
+    for (const c of Object.values(canvases)) {
+      c.width = detail.width * 2;
+      c.height = detail.height * 2;
+    }
+  });
+  addPainter(paint);
+  buildLegend();
+}
+
+/** A new run is open: forget its predecessor's frames and paths. */
+export function openMoment(run, count) {
+  frames.open(run, count);
+  paths.clear();
+  pathsFor = pathKey();
+  frameErrors = 0;
+  frames.focus(state.frame);
+  requestPaths(state.frame);
+}
+
+/** Forget cached paths (predictions changed, e.g. labels edited). */
+export function forgetPaths() {
+  paths.clear();
+  requestPaths(state.frame);
+}

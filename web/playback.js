@@ -1,0 +1,63 @@
+// Playing the run at its frame rate, and the keys that move the playhead:
+// Left/Right one frame (Shift: ten), Space play/pause, Home/End the first and last frame.
+// Label keys ([ ] 1 2 3 Ctrl+Z) are passed to labels.js.
+
+import { labelKey } from './labels.js';
+import { seek, state, subscribe, update } from './state.js';
+
+let startedAt = 0;
+let startFrame = 0;
+
+function tick(now) {
+  if (!state.playing) return;
+  const rate = (state.detail && state.detail.frame_rate) || 30;
+  const frame = startFrame + Math.floor(((now - startedAt) / 1000) * rate);
+  if (frame >= state.frames - 1) {
+    seek(state.frames - 1);
+    update({ playing: false });
+    return;
+  }
+  if (frame !== state.frame) seek(frame);
+  requestAnimationFrame(tick);
+}
+
+export function setPlaying(on) {
+  if (on && state.frame >= state.frames - 1) seek(0);
+  update({ playing: Boolean(on) && state.frames > 0 });
+}
+
+function typing(target) {
+  const tag = target && target.tagName;
+  return tag === 'INPUT' || tag === 'SELECT' || tag === 'TEXTAREA' || (target && target.isContentEditable);
+}
+
+function onKey(e) {
+  if (!state.run || typing(e.target) || e.altKey) return;
+  const step = e.shiftKey ? 10 : 1;
+  let handled = true;
+  switch (e.key) {
+    case 'ArrowLeft': update({ playing: false }); seek(state.frame - step); break;
+    case 'ArrowRight': update({ playing: false }); seek(state.frame + step); break;
+    case 'Home': seek(0); break;
+    case 'End': seek(state.frames - 1); break;
+    case ' ': setPlaying(!state.playing); break;
+    default: handled = labelKey(e);
+  }
+  if (handled) e.preventDefault();
+}
+
+export function initPlayback(button) {
+  window.addEventListener('keydown', onKey);
+  button.addEventListener('click', () => setPlaying(!state.playing));
+  subscribe('playing', (playing) => {
+    button.textContent = playing ? '❚❚' : '▶';
+    button.setAttribute('aria-label', playing ? 'pause' : 'play');
+    button.dataset.playing = String(playing);
+    if (playing) {
+      startedAt = performance.now();
+      startFrame = state.frame;
+      requestAnimationFrame(tick);
+    }
+  });
+  subscribe('run', () => update({ playing: false }));
+}

@@ -1,0 +1,141 @@
+// Steer and motor around the playhead: ground truth against each compared model's prediction
+// (its first step, frame by frame), and at the playhead the full 10-step forecast of every model
+// beside the ground truth's next 10 values. Plain canvas, redrawn in the shared loop.
+
+import { GROUND_TRUTH_COLOR, modeColor, modelColor } from './modes.js';
+import { predictionAt } from './predictions.js';
+import { addPainter, invalidate } from './render.js';
+import { state, subscribe } from './state.js';
+
+const WINDOW_S = 8; // seconds shown, centred on the playhead
+const PAD = { left: 34, right: 8, top: 16, bottom: 14 };
+const SIGNALS = [
+  { key: 'steer', offset: 0, title: 'steer', low: 'left', high: 'right' },
+  { key: 'motor', offset: 10, title: 'motor', low: 'reverse', high: 'fast' },
+];
+
+export class PlotError extends Error {
+  constructor(message) {
+    super(message);
+    this.name = 'PlotError';
+  }
+}
+
+let plots = [];
+
+function fit(canvas) {
+  const dpr = window.devicePixelRatio || 1;
+  const w = canvas.clientWidth;
+  const h = canvas.clientHeight;
+  if (canvas.width !== Math.round(w * dpr) || canvas.height !== Math.round(h * dpr)) {
+    canvas.width = Math.round(w * dpr);
+    canvas.height = Math.round(h * dpr);
+  }
+  const g = canvas.getContext('2d');
+  g.setTransform(dpr, 0, 0, dpr, 0, 0);
+  return { g, w, h };
+}
+
+function drawAxes(g, w, h, spec, x0, x1, yOf) {
+  g.clearRect(0, 0, w, h);
+  g.fillStyle = '#fff';
+  g.fillRect(0, 0, w, h);
+  const sig = state.signals;
+  // behavioral mode under the curve, faint, so a mode change is visible in the plot too
+  const names = sig.behavioral_names;
+  const left = Math.max(0, Math.floor(x0));
+  const right = Math.min(state.frames, Math.ceil(x1));
+  const scale = (w - PAD.left - PAD.right) / (x1 - x0);
+  let start = left;
+  for (let i = left + 1; i <= right; i += 1) {
+    if (i === right || sig.behavioral[i] !== sig.behavioral[start]) {
+      g.globalAlpha = 0.09;
+      g.fillStyle = modeColor(names[sig.behavioral[start]]);
+      g.fillRect(PAD.left + (start - x0) * scale, PAD.top, (i - start) * scale, h - PAD.top - PAD.bottom);
+      g.globalAlpha = 1;
+      start = i;
+    }
+  }
+  g.strokeStyle = '#d5d9df';
+  g.lineWidth = 1;
+  g.fillStyle = '#5b636d';
+  g.font = '10px system-ui, sans-serif';
+  for (const v of [0, 0.5, 1]) {
+    const y = Math.round(yOf(v)) + 0.5;
+    g.beginPath();
+    g.moveTo(PAD.left, y);
+    g.lineTo(w - PAD.right, y);
+    g.stroke();
+    g.fillText(v.toFixed(1), 8, y + 3);
+  }
+  g.fillStyle = '#1b1f24';
+  g.font = '600 11px system-ui, sans-serif';
+  g.fillText(spec.title, PAD.left, 11);
+  g.font = '10px system-ui, sans-serif';
+  g.fillStyle = '#8a929c';
+  g.fillText(`0 ${spec.low} · 1 ${spec.high}`, PAD.left + 40, 11);
+}
+
+function line(g, x0, x1, scale, yOf, color, width, valueAt) {
+  g.strokeStyle = color;
+  g.lineWidth = width;
+  g.beginPath();
+  let open = false;
+  for (let i = Math.max(0, Math.floor(x0)); i <= Math.min(state.frames - 1, Math.ceil(x1)); i += 1) {
+    const v = valueAt(i);
+    if (v === null || Number.isNaN(v)) { open = false; continue; }
+    const x = PAD.left + (i - x0) * scale;
+    if (open) g.lineTo(x, yOf(v));
+    else g.moveTo(x, yOf(v));
+    open = true;
+  }
+  g.stroke();
+}
+
+function paintPlot({ canvas, spec }) {
+  const sig = state.signals;
+  if (!sig || !state.frames) return;
+  const { g, w, h } = fit(canvas);
+  const rate = (state.detail && state.detail.frame_rate) || 30;
+  const half = (WINDOW_S * rate) / 2;
+  const x0 = state.frame - half;
+  const x1 = state.frame + half;
+  const scale = (w - PAD.left - PAD.right) / (x1 - x0);
+  const yOf = (v) => PAD.top + (1 - v) * (h - PAD.top - PAD.bottom);
+  drawAxes(g, w, h, spec, x0, x1, yOf);
+  const truth = sig[spec.key];
+  for (const name of state.chosen) {
+    const pred = state.predictions.get(name);
+    if (!pred || pred.status !== 'ready') continue;
+    line(g, x0, x1, scale, yOf, modelColor(state.chosen, name), 1.2, (i) => {
+      const p = predictionAt(pred, i);
+      return p ? p[spec.key][0] : null;
+    });
+  }
+  line(g, x0, x1, scale, yOf, GROUND_TRUTH_COLOR, 1.6, (i) => truth[i]);
+  // the 10-step forecast at the playhead
+  const f = state.frame;
+  for (const name of state.chosen) {
+    const p = predictionAt(state.predictions.get(name), f);
+    if (!p) continue;
+    line(g, f, f + 9, scale, yOf, modelColor(state.chosen, name), 3, (i) => p[spec.key][i - f]);
+  }
+  line(g, f, f + 9, scale, yOf, GROUND_TRUTH_COLOR, 3, (i) => truth[i]);
+  const px = PAD.left + (f - x0) * scale;
+  g.fillStyle = 'rgba(17,17,17,0.8)';
+  g.fillRect(Math.round(px) - 0.5, PAD.top - 2, 1, h - PAD.top - PAD.bottom + 4);
+  g.fillStyle = '#1b1f24';
+  g.font = '10px ui-monospace, monospace';
+  g.fillText(truth[f].toFixed(3), w - PAD.right - 40, 11);
+}
+
+export function initPlots(root) {
+  plots = SIGNALS.map((spec) => {
+    const canvas = root.querySelector(`canvas[data-plot="${spec.key}"]`);
+    if (!canvas) throw new PlotError(`no canvas for the ${spec.key} plot`);
+    return { canvas, spec };
+  });
+  addPainter(() => plots.forEach(paintPlot));
+  subscribe(['frame', 'signals', 'predictions', 'chosen'], invalidate);
+  new ResizeObserver(invalidate).observe(root);
+}

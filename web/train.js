@@ -1,0 +1,120 @@
+// Training from the page: kind, epochs, name; a live progress bar, the loss curves per epoch,
+// Cancel. Each epoch the trainer writes its checkpoint with the history so far, so the curves
+// come from the job's result when the trainer reports it, else from the checkpoint's metadata.
+// When the job succeeds the new model is listed (and ticked) in Compare.
+
+import { ApiError, getJson, startJob } from './api.js';
+import { guarded, showError } from './errors.js';
+import { announce, followJob, jobCard } from './jobs.js';
+import { refreshModels } from './compare.js';
+import { lineChart } from './charts.js';
+import { state, subscribe, update } from './state.js';
+
+let root;
+
+export class TrainFormError extends Error {
+  constructor(message) {
+    super(message);
+    this.name = 'TrainFormError';
+  }
+}
+
+function readForm(form) {
+  const data = new FormData(form);
+  const epochs = Number.parseInt(data.get('epochs'), 10);
+  if (!(epochs >= 1 && epochs <= 1000)) throw new TrainFormError(`epochs must be a whole number from 1 to 1000, not “${data.get('epochs')}”`);
+  const kind = String(data.get('kind'));
+  const name = String(data.get('name') || '').trim() || `${kind}_${new Date().toISOString().slice(11, 19).replace(/:/g, '')}`;
+  if (!/^[A-Za-z0-9][A-Za-z0-9_.-]{0,100}$/.test(name)) {
+    throw new TrainFormError(`model name “${name}”: use letters, digits, _ . - (starting with a letter or digit)`);
+  }
+  const params = { kind, epochs, name, fresh: true };
+  const mpe = Number.parseInt(data.get('moments_per_epoch'), 10);
+  if (Number.isFinite(mpe) && mpe > 0) params.moments_per_epoch = mpe;
+  const batch = Number.parseInt(data.get('batch_size'), 10);
+  if (Number.isFinite(batch) && batch > 0) params.batch_size = batch;
+  const modes = data.getAll('modes');
+  if (!modes.length) throw new TrainFormError('tick at least one behavioral mode to train on');
+  params.modes = modes.join(',');
+  return params;
+}
+
+/** Epoch records: [{epoch, train_loss, val_loss}], from the job result or the checkpoint. */
+async function history(job) {
+  const h = job.result && (job.result.history || job.result.losses);
+  if (Array.isArray(h)) return h;
+  try {
+    const model = await getJson(`/models/${encodeURIComponent(job.params.name)}`);
+    return (model.meta && model.meta.history) || [];
+  } catch (err) {
+    if (err instanceof ApiError && err.status === 404) return []; // no epoch finished yet
+    throw err;
+  }
+}
+
+function drawCurves(box, records) {
+  const series = [
+    { name: 'training loss', color: '#3f7fe0', points: records.map((r) => [r.epoch, r.train_loss]) },
+    { name: 'validation loss', color: '#e0932b', points: records.map((r) => [r.epoch, r.val_loss]) },
+  ];
+  box.replaceChildren(lineChart(series, { xLabel: 'epoch', yLabel: 'MSE', width: 320, height: 150 }));
+  box.dataset.epochs = String(records.length);
+}
+
+async function start(e) {
+  e.preventDefault();
+  let params;
+  try {
+    params = readForm(e.target);
+  } catch (err) {
+    showError(err, 'starting a training');
+    return;
+  }
+  const button = e.target.querySelector('button[type="submit"]');
+  button.disabled = true;
+  const job = await guarded('starting a training', () => startJob('train', params));
+  button.disabled = false;
+  if (!job) return;
+  const list = root.querySelector('[data-train-jobs]');
+  const card = jobCard(list, job, `train ${params.name} (${params.kind}, ${params.epochs} epochs)`);
+  const curves = document.createElement('div');
+  curves.className = 'loss-curves';
+  curves.dataset.lossCurves = job.id;
+  card.element.append(curves);
+  let lastEpochs = -1;
+  let polling = false;
+  const refreshCurves = async (j) => {
+    if (polling) return;
+    polling = true;
+    try {
+      const records = await history(j);
+      if (records.length !== lastEpochs) {
+        lastEpochs = records.length;
+        drawCurves(curves, records);
+      }
+    } catch (err) {
+      showError(err, 'reading the loss curves');
+    } finally {
+      polling = false;
+    }
+  };
+  const final = await followJob(job.id, (j) => { card.update(j); refreshCurves(j); });
+  await refreshCurves(final);
+  if (announce(final, `training ${params.name}`)) {
+    await guarded('listing the models', refreshModels);
+    if (!state.chosen.includes(params.name) && state.models.some((m) => m.name === params.name)) {
+      update({ chosen: [...state.chosen, params.name].slice(-8) });
+    }
+  }
+}
+
+export function initTrain(el) {
+  root = el;
+  root.querySelector('form').addEventListener('submit', start);
+  subscribe('runs', () => {
+    const usable = state.runs.filter((r) => !r.error);
+    root.querySelector('[data-train-runs]').textContent = usable.length
+      ? `on all ${usable.length} runs of the workspace (${usable.map((r) => r.name).join(', ')})`
+      : 'the workspace has no readable runs to train on';
+  });
+}
