@@ -1,0 +1,284 @@
+"""Closed-loop evaluation: trained networks drive the simulated world; autonomy % per mode.
+
+The paper's headline number is autonomy on the car: the network drives, a person walks behind
+it and corrects it when it goes wrong, and autonomy % = (1 - correction time / elapsed time)
+x 100. Here each model drives every behavioral mode over the same routes (a route is a start
+point on one generated world, a drive seed and a length in metres), the simulated safety
+driver corrects it (operation mode correctional), and each drive is written as a run file, so
+the viewer replays it with its correction segments. Autonomy is reported per model and mode as
+the mean over routes with a 95% t confidence interval (`multinet.evaluate.mean_ci`), and
+pooled (all correction time over all elapsed time).
+
+A car that stands still is never corrected, so autonomy alone flatters a model that does not
+move: each drive also reports the distance it covered and whether it finished its route.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from multinet.checkpoints import ModelInfo, load_predictor
+from multinet.evaluate import delta_loss_percent, mean_ci
+from multinet.modes import (
+    BEHAVIORAL_NAMES,
+    OPERATION_NAMES,
+    OperationMode,
+    autonomy_percent,
+    correction_segments,
+    frame_durations,
+    parse_behavioral,
+)
+from multinet.runs import Run, list_runs
+
+DRIVE_FOLDERS = ("drives", "dagger")  # under runs/: closed-loop drives, not recorded data
+Policy = Callable[[object, int], Sequence[float]]
+OnEvent = Callable[[dict], None]
+
+
+class ClosedLoopError(ValueError):
+    """A closed-loop request that cannot run as given; the message names the value and fix."""
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """Which routes every model drives, in which modes, and how each drive ends."""
+
+    modes: tuple[str, ...] = BEHAVIORAL_NAMES
+    routes: int = 5  # start points spread evenly around the world's loop
+    distance_m: float | None = 100.0  # a route's length; None: drive `seconds`
+    seconds: float = 120.0  # a drive's longest time (its exact time when distance_m is None)
+    world_seed: int = 0  # the sample workspace's first world
+    condition: str = "day"
+    seed: int = 0  # drive seeds: lead car, experts' noise, safety driver
+    jpeg_quality: int = 60  # as the sample workspace's runs
+    confidence: float = 0.95
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "modes", tuple(self.modes))
+        for m in self.modes:
+            parse_behavioral(m)  # ValueError naming the choices
+        if self.routes < 1:
+            raise ValueError(f"routes must be >= 1, got {self.routes}")
+        if self.distance_m is not None and not self.distance_m > 0:
+            raise ValueError(f"distance_m must be positive (or None), got {self.distance_m}")
+        if not self.seconds > 0:
+            raise ValueError(f"seconds must be positive, got {self.seconds}")
+        if not 0 < self.confidence < 1:
+            raise ValueError(f"confidence must be in (0, 1), got {self.confidence}")
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "modes": list(self.modes)}
+
+
+@dataclass(frozen=True)
+class Route:
+    """Where one drive starts and with which seed; every model and mode drives the same ones."""
+
+    index: int
+    world_seed: int
+    condition: str
+    start_s: float  # metres along the path
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"r{self.index:02d}"
+
+
+def make_routes(config: DriveConfig, world_length: float) -> list[Route]:
+    """config.routes start points evenly spaced around a loop of `world_length` metres."""
+    return [Route(k, config.world_seed, config.condition, k * world_length / config.routes,
+                  config.seed * 1000 + k) for k in range(config.routes)]
+
+
+@dataclass
+class DriveResult:
+    """One drive: a model in a mode on a route, and what the safety driver had to do."""
+
+    model: str
+    kind: str
+    mode: str
+    route: str
+    path: str
+    autonomy: float | None  # percent; None when no frame was autonomous or correctional
+    elapsed_s: float  # time the network was in charge or being corrected
+    corrected_s: float
+    corrections: int  # correction segments
+    distance_m: float  # odometer
+    finished: bool  # reached the route's distance (always True for timed drives)
+    sim_s: float  # simulated seconds (frames / 30)
+    wall_s: float  # wall-clock seconds the drive took
+
+
+def autonomy_of_run(path: Path) -> dict:
+    """Autonomy %, elapsed and corrected seconds and correction segments of a run file."""
+    with Run(path) as run:
+        names = run.operation_names
+        op = np.array([OPERATION_NAMES.index(names[i]) for i in run.operation], dtype=np.int64)
+        t = run.timestamps
+        speed = run.dataset("sim/speed")
+    dur = frame_durations(t)
+    trial = (op == OperationMode.AUTONOMOUS) | (op == OperationMode.CORRECTIONAL)
+    return {
+        "autonomy": autonomy_percent(op, t),
+        "elapsed_s": float(dur[trial].sum()),
+        "corrected_s": float(dur[op == OperationMode.CORRECTIONAL].sum()),
+        "corrections": len(correction_segments(op)),
+        "frames": int(op.size),
+        "distance_m": float(np.abs(speed).sum() / 30.0) if speed is not None else math.nan,
+    }
+
+
+def model_policy(info: ModelInfo, device: str = "cpu") -> Policy:
+    """A drive policy from a saved model; it takes the BehavioralMode index the sim passes."""
+    base = load_predictor(info, device).as_policy()
+    to_own = {BEHAVIORAL_NAMES.index(m): i for i, m in enumerate(info.modes)
+              if m in BEHAVIORAL_NAMES}
+
+    def policy(images: object, mode: int) -> Sequence[float]:
+        if mode not in to_own:
+            raise ClosedLoopError(f"{info.name} was not trained on mode {BEHAVIORAL_NAMES[mode]}")
+        return base(images, to_own[mode])
+
+    return policy
+
+
+def drive_route(policy: Policy, name: str, kind: str, mode: str, route: Route, out: Path,
+                config: DriveConfig, world: object | None = None) -> DriveResult:
+    """One drive written to `out` (replaced if there), and its autonomy."""
+    from multinet.sim import World, drive_autonomous
+
+    world = world or World.generate(route.world_seed, route.condition)
+    seconds = config.seconds
+    t0 = time.perf_counter()
+    drive_autonomous(world, policy, parse_behavioral(mode), seconds=seconds, out_path=out,
+                     seed=route.seed, start_s=route.start_s, jpeg_quality=config.jpeg_quality,
+                     overwrite=True, policy_name=name, distance_m=config.distance_m)
+    wall = time.perf_counter() - t0
+    stats = autonomy_of_run(out)
+    # a distance drive that ended before its time limit reached the end of its route
+    finished = config.distance_m is None or stats["frames"] < round(seconds * 30)
+    return DriveResult(
+        model=name, kind=kind, mode=mode, route=route.name, path=str(out),
+        autonomy=stats["autonomy"], elapsed_s=stats["elapsed_s"],
+        corrected_s=stats["corrected_s"], corrections=stats["corrections"],
+        distance_m=stats["distance_m"], finished=finished, sim_s=stats["frames"] / 30.0,
+        wall_s=wall)
+
+
+@dataclass
+class Driver:
+    """A model ready to drive: its name, kind, modes and policy."""
+
+    name: str
+    kind: str
+    modes: list[str]
+    policy: Policy = field(repr=False)
+
+
+def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
+                 on_event: OnEvent | None = None) -> list[DriveResult]:
+    """Every driver in every mode it knows over the same routes; runs go to out_dir.
+
+    Events: {"type": "drive", "done": k, "total": n, "result": {...}} after each drive.
+    """
+    from multinet.sim import World
+
+    world = World.generate(config.world_seed, config.condition)
+    routes = make_routes(config, world.length)
+    plan = [(d, m, r) for d in drivers for m in config.modes if m in d.modes for r in routes]
+    if not plan:
+        raise ClosedLoopError(f"no model knows any of the modes {list(config.modes)}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = []
+    for k, (d, mode, route) in enumerate(plan):
+        out = out_dir / f"{d.name}-{mode}-{route.name}.h5"
+        result = drive_route(d.policy, d.name, d.kind, mode, route, out, config, world)
+        results.append(result)
+        if on_event is not None:
+            on_event({"type": "drive", "done": k + 1, "total": len(plan),
+                      "result": asdict(result)})
+    return results
+
+
+def summarize(results: Sequence[DriveResult], confidence: float = 0.95) -> list[dict]:
+    """Per model and mode: autonomy mean and CI over routes, pooled autonomy, distances.
+
+    One row per (model, mode), in the order first seen: {"model", "kind", "mode", "n",
+    "mean", "low", "high", "pooled", "corrections", "distance_m", "finished", "autonomy"}.
+    """
+    groups: dict[tuple[str, str], list[DriveResult]] = {}
+    for r in results:
+        groups.setdefault((r.model, r.mode), []).append(r)
+    rows = []
+    for (model, mode), drives in groups.items():
+        values = [d.autonomy for d in drives if d.autonomy is not None]
+        mean, low, high = mean_ci(values, confidence)
+        elapsed = sum(d.elapsed_s for d in drives)
+        rows.append({
+            "model": model, "kind": drives[0].kind, "mode": mode, "n": len(values),
+            "mean": mean, "low": low, "high": high,
+            "pooled": (1 - sum(d.corrected_s for d in drives) / elapsed) * 100 if elapsed
+            else None,
+            "corrections": sum(d.corrections for d in drives),
+            "distance_m": float(np.mean([d.distance_m for d in drives])),
+            "finished": sum(d.finished for d in drives),
+            "autonomy": [d.autonomy for d in drives],
+        })
+    return rows
+
+
+def realtime_factor(results: Sequence[DriveResult]) -> float:
+    """Simulated seconds per wall-clock second over all drives (rendering, network, writing)."""
+    wall = sum(r.wall_s for r in results)
+    return sum(r.sim_s for r in results) / wall if wall > 0 else math.nan
+
+
+def delta_loss(validation: Sequence[dict]) -> dict[str, float | None]:
+    """ΔLoss% per mode (and "overall") of the first MTL model against the first MultiNet.
+
+    validation: `multinet.evaluate.evaluate_model` results. Empty when either kind is absent.
+    """
+    multinet = next((v for v in validation if v["kind"] == "multinet"), None)
+    mtl = next((v for v in validation if v["kind"] == "mtl"), None)
+    if multinet is None or mtl is None:
+        return {}
+    out: dict[str, float | None] = {}
+    for mode, loss in multinet["val_loss_per_mode"].items():
+        other = mtl["val_loss_per_mode"].get(mode)
+        out[mode] = None if loss is None or other is None else delta_loss_percent(other, loss)
+    if multinet["val_loss"] is not None and mtl["val_loss"] is not None:
+        out["overall"] = delta_loss_percent(mtl["val_loss"], multinet["val_loss"])
+    return out
+
+
+def data_runs(workspace: Path) -> list[Path]:
+    """The workspace's recorded runs: runs/ without the closed-loop folders (drives, dagger)."""
+    folder = Path(workspace) / "runs"
+    skip = [folder / d for d in DRIVE_FOLDERS]
+    return [p for p in list_runs(folder) if not any(p.is_relative_to(s) for s in skip)]
+
+
+__all__ = [
+    "DRIVE_FOLDERS",
+    "ClosedLoopError",
+    "DriveConfig",
+    "DriveResult",
+    "Driver",
+    "Route",
+    "autonomy_of_run",
+    "data_runs",
+    "delta_loss",
+    "drive_models",
+    "drive_route",
+    "make_routes",
+    "model_policy",
+    "realtime_factor",
+    "summarize",
+]
