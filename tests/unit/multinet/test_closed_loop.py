@@ -15,8 +15,8 @@ from scipy import stats
 from multinet.checkpoints import list_models, save_checkpoint
 from multinet.closed_loop import (
     DriveConfig,
-    DriveResult,
     Driver,
+    DriveResult,
     autonomy_of_run,
     data_runs,
     delta_loss,
@@ -50,7 +50,8 @@ def save_constant(folder: Path, name: str, steer: float, motor: float) -> Path:
     return path
 
 
-def test_autonomy_of_a_constructed_drive_equals_the_hand_count(make_run: Callable[..., Path]) -> None:
+def test_autonomy_of_a_constructed_drive_equals_the_hand_count(
+        make_run: Callable[..., Path]) -> None:
     # 10 expert frames (not a trial), 30 autonomous, 15 correctional, 45 autonomous, at 30 Hz:
     # elapsed 90 frames = 3.0 s, corrected 15 frames = 0.5 s -> (1 - 0.5 / 3.0) x 100
     op = np.array([0] * 10 + [1] * 30 + [2] * 15 + [1] * 45)
@@ -79,7 +80,7 @@ def test_summary_mean_and_95_ci_over_routes() -> None:
     direct, follow = rows
     half = stats.t.ppf(0.975, 2) * 10.0 / math.sqrt(3)  # s = 10 over three routes
     assert (direct["mean"], direct["n"]) == (pytest.approx(90.0), 3)
-    assert direct["low"] == pytest.approx(90.0 - half) and direct["high"] == pytest.approx(90 + half)
+    assert (direct["low"], direct["high"]) == (pytest.approx(90 - half), pytest.approx(90 + half))
     assert direct["pooled"] == pytest.approx(90.0)
     assert follow["n"] == 1 and math.isnan(follow["low"])  # one route: no interval
     assert realtime_factor([_result("m", "direct", 90.0)]) == pytest.approx(20.0)
