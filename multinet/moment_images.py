@@ -19,11 +19,12 @@ import simplejpeg
 import torch
 import torch.nn.functional as F
 
-from multinet.runs import CAMERAS, Run
+from multinet.runs import CAMERAS, Run, RunFormatError
 
 INPUT_SIZE = (94, 168)  # the network's frame size, H x W (the 12x94x168 input of Z2Color)
 FLIP_SLOTS = [1, 0, 3, 2]  # flipped moment: [R(t-1), L(t-1), R(t), L(t)], each mirrored
-_MINUS_HALF = torch.tensor(-0.5)
+_INV_255 = np.float32(1.0 / 255.0)
+_HALF = np.float32(0.5)
 
 
 def _decode(data: bytes | memoryview, out: np.ndarray) -> None:
@@ -60,8 +61,9 @@ class JpegStreams:
     Format v1 keeps each camera's JPEG frames as one uncompressed, chunked byte stream, and a
     run file never changes once written; so where each chunk lies in the file is looked up once
     (HDF5's chunk index) and a run of consecutive frames is read without going through h5py:
-    measured about 3 us a read against 30 to 50 us for an h5py slice. `open` returns None when a
-    file's streams are not laid out that way (compressed, say); the caller then uses Run.jpeg.
+    frames t-1 and t of a camera measured 33 us against 145 us for two Run.jpeg calls. `open`
+    returns None when a file's streams are not laid out that way (compressed, say); the caller
+    then uses Run.jpeg.
     """
 
     def __init__(self, path: Path, offsets: dict[str, np.ndarray], chunks: dict[str, tuple]):
@@ -92,6 +94,9 @@ class JpegStreams:
         for k in range(start // size, (stop - 1) // size + 1):  # usually one chunk, at most two
             lo, hi = max(start, k * size), min(stop, (k + 1) * size)
             pieces.append(os.pread(self._file.fileno(), hi - lo, int(where[k]) + lo - k * size))
+            if len(pieces[-1]) != hi - lo:
+                raise RunFormatError(f"{self._file.name}: file is cut short inside frame {first}"
+                                     f" of the {camera} camera; validate it")
         data = memoryview(pieces[0] if len(pieces) == 1 else b"".join(pieces))
         return [data[off[i] - start : off[i + 1] - start] for i in range(first, first + count)]
 
@@ -102,14 +107,15 @@ class JpegStreams:
 class MomentImages:
     """Writes the 12x94x168 input of moments of one run: [L(t-1), R(t-1), L(t), R(t)], RGB each.
 
-    Values are x / 255 - 0.5, in [-0.5, 0.5]: what `multinet.moments.images_to_input` gives for
-    the same frames, within 1e-7 (one rounding); or the pixels x as uint8 (see `write`). Frames
-    of another size are area-resized to 94x168 before the scaling, as there.
+    Values are x * (1 / 255) - 0.5, in [-0.5, 0.5]: what `multinet.moments.images_to_input`
+    gives for the same frames, within 1e-7 (a rounding); or the pixels x as uint8 (see `write`).
+    Frames of another size are area-resized to 94x168 before the scaling, as there.
     """
 
-    def __init__(self, run: Run) -> None:
+    def __init__(self, run: Run, *, direct: bool = True) -> None:
+        """direct: read JPEG bytes with JpegStreams (worth it from a few moments on)."""
         self.run = run
-        self._streams = JpegStreams.open(run.path) if run.encoding == "jpeg" else None
+        self._streams = JpegStreams.open(run.path) if direct and run.encoding == "jpeg" else None
         self._buf = np.empty((4, run.height, run.width, 3), np.uint8)  # [Lp, Rp, L, R] HxWx3
         self._held = -2  # the t whose frames are in the buffer; -2: none
         self.decoded = 0  # frames decoded so far, to measure what the reuse saves
@@ -159,7 +165,7 @@ class MomentImages:
     def write(self, t: int, out: torch.Tensor, *, flip: bool = False) -> None:
         """Fill `out` (12, 94, 168) with moment t's input, mirrored when `flip`.
 
-        float32 `out`: x / 255 - 0.5 (`scale_images`); uint8 `out`: the pixels x themselves, for
+        float32 `out`: x * (1 / 255) - 0.5 (`scale_images`); uint8 `out`: the pixels x, for
         a consumer that scales on its GPU (a quarter of the bytes to move).
         Flipped: left and right swap and each is mirrored, so the scene is the mirror image seen
         by the same stereo rig (the caller mirrors the steering to match).
@@ -168,30 +174,37 @@ class MomentImages:
         if flip:
             frames = np.ascontiguousarray(frames[FLIP_SLOTS, :, ::-1])  # (4, H, W, 3)
         h, w = frames.shape[1:3]
-        src = torch.from_numpy(frames).permute(0, 3, 1, 2)  # (4, 3, H, W) uint8
+        src = frames.transpose(0, 3, 1, 2)  # (4, 3, H, W) uint8, a strided view
         if (h, w) != INPUT_SIZE:
-            x = src.reshape(12, h, w).float()  # (12, H, W)
-            src = F.interpolate(x[None], size=INPUT_SIZE, mode="area")[0].view(4, 3, *INPUT_SIZE)
+            x = torch.from_numpy(np.ascontiguousarray(src)).reshape(12, h, w).float()  # (12, H, W)
+            x = F.interpolate(x[None], size=INPUT_SIZE, mode="area")[0]  # (12, 94, 168)
+            src = x.view(4, 3, *INPUT_SIZE).numpy()
             if out.dtype == torch.uint8:
-                src = src.round_()
-        dst = out.view(4, 3, *INPUT_SIZE)
+                src = src.round()
+        dst = out.view(4, 3, *INPUT_SIZE).numpy()
         if out.dtype == torch.uint8:
-            dst.copy_(src)  # HWC -> CHW
+            np.copyto(dst, src, casting="unsafe")  # HWC -> CHW
         else:
-            scale_images(src, out=dst)
+            _scale(src, dst)
 
 
-def scale_images(pixels: torch.Tensor, *, out: torch.Tensor | None = None) -> torch.Tensor:
-    """Pixels 0..255 (uint8 or float, any shape) -> float32 x / 255 - 0.5, in [-0.5, 0.5].
+def _scale(pixels: np.ndarray, out: np.ndarray) -> None:
+    """out = pixels * (1 / 255) - 0.5 in float32, also doing uint8 -> float and HWC -> CHW.
 
-    One pass that also converts uint8 to float32 (and, given a strided view, lays out CHW):
-    measured 136 us a moment against 210 us for copy, divide, subtract. It agrees with
-    `images_to_input` within 1e-7 (one rounding).
+    numpy rather than torch: torch spreads a tensor this size over its intra-op threads, and on
+    a busy 2-core machine their spinning made a call take milliseconds (median 57 ms against a
+    best of 79 us, measured); numpy is one thread, 156 us a moment, whatever the load.
     """
-    minus_half = _MINUS_HALF.to(pixels.device)
-    if out is None:
-        return torch.add(minus_half, pixels, alpha=1.0 / 255.0)
-    return torch.add(minus_half, pixels, alpha=1.0 / 255.0, out=out)
+    np.multiply(pixels, _INV_255, out=out)
+    np.subtract(out, _HALF, out=out)
+
+
+def scale_images(pixels: torch.Tensor) -> torch.Tensor:
+    """Pixels 0..255 (uint8, any shape, any device) -> float32 x * (1 / 255) - 0.5.
+
+    For image_dtype="uint8" moments, on the GPU: exactly the values the float32 Dataset gives.
+    """
+    return pixels.to(torch.float32).mul_(float(_INV_255)).sub_(0.5)
 
 
 __all__ = ["FLIP_SLOTS", "INPUT_SIZE", "JpegStreams", "MomentImages", "scale_images"]

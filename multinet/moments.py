@@ -218,7 +218,7 @@ def moment_at(run: Run, t: int, behavioral: np.ndarray, stride: int = 1) -> dict
     operation_map = _name_map(run.operation_names, OPERATION_NAMES, "operation", run.path)
     mode = int(behavioral_map[int(behavioral[t])])
     images = torch.empty(INPUT_SHAPE)  # (12, 94, 168)
-    MomentImages(run).write(t, images)
+    MomentImages(run, direct=False).write(t, images)  # one moment: no stream setup
     tf = target_frames(t, stride)  # (10,)
     inside = tf < n
     steer = np.full(N_STEPS, np.nan, np.float32)
