@@ -113,32 +113,39 @@ class CameraParams:
         return _from_attrs(cls, attrs)
 
 
+def _clip01(value: Any) -> Any:
+    """Clip to [0, 1]; floats stay floats (np.clip costs ~10 us a scalar: too much per frame)."""
+    if isinstance(value, (float, int)):
+        return min(max(float(value), 0.0), 1.0)
+    return np.clip(value, 0.0, 1.0)
+
+
 def steer_to_wheel_angle(steer: float | np.ndarray, car: CarParams | None = None) -> Any:
     """Steer in [0, 1] -> front wheel angle in radians, positive to the left (car frame's +y).
 
     0.5 is straight, 0 full left (+max_steer_deg), 1 full right (-max_steer_deg).
     """
     car = car or CarParams()
-    s = np.clip(steer, 0.0, 1.0)
+    s = _clip01(steer)
     return (0.5 - s) * 2.0 * math.radians(car.max_steer_deg)
 
 
 def wheel_angle_to_steer(angle: float | np.ndarray, car: CarParams | None = None) -> Any:
     """The inverse of `steer_to_wheel_angle`, clipped to [0, 1]."""
     car = car or CarParams()
-    return np.clip(0.5 - np.asarray(angle) / (2.0 * math.radians(car.max_steer_deg)), 0.0, 1.0)
+    return _clip01(0.5 - angle / (2.0 * math.radians(car.max_steer_deg)))
 
 
 def motor_to_speed(motor: float | np.ndarray, car: CarParams | None = None) -> Any:
     """Motor in [0, 1] -> target speed in m/s: 0.5 stop, 1 max_speed_mps, 0 full reverse."""
     car = car or CarParams()
-    return (np.clip(motor, 0.0, 1.0) - 0.5) * 2.0 * car.max_speed_mps
+    return (_clip01(motor) - 0.5) * 2.0 * car.max_speed_mps
 
 
 def speed_to_motor(speed: float | np.ndarray, car: CarParams | None = None) -> Any:
     """The inverse of `motor_to_speed`, clipped to [0, 1]."""
     car = car or CarParams()
-    return np.clip(0.5 + np.asarray(speed) / (2.0 * car.max_speed_mps), 0.0, 1.0)
+    return _clip01(0.5 + speed / (2.0 * car.max_speed_mps))
 
 
 def bicycle_step(

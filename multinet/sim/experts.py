@@ -90,7 +90,7 @@ class Expert:
 
     def _aim_follow(self, s: float, lead: LeadCar) -> Aim:
         gap = (lead.s - s) % self.world.length
-        speed = float(np.clip(lead.speed + 0.9 * (gap - FOLLOW_GAP_M), 0.0, 3.5))
+        speed = min(max(lead.speed + 0.9 * (gap - FOLLOW_GAP_M), 0.0), 3.5)
         target = avoid_obstacles(self.world, s, lead.lat, self.car.width_m / 2)
         return Aim(target, speed)
 
@@ -134,7 +134,7 @@ class Expert:
         steer, motor = self.ideal(vehicle, lead)
         steer += self._steer_noise.step()
         motor += float(speed_to_motor(self._speed_noise.step(), self.car)) - 0.5
-        self._queue.append((float(np.clip(steer, 0, 1)), float(np.clip(motor, 0, 1))))
+        self._queue.append((min(max(steer, 0.0), 1.0), min(max(motor, 0.0), 1.0)))
         return self._queue.popleft()
 
 

@@ -130,7 +130,7 @@ class Renderer:
         self.row_slope_min = self.slope.min(axis=(0, 2))  # (H,) for the rows objects can reach
         self.row_slope_max = self.slope.max(axis=(0, 2))
         self.fov_tan = np.float32(math.tan(math.radians(min(cam.hfov_deg / 2 + 4, 80))))
-        self.obj_range = np.float32(35.0)
+        self.obj_range = np.float32(30.0)
         self.origin = origin.astype(np.float32)
         # ground points of the pixels that see the ground within max_distance
         down = rays[..., 2] < -1e-6

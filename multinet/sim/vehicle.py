@@ -70,7 +70,7 @@ class LeadCar:
         target = self._target
         if follower_s is not None:
             gap = (self.s - follower_s) % self.world.length
-            target *= float(np.clip(1.5 - gap / 6.0, 0.2, 1.0))  # wait for the follower
+            target *= min(max(1.5 - gap / 6.0, 0.2), 1.0)  # wait for the follower
         self.speed += (target - self.speed) * (1 - math.exp(-dt / 0.8))
         self.s = (self.s + self.speed * dt) % self.world.length
         goal = avoid_obstacles(self.world, self.s, 0.0, 0.16)
