@@ -67,6 +67,8 @@ OPERATION_COLORS = {"expert": 0x9E9E9EFF, "autonomous": 0x42A5F5FF, "correctiona
 CORRECTION = "correction"
 PATH_RADIUS = rr.Radius.ui_points(1.5)
 BLOB_TYPE = pa.list_(pa.field("item", pa.uint8(), nullable=False))  # rerun.components.Blob
+VEC2_TYPE = pa.list_(pa.field("item", pa.float32(), nullable=False), 2)
+STRIP_TYPE = pa.list_(pa.field("item", VEC2_TYPE, nullable=False))  # components.LineStrip2D
 
 Predictions = Mapping[str, np.ndarray]
 
@@ -173,6 +175,22 @@ def _log_prediction(rec: rr.RecordingStream, run: Run, name: str, pred: np.ndarr
     _log_series(rec, run, "motor", name, frames[keep], motor[:, 0], color)
 
 
+def _strip_column(uv: np.ndarray, ok: np.ndarray) -> tuple[pa.Array, np.ndarray]:
+    """Pixel paths (F, P, 2) with masks (F, P) -> one arrow array of strips, and per-frame counts.
+
+    Built in arrow directly (one strip per frame, its visible points): the SDK's converter
+    takes about 80 us a strip, which is most of an export's time at 10,000 frames per series.
+    A frame with fewer than two visible points gets no strip (count 0), so it draws nothing.
+    """
+    counts = ok.sum(axis=1)  # (F,)
+    drawn = counts >= 2
+    points = uv[drawn][ok[drawn]].astype(np.float32)  # (K, 2) in frame order
+    offsets = np.concatenate(([0], np.cumsum(counts[drawn]))).astype(np.int32)
+    xy = pa.FixedSizeListArray.from_arrays(pa.array(points.reshape(-1)), type=VEC2_TYPE)
+    strips = pa.ListArray.from_arrays(pa.array(offsets), xy, type=STRIP_TYPE)
+    return strips, drawn.astype(np.int64)
+
+
 def _log_paths(rec: rr.RecordingStream, run: Run, name: str, frames: np.ndarray,
                steer: np.ndarray, motor: np.ndarray, color: tuple[int, int, int],
                stride: int) -> None:
@@ -181,12 +199,10 @@ def _log_paths(rec: rr.RecordingStream, run: Run, name: str, frames: np.ndarray,
     paths = predict_paths(steer, motor, car=geo.car, dt=geo.dt)  # (F, 11, 2) metres
     for side in CAMERAS:
         uv, ok = image_strips(paths, geo.camera, side)  # (F, 11, 2) pixels, (F, 11)
-        strips = [p[m] for p, m in zip(uv, ok, strict=True)]
-        lengths = np.fromiter((len(s) >= 2 for s in strips), dtype=np.int64, count=len(strips))
+        strips, lengths = _strip_column(uv, ok)
         path = f"camera/{side}/path/{entity_part(name)}"
         rec.log(path, rr.LineStrips2D.from_fields(colors=[color], radii=PATH_RADIUS), static=True)
-        drawn = [s for s, k in zip(strips, lengths, strict=True) if k]
-        cols = rr.LineStrips2D.columns(strips=drawn)
+        cols = rr.LineStrips2D.columns(strips=strips)
         rec.send_columns(path, indexes=_time_columns(run, frames),
                          columns=cols.partition(lengths), strict=True)
 
