@@ -17,6 +17,10 @@ from typing import Any
 from viewer.workspace import OutsideWorkspaceError, Workspace
 
 WORKSPACE_DESTS = ("workspace", "data", "folder")  # how commands name their workspace argument
+# options a kind gets unless the params say otherwise (sample writes into the workspace itself)
+KIND_DEFAULTS: dict[str, dict[str, Any]] = {"sample": {"out": "."}}
+# string options that may hold a path (a run or checkpoint file) besides a name
+PATHLIKE: dict[str, tuple[str, ...]] = {"export": ("run", "models"), "evaluate": ("models",)}
 Scalar = str | int | float | bool | None
 
 
@@ -89,6 +93,12 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
     parser = command_parser(kind)
     positional, optional = _actions(parser)
     params = {k.replace("-", "_"): v for k, v in params.items()}
+    for key, value in KIND_DEFAULTS.get(kind, {}).items():
+        if key in optional or any(a.dest == key for a in positional):
+            params.setdefault(key, value)
+    for key in PATHLIKE.get(kind, ()):
+        if key in params:
+            check_pathlike(key, params[key], workspace)
     argv: list[str] = []
     for action in positional:
         if action.dest in WORKSPACE_DESTS:
@@ -109,6 +119,17 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
     parsed = parser.parse_args(argv)
     check_paths(parser, parsed, workspace)
     return argv
+
+
+def check_pathlike(key: str, value: Any, workspace: Workspace) -> None:
+    """A name, or a path that stays inside the workspace (`runs/a.h5`, not `/etc/x.h5`)."""
+    for v in value if isinstance(value, list) else [value]:
+        text = str(v)
+        if "/" in text or "\\" in text or text.startswith((".", "~")):
+            try:
+                workspace.resolve(text)
+            except OutsideWorkspaceError as e:
+                raise JobParamsError(f"{key}: {e}") from None
 
 
 def check_paths(

@@ -61,8 +61,11 @@ def _stamp(paths: list[Path]) -> str:
 class LiveModels:
     """Models of a workspace, their predictors, and a per-(model, run) prediction cache."""
 
-    def __init__(self, workspace: Workspace, store: RunStore, *, batch: int = 64) -> None:
+    def __init__(
+        self, workspace: Workspace, store: RunStore, *, batch: int = 64, device: str = "auto"
+    ) -> None:
         self.workspace, self.store, self.batch = workspace, store, batch
+        self.device = device
         self._lock = threading.Lock()
         self._predictors: dict[tuple[str, str], Any] = {}
         self._load_locks: dict[str, threading.Lock] = {}
@@ -99,7 +102,7 @@ class LiveModels:
             cached = self._predictors.get((name, stamp))
             if cached is None:
                 try:
-                    cached = load_predictor(info)
+                    cached = load_predictor(info, _device(self.device))
                 except (CheckpointError, ValueError, KeyError, RuntimeError, OSError) as e:
                     raise ModelError(f"model {name!r} cannot be loaded: {e}") from None
                 with self._lock:
@@ -204,6 +207,15 @@ class LiveModels:
 
     def stop(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _device(name: str) -> str:
+    """`auto` is the GPU when there is one: a whole run then takes seconds, not a minute."""
+    if name != "auto":
+        return name
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
 
 
 def predict_run(

@@ -25,7 +25,7 @@ class Services:
     def create(settings: Settings) -> Services:
         workspace = Workspace.open(settings.workspace)
         store = RunStore(workspace)
-        live = LiveModels(workspace, store, batch=settings.predict_batch)
+        live = LiveModels(workspace, store, batch=settings.predict_batch, device=settings.device)
         jobs = JobManager(
             workspace,
             max_training=settings.max_training_jobs,

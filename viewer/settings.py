@@ -32,6 +32,7 @@ class Settings:
     max_training_jobs: int = 1  # one CPU-heavy job at a time on a small machine; the rest queue
     max_export_jobs: int = 2
     predict_batch: int = 64  # moments per forward pass when predicting a whole run
+    device: str = "auto"  # where the live model runs: auto (cuda when present), cpu, cuda, cuda:1
 
     def __post_init__(self) -> None:
         for name in ("port", "rerun_web_port", "rerun_grpc_port", "viser_port"):

@@ -41,6 +41,7 @@ class Viewer:
             "available": self.service is not None,
             "url": self.url,
             "reason": None if self.service is not None else self.reason,
+            "generation": getattr(self.service, "generation", None),
         }
 
 
@@ -59,6 +60,18 @@ class ViewServices:
     _thread: threading.Thread | None = None
 
     def start(self) -> None:
+        """Start the viewers on a thread (they take seconds): the API answers meanwhile."""
+        self.rerun = Viewer(reason="starting" if self.settings.rerun else "disabled (--no-rerun)")
+        self.viser = Viewer(reason="starting" if self.settings.viser else "disabled (--no-viser)")
+        self._thread = threading.Thread(target=self._run, name="views", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        self._start_viewers()
+        if not self._stop.is_set():
+            self._apply_loop()
+
+    def _start_viewers(self) -> None:
         s = self.settings
         if s.rerun:
             self.rerun = _start("viewer.rerun_view", "RerunService",
@@ -69,12 +82,12 @@ class ViewServices:
             self.viser = _start("viewer.viser_view", "ViserScene", (s.host, s.viser_port_effective))
         else:
             self.viser = Viewer(reason="disabled (--no-viser)")
-        self._thread = threading.Thread(target=self._apply_loop, name="views", daemon=True)
-        self._thread.start()
 
     def stop(self) -> None:
         self._stop.set()
         self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=30)  # a viewer still starting finishes first
         for viewer in (self.rerun, self.viser):
             if viewer.service is not None:
                 try:

@@ -118,7 +118,10 @@ class Server:
     url: str
     workspace: Path
     proc: subprocess.Popen
-    banner: str
+    log: Path
+
+    def output(self) -> str:
+        return self.log.read_text()
 
     def client(self, **kw) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=30, **kw)
@@ -127,32 +130,37 @@ class Server:
 def start_server(
     workspace: Path, *extra: str, env: dict | None = None, timeout: float = 60
 ) -> Server:
-    """`multinet-view serve WORKSPACE --port 0` in a child process; waits until it answers."""
+    """`multinet-view serve WORKSPACE --port 0` in a child process; waits until it answers.
+
+    Its output goes to `WORKSPACE/../serve-<n>.log` (a file, not a pipe nobody reads, which
+    would block the server once full).
+    """
     cmd = [sys.executable, "-m", "viewer.cli", "serve", str(workspace), "--port", "0", *extra]
-    proc = subprocess.Popen(
-        cmd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, **(env or {})},
-        start_new_session=True,
-    )
+    log_path = workspace.parent / f"serve-{os.getpid()}-{time.monotonic_ns()}.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(
+            cmd,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, **(env or {})},
+            start_new_session=True,
+        )
     deadline = time.monotonic() + timeout
-    line = proc.stdout.readline()  # type: ignore[union-attr]
-    match = re.search(r"at (http://127\.0\.0\.1:\d+)/", line)
-    if not match:
-        rest = proc.communicate(timeout=10)[0] if proc.poll() is not None else ""
-        stop_server(proc)
-        raise RuntimeError(f"server did not start: {line}{rest}")
-    url = match.group(1)
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{url}/api/v1/health", timeout=2).status_code == 200:
-                return Server(url, workspace, proc, line.strip())
-        except httpx.TransportError:
-            time.sleep(0.1)
+    url = None
+    while time.monotonic() < deadline and proc.poll() is None:
+        if url is None:
+            match = re.search(r"at (http://127\.0\.0\.1:\d+)/", log_path.read_text())
+            url = match.group(1) if match else None
+        if url is not None:
+            try:
+                if httpx.get(f"{url}/api/v1/health", timeout=2).status_code == 200:
+                    return Server(url, workspace, proc, log_path)
+            except httpx.TransportError:
+                pass
+        time.sleep(0.1)
     stop_server(proc)
-    raise RuntimeError(f"server at {url} did not answer within {timeout} s")
+    raise RuntimeError(f"server did not start: {log_path.read_text()[-2000:]}")
 
 
 def stop_server(proc: subprocess.Popen) -> None:
@@ -163,8 +171,6 @@ def stop_server(proc: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    if proc.stdout:
-        proc.stdout.close()
 
 
 @pytest.fixture(scope="session")

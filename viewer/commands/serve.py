@@ -49,6 +49,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="training-type jobs that may run at once (default 1; the rest queue)",
     )
     p.add_argument(
+        "--device",
+        default="auto",
+        help="where models predict: auto (cuda when present), cpu, cuda (default auto)",
+    )
+    p.add_argument(
         "--log-level", default="warning", choices=("critical", "error", "warning", "info", "debug")
     )
 
@@ -91,6 +96,7 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
             rerun=not args.no_rerun,
             viser=not args.no_viser,
             max_training_jobs=args.max_training_jobs,
+            device=args.device,
         )
     except ValueError as e:
         raise CommandError(str(e)) from None

@@ -43,22 +43,16 @@ def create_recording(
     body: RecordingIn, workspace: WorkspaceDep, store: StoreDep, live: LiveDep, jobs: JobsDep
 ) -> JobPublic:
     """Export a run (with these models' predictions) to recordings/<run>.rrd as a job."""
-    entry = open_run(store, body.run)
+    open_run(store, body.run)  # 404 for an unknown run before a job starts
     for model in body.models:
         try:
             live.info(model)
         except ModelNotFound as e:
             raise HTTPException(404, str(e)) from None
-    params = export_params(entry.path.relative_to(workspace.root).as_posix(), body.run, body.models)
+    params: dict = {"run": body.run}  # export finds runs by name, and writes recordings/<run>.rrd
+    if body.models:
+        params["models"] = list(body.models)
     return job_public(submit(jobs, "export", params))
-
-
-def export_params(run_path: str, name: str, models: list[str]) -> dict:
-    """The export command's params for one run (paths relative to the workspace)."""
-    params: dict = {"run": run_path, "out": f"recordings/{name}{RRD}"}
-    if models:
-        params["models"] = models
-    return params
 
 
 @router.get(
