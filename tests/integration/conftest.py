@@ -128,15 +128,21 @@ class Server:
 
 
 def start_server(
-    workspace: Path, *extra: str, env: dict | None = None, timeout: float = 60
+    workspace: Path,
+    *extra: str,
+    env: dict | None = None,
+    timeout: float = 60,
+    workspace_arg: bool = True,
+    log_dir: Path | None = None,
 ) -> Server:
     """`multinet-view serve WORKSPACE --port 0` in a child process; waits until it answers.
 
     Its output goes to `WORKSPACE/../serve-<n>.log` (a file, not a pipe nobody reads, which
     would block the server once full).
     """
-    cmd = [sys.executable, "-m", "viewer.cli", "serve", str(workspace), "--port", "0", *extra]
-    log_path = workspace.parent / f"serve-{os.getpid()}-{time.monotonic_ns()}.log"
+    where = [str(workspace)] if workspace_arg else []
+    cmd = [sys.executable, "-m", "viewer.cli", "serve", *where, "--port", "0", *extra]
+    log_path = (log_dir or workspace.parent) / f"serve-{os.getpid()}-{time.monotonic_ns()}.log"
     with open(log_path, "w") as log:
         proc = subprocess.Popen(
             cmd,
