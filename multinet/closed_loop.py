@@ -186,7 +186,8 @@ def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
                  on_event: OnEvent | None = None) -> list[DriveResult]:
     """Every driver in every mode it knows over the same routes; runs go to out_dir.
 
-    Events: {"type": "drive", "done": k, "total": n, "result": {...}} after each drive.
+    Events: {"type": "drive", "done": k, "total": n, "result": {...}} after each drive
+    (k = 0 with result None before the first, so progress shows from the start).
     """
     from multinet.sim import World
 
@@ -197,6 +198,8 @@ def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
         raise ClosedLoopError(f"no model knows any of the modes {list(config.modes)}")
     out_dir.mkdir(parents=True, exist_ok=True)
     results = []
+    if on_event is not None:
+        on_event({"type": "drive", "done": 0, "total": len(plan), "result": None})
     for k, (d, mode, route) in enumerate(plan):
         out = out_dir / f"{d.name}-{mode}-{route.name}.h5"
         result = drive_route(d.policy, d.name, d.kind, mode, route, out, config, world)

@@ -25,6 +25,8 @@ COMMANDS: dict[str, str] = {
     "evaluate": "viewer.commands.evaluate",
     "export": "viewer.commands.export",
     "import": "viewer.commands.import_",
+    "dagger": "viewer.commands.dagger",
+    "export-model": "viewer.commands.export_model",
 }
 
 

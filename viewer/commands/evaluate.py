@@ -24,9 +24,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="model names as listed in models/ (default: all)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--batch-size", type=int, default=256, help="moments per batch (256)")
+    from viewer.commands.drive_eval import add_drive_arguments  # closed loop (issue 8)
+
+    add_drive_arguments(p, evaluate=True)
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "drive", False):  # closed loop: autonomy % (viewer/commands/drive_eval.py)
+        from viewer.commands.drive_eval import run_drive
+
+        return run_drive(args)
     from multinet.checkpoints import CheckpointError, list_models, write_atomic
     from multinet.evaluate import evaluate_model
     from multinet.moments import MomentError

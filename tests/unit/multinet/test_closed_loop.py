@@ -111,7 +111,7 @@ def test_a_network_drives_routes_and_the_safety_driver_corrects_it(tmp_path: Pat
     config = DriveConfig(modes=("direct",), routes=2, distance_m=None, seconds=4.0)
     events: list[dict] = []
     results = drive_models(drivers, config, tmp_path / "runs" / "drives" / "t", events.append)
-    assert [e["done"] for e in events] == [1, 2, 3, 4]
+    assert [e["done"] for e in events] == [0, 1, 2, 3, 4] and events[0]["result"] is None
     left = [r for r in results if r.model == "left"]
     assert all(r.corrections >= 1 and r.autonomy < 100 for r in left)
     for r in results:
