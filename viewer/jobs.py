@@ -26,7 +26,7 @@ from typing import Any
 from viewer.job_args import build_argv
 from viewer.workspace import Workspace
 
-TRAINING_KINDS = ("sample", "train", "experiment", "evaluate")  # CPU-heavy: one at a time
+TRAINING_KINDS = ("sample", "train", "experiment", "evaluate", "dagger")  # CPU-heavy: one at a time
 FINAL = ("succeeded", "failed", "cancelled")
 TICK_S = 0.1
 KILL_AFTER_S = 5.0  # SIGTERM, then SIGKILL if the group is still there

@@ -9,7 +9,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-JobKind = Literal["sample", "train", "experiment", "evaluate", "export", "validate"]
+JobKind = Literal["sample", "train", "experiment", "evaluate", "export", "validate", "dagger",
+                  "export-model"]
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Camera = Literal["left", "right"]
 MAX_FRAME = 2**31 - 1  # larger indices are refused as 422 before any lookup
