@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import write_run
+from tests.integration.conftest import write_run
 
 
 @pytest.fixture

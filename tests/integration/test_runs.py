@@ -89,7 +89,7 @@ def test_errors(client):
 
 
 def test_new_run_appears_without_restart(client, workspace):
-    from conftest import write_run
+    from tests.integration.conftest import write_run
 
     write_run(workspace / "runs" / "late.h5", n=12)
     try:

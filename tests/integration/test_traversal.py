@@ -7,7 +7,7 @@ import os
 
 import httpx
 import pytest
-from conftest import write_run
+from tests.integration.conftest import write_run
 
 ATTEMPTS = [
     "/api/v1/runs/..%2Fsecret/frames/0",

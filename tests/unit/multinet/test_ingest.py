@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import known_frame
+from tests.conftest import known_frame
 
 from multinet.ingest import (
     FrameStream,

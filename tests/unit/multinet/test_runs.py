@@ -11,7 +11,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import known_frame
+from tests.conftest import known_frame
 
 from multinet.runs import (
     FORMAT_NAME,
