@@ -316,6 +316,18 @@ class MomentDataset(torch.utils.data.Dataset):
         )
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
+    def stale_runs(self) -> list[int]:
+        """Runs (indices into .runs) relabelled since this Dataset's index was built.
+
+        The index reads the labels once; a new MomentDataset picks up later edits.
+        """
+        stale = []
+        for r, path in enumerate(self.runs):
+            with Run(path) as run:
+                if load_labels(run).version != self.labels_versions[r]:
+                    stale.append(r)
+        return stale
+
     def __getstate__(self) -> dict:
         """Open run files stay behind when the Dataset is pickled (spawned workers reopen)."""
         state = self.__dict__.copy()

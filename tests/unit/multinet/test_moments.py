@@ -9,7 +9,6 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from conftest import known_frame
 
 from multinet.labels import apply_edit
 from multinet.modes import BehavioralMode, OperationMode
@@ -27,6 +26,7 @@ from multinet.moments import (
     valid_moments,
 )
 from multinet.runs import Run, RunWriter
+from tests.conftest import known_frame
 
 N = 60
 
@@ -130,7 +130,10 @@ def test_relabelling_changes_the_moments_modes(make_run) -> None:
     ds = MomentDataset([path])
     expected = np.where((ds.frame_index >= 10) & (ds.frame_index < 25), 2, 0)
     assert ds.behavioral.tolist() == expected.tolist()
-    assert ds.labels_versions == [1]
+    assert ds.labels_versions == [1] and ds.stale_runs() == []
+    apply_edit(Run(path), 0, N, int(BehavioralMode.FOLLOW), version=1)
+    assert ds.stale_runs() == [0]
+    assert set(MomentDataset([path]).behavioral.tolist()) == {int(BehavioralMode.FOLLOW)}
 
 
 def gradient_run(path: Path, n: int = 30) -> Path:
@@ -268,6 +271,8 @@ def test_loader_with_two_worker_processes_delivers_the_same_moments(make_run) ->
         assert batch["images"].shape == (6, *INPUT_SHAPE)
         assert torch.bincount(batch["mode_index"], minlength=3).tolist() == [2, 2, 2]
         assert torch.equal(batch["images"], ds[indices]["images"])
+    ordered = moment_loader(ds, 8, balanced=False, shuffle=False, num_workers=0, drop_last=False)
+    assert torch.cat([b["frame"] for b in ordered]).tolist() == ds.frame_index.tolist()
     default = torch.utils.data.DataLoader(ds, batch_size=4, num_workers=2)
     first = next(iter(default))
     assert torch.equal(first["images"], ds[[0, 1, 2, 3]]["images"])
