@@ -39,7 +39,8 @@ class Viewer:
     def public(self) -> dict[str, Any]:
         return {
             "available": self.service is not None,
-            "url": self.url,
+            # Rerun's URL changes with every shown run (viewer.rerun_view.RerunService)
+            "url": getattr(self.service, "viewer_url", None) or self.url,
             "reason": None if self.service is not None else self.reason,
             "generation": getattr(self.service, "generation", None),
         }
