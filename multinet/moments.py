@@ -238,13 +238,13 @@ def moment_at(run: Run, t: int, behavioral: np.ndarray, stride: int = 1) -> dict
     }
 
 
-def _batch_tensor(shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
-    """An empty tensor; in a DataLoader worker, made in shared memory at once.
+def _batch_tensor(shape: tuple[int, ...], dtype: torch.dtype, shared: bool) -> torch.Tensor:
+    """An empty tensor; in a DataLoader worker (and `shared`), made in shared memory at once.
 
     A worker's result travels to the trainer through shared memory; a tensor made elsewhere is
     copied there when sent. Making it there saves that copy, as default_collate does too.
     """
-    if torch.utils.data.get_worker_info() is None:
+    if not shared or torch.utils.data.get_worker_info() is None:
         return torch.empty(shape, dtype=dtype)
     like = torch.empty(0, dtype=dtype)
     return like.new(like._typed_storage()._new_shared(math.prod(shape))).view(shape)
@@ -351,12 +351,19 @@ class MomentDataset(torch.utils.data.Dataset):
             raise IndexError(f"moment {int(bad[0])} out of range for a dataset of {n} moments")
         return indices % n
 
-    def batch(self, indices: Sequence[int] | np.ndarray) -> dict[str, torch.Tensor]:
-        """Moments `indices` as one batch: every value gains a leading (B,) dimension."""
+    def batch(
+        self, indices: Sequence[int] | np.ndarray, *, shared: bool = True
+    ) -> dict[str, torch.Tensor]:
+        """Moments `indices` as one batch: every value gains a leading (B,) dimension.
+
+        shared: in a DataLoader worker, build the images in shared memory, where the batch
+        travels to the trainer (False when a collate function copies them anyway).
+        """
         idx = self._check(np.asarray(indices, dtype=np.int64).reshape(-1))  # (B,)
         runs, frames = self.run_index[idx], self.frame_index[idx]
         flipped = idx >= self._n_recorded
-        images = _batch_tensor((idx.size, *INPUT_SHAPE), self.image_dtype)  # (B, 12, 94, 168)
+        shape = (idx.size, *INPUT_SHAPE)
+        images = _batch_tensor(shape, self.image_dtype, shared)  # (B, 12, 94, 168)
         for b in np.lexsort((frames, runs)):  # in frame order per run, so neighbours share frames
             self._reader(int(runs[b])).write(int(frames[b]), images[b], flip=bool(flipped[b]))
         modes = torch.from_numpy(self.behavioral[idx])  # (B,)
@@ -392,7 +399,7 @@ class MomentDataset(torch.utils.data.Dataset):
 
     def __getitems__(self, indices: list[int]) -> list[dict[str, torch.Tensor]]:
         """What DataLoader's automatic batching calls: one batched fetch, then split per moment."""
-        batch = self.batch(indices)
+        batch = self.batch(indices, shared=False)  # default_collate copies into shared memory
         return [{k: v[b] for k, v in batch.items()} for b in range(len(indices))]
 
 
