@@ -315,7 +315,8 @@ class ViserScene:
             for i, (name, row) in enumerate(rows.items()):
                 node = f"/moment/predicted/{i}"
                 if not np.isfinite(row).all():
-                    scene.remove_by_name(node) if node in _names(scene) else None
+                    if node in _names(scene):
+                        scene.remove_by_name(node)
                     continue
                 steer, motor = split_prediction(row[None])  # (1, 10) each
                 path = predict_paths(steer, motor, car=run.geometry.car, dt=run.geometry.dt)[0]
