@@ -136,3 +136,37 @@ def test_distance_ends_a_drive(tmp_path: Path) -> None:
     (r,) = drive_models([Driver(info.name, info.kind, info.modes, model_policy(info))], config,
                         tmp_path / "out")
     assert r.finished and r.sim_s < 10.0 and r.distance_m == pytest.approx(1.5, abs=0.2)
+
+
+@pytest.mark.slow
+def test_evaluate_drive_as_a_server_job(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """`evaluate --drive` in the job worker's child process: progress events, JSON, CSV, runs."""
+    import json
+    import subprocess
+    import sys
+
+    ws = tmp_path / "ws"
+    save_constant(ws / "models", "left", steer=0.0, motor=0.75)
+    events = tmp_path / "events.jsonl"
+    cmd = [sys.executable, "-m", "viewer.job_worker", "--events", str(events), "--",
+           "evaluate", str(ws), "--drive", "--models", "left", "--modes", "direct,follow",
+           "--routes", "1", "--distance", "0", "--seconds", "2", "--name", "e1"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ws)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "autonomy %" in done.stdout and "left" in done.stdout
+    lines = [json.loads(line) for line in events.read_text().splitlines()]
+    progress = [e["progress"] for e in lines if "progress" in e]
+    assert progress[-1] == 1.0 and any(0 < p < 1 for p in progress)
+    assert any(e.get("result", {}).get("results") == "results/e1.json" for e in lines)
+    doc = json.loads((ws / "results" / "e1.json").read_text())
+    assert [(r["model"], r["mode"], r["n"]) for r in doc["summary"]] == [
+        ("left", "direct", 1), ("left", "follow", 1)]
+    for drive in doc["drives"]:
+        assert validate(ws / drive["path"]) == []
+        assert drive["path"].startswith("runs/drives/e1/")
+    csv_rows = (ws / "results" / "e1.csv").read_text().splitlines()
+    assert csv_rows[0].startswith("model,kind,mode,routes,autonomy_mean") and len(csv_rows) == 3
+    from viewer.cli import main
+
+    assert main(cmd[cmd.index("evaluate"):]) == 2  # the same name again: refused, one line
+    assert "--force" in capsys.readouterr().err
