@@ -161,7 +161,7 @@ def drive_expert(
             )
             ep.record(steer, motor, OperationMode.EXPERT)
             ep.advance(steer, motor)
-        _finish(w, world, ep)
+        store_world_and_trace(w, world, ep)
     return Path(out_path)
 
 
@@ -236,50 +236,162 @@ def _drive_autonomous(
     policy_name: str | None,
     distance_m: float | None = None,
 ) -> Path:
-    car, camera, mode = car or CarParams(), camera or CameraParams(), BehavioralMode(mode)
-    ep = Episode(world, mode, seed=seed, start_s=start_s, car=car, safety=safety)
-    if hasattr(policy, "attach"):
-        policy.attach(ep)  # type: ignore[attr-defined]
-    renderer = Renderer(world, camera)
+    camera, mode = camera or CameraParams(), BehavioralMode(mode)
+    drive = SteppedDrive(
+        world, policy, mode, seed=seed, start_s=start_s, safety=safety, car=car, camera=camera
+    )
+    ep = drive.episode
     name = policy_name or getattr(policy, "name", type(policy).__name__)
-    prev: tuple[np.ndarray, np.ndarray] | None = None
     travelled = 0.0  # metres, for distance_m
     with _writer(
         out_path, world, ep, camera, seed, f"autonomous:{name}", jpeg_quality, overwrite
     ) as w:
         for i in range(_frames(seconds)):
-            left, right = renderer.render(ep.vehicle.pose, ep.lead.pose if ep.lead else None)
-            lp, rp = prev if prev is not None else (left, right)
-            prev = (left.copy(), right.copy())
-            expert = ep.expert.command(ep.vehicle, ep.lead)  # the person watches all the time
-            correcting = ep.safety.update(i, ep.vehicle, ep.lead)
-            if correcting:
-                (steer, motor), op = expert, OperationMode.CORRECTIONAL
-            else:
-                steer, motor = _actuated(policy(images_to_input(lp, rp, left, right), int(mode)))
-                op = OperationMode.AUTONOMOUS
+            tick = drive.step()
             w.append(
-                left,
-                right,
+                tick.left,
+                tick.right,
                 timestamp=i * DT,
-                steer=steer,
-                motor=motor,
+                steer=tick.steer,
+                motor=tick.motor,
                 behavioral=int(mode),
-                operation=op,
+                operation=tick.operation,
             )
-            ep.record(steer, motor, op)
-            ep.advance(steer, motor)
             travelled += abs(ep.vehicle.speed) * DT
             if distance_m is not None and travelled >= distance_m:
                 break
-        w.set_attrs(
-            takeovers=[{"frame": f, "reason": r} for f, r in ep.safety.takeovers], policy=name
-        )
-        _finish(w, world, ep)
+        w.set_attrs(takeovers=drive.takeover_attrs(), policy=name)
+        store_world_and_trace(w, world, ep)
     return Path(out_path)
 
 
-def _actuated(out: Sequence[float]) -> tuple[float, float]:
+@dataclass(frozen=True)
+class Tick:
+    """One frame of a stepped drive: what the camera saw, who drove, what was actuated."""
+
+    frame: int
+    left: np.ndarray  # (H, W, 3) uint8, the left camera at this frame
+    right: np.ndarray  # (H, W, 3) uint8
+    steer: float  # actuated, in [0, 1]
+    motor: float  # actuated, in [0, 1]
+    behavioral: BehavioralMode
+    operation: OperationMode
+    prediction: np.ndarray | None  # (20,) the policy's outputs, when it was asked this frame
+    pose: tuple[float, float, float]  # x, y metres, yaw radians: where the frame was seen from
+    speed: float  # m/s at this frame
+    lead: tuple[float, float] | None  # the lead car's x, y (follow mode)
+    takeover: str | None  # why a correction began at this frame, else None
+
+
+PERSON_TOOK_OVER = "person took over"
+
+
+class SteppedDrive:
+    """An autonomous drive one frame at a time: `drive_autonomous` loops it; a live session
+    calls `step` on a clock, with a person's steer and motor when they take over.
+
+    Who drives a frame, first match wins: the person (`step(person=(steer, motor))`, operation
+    correctional, or expert with `person_operation`), the safety driver (when `use_safety`),
+    the policy. The mode's expert watches every frame (its reaction lag and noise run on), so
+    the safety driver can take over at once. `set_mode` switches the behavioral mode mid-drive.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        policy: Policy,
+        mode: BehavioralMode | int,
+        *,
+        seed: int,
+        start_s: float | None = None,
+        safety: SafetyConfig | None = None,
+        use_safety: bool = True,
+        car: CarParams | None = None,
+        camera: CameraParams | None = None,
+        predict_always: bool = False,
+    ) -> None:
+        self.policy, self.use_safety, self.predict_always = policy, use_safety, predict_always
+        self.episode = Episode(
+            world, BehavioralMode(mode), seed=seed, start_s=start_s, car=car or CarParams(),
+            safety=safety,
+        )
+        if hasattr(policy, "attach"):
+            policy.attach(self.episode)  # type: ignore[attr-defined]
+        self.renderer = Renderer(world, camera or CameraParams())
+        self.frame = 0
+        self.person_takeovers: list[tuple[int, str]] = []
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self._person = False
+
+    @property
+    def mode(self) -> BehavioralMode:
+        return self.episode.mode
+
+    def set_mode(self, mode: BehavioralMode | int) -> None:
+        """Drive on in another behavioral mode; a lead car appears ahead for follow."""
+        ep, mode = self.episode, BehavioralMode(mode)
+        ep.mode = ep.expert.mode = ep.safety.mode = mode
+        if mode == BehavioralMode.FOLLOW and ep.lead is None:
+            s, _, _ = ep.world.locate(*ep.vehicle.pose[:2])
+            ep.lead = LeadCar(ep.world, ep.rng, s=(s + FOLLOW_GAP_M) % ep.world.length)
+        elif mode != BehavioralMode.FOLLOW:
+            ep.lead = None
+
+    def step(
+        self,
+        person: tuple[float, float] | None = None,
+        *,
+        person_operation: OperationMode = OperationMode.CORRECTIONAL,
+    ) -> Tick:
+        """Render, decide who drives, actuate, advance the world by one frame (DT)."""
+        ep, i = self.episode, self.frame
+        pose, lead = ep.vehicle.pose, ep.lead.pose if ep.lead is not None else None
+        left, right = self.renderer.render(pose, lead)
+        lp, rp = self._prev if self._prev is not None else (left, right)
+        self._prev = (left.copy(), right.copy())
+        expert = ep.expert.command(ep.vehicle, ep.lead)  # the person watches all the time
+        takeover, prediction = None, None
+        images = (lp, rp, left, right)
+        if person is not None:
+            (steer, motor), op = (_clip(person[0]), _clip(person[1])), person_operation
+            if not self._person and op == OperationMode.CORRECTIONAL:
+                takeover = PERSON_TOOK_OVER
+                self.person_takeovers.append((i, takeover))
+            ep.safety.correcting = False  # the person has it; the safety driver looks afresh
+            prediction = self._ask(images) if self.predict_always else None
+        elif self.use_safety and ep.safety.update(i, ep.vehicle, ep.lead):
+            (steer, motor), op = expert, OperationMode.CORRECTIONAL
+            if ep.safety.takeovers and ep.safety.takeovers[-1][0] == i:
+                takeover = ep.safety.takeovers[-1][1]
+            prediction = self._ask(images) if self.predict_always else None
+        else:
+            prediction = self._ask(images)
+            steer, motor = _clip(prediction[STEER_INDEX]), _clip(prediction[MOTOR_INDEX])
+            op = OperationMode.AUTONOMOUS
+        self._person = person is not None
+        speed = ep.vehicle.speed
+        ep.record(steer, motor, op)
+        ep.advance(steer, motor)
+        self.frame += 1
+        lead_xy = (float(lead[0]), float(lead[1])) if lead is not None else None
+        return Tick(i, left, right, steer, motor, ep.mode, op, prediction, pose, speed, lead_xy,
+                    takeover)
+
+    def _ask(self, images: tuple[np.ndarray, ...]) -> np.ndarray:
+        return _outputs(self.policy(images_to_input(*images), int(self.episode.mode)))  # (20,)
+
+    def takeover_attrs(self) -> list[dict[str, Any]]:
+        """Every takeover, the safety driver's and the person's, in frame order, for the run."""
+        both = sorted(self.episode.safety.takeovers + self.person_takeovers)
+        return [{"frame": f, "reason": r} for f, r in both]
+
+
+def _clip(value: float) -> float:
+    return float(min(max(float(value), 0.0), 1.0))
+
+
+def _outputs(out: Sequence[float]) -> np.ndarray:
+    """A policy's answer as (20,) float64, or PolicyError when it is not 20 finite numbers."""
     values = np.asarray(
         out.detach().cpu() if isinstance(out, torch.Tensor) else out, dtype=np.float64
     )
@@ -289,7 +401,7 @@ def _actuated(out: Sequence[float]) -> tuple[float, float]:
             f"a policy must return 20 finite numbers (10 steer, 10 motor), got {values.size} "
             f"values{'' if np.isfinite(values).all() else ' with NaN or inf'}"
         )
-    return float(np.clip(values[STEER_INDEX], 0, 1)), float(np.clip(values[MOTOR_INDEX], 0, 1))
+    return values
 
 
 def _frames(seconds: float) -> int:
@@ -327,19 +439,26 @@ def _writer(
         overwrite=overwrite,
         run_id=run_id,
         created=created,
-        attrs={
-            "car": ep.car.to_attrs(),
-            "camera": camera.to_attrs(),
-            "condition": world.condition.name,
-            "world_seed": int(world.seed),
-            "surface": world.surface,
-            "drive_seed": int(seed),
-            "drive": kind,
-        },
+        attrs=sim_attrs(world, ep, camera, seed, kind),
     )
 
 
-def _finish(w: RunWriter, world: World, ep: Episode) -> None:
+def sim_attrs(
+    world: World, ep: Episode, camera: CameraParams, seed: int, kind: str
+) -> dict[str, Any]:
+    """The root attributes of a simulated run (docs/SIMULATOR.md): car, camera, world, drive."""
+    return {
+        "car": ep.car.to_attrs(),
+        "camera": camera.to_attrs(),
+        "condition": world.condition.name,
+        "world_seed": int(world.seed),
+        "surface": world.surface,
+        "drive_seed": int(seed),
+        "drive": kind,
+    }
+
+
+def store_world_and_trace(w: RunWriter, world: World, ep: Episode) -> None:
     """Store the world geometry and the per-frame pose, lead position and speed with the run."""
     for name, data in world.to_datasets().items():
         w.add_dataset(name, data, {"units": "metres, world frame"})
@@ -354,10 +473,15 @@ __all__ = [
     "MOTOR_INDEX",
     "Policy",
     "PolicyError",
+    "PERSON_TOOK_OVER",
     "STEER_INDEX",
+    "SteppedDrive",
+    "Tick",
     "Trace",
     "drive_autonomous",
     "drive_expert",
     "run_identity",
+    "sim_attrs",
     "simulate",
+    "store_world_and_trace",
 ]
