@@ -50,7 +50,8 @@ function requestPaths(frame) {
   if (pathInFlight !== null) { pathWanted = frame; return; }
   pathInFlight = frame;
   const key = pathsFor;
-  getTrajectories(state.run, frame, state.chosen)
+  // frame 0 has no t-1 images, so no moment to predict from: ground truth only
+  getTrajectories(state.run, frame, frame === 0 ? [] : state.chosen)
     .then((data) => {
       if (key !== pathsFor) return;
       paths.set(frame, data);
@@ -102,7 +103,7 @@ function drawPath(g, pixels, sx, sy, color, width) {
 }
 
 function drawTrajectories(g, w, h) {
-  const data = nearestPaths(state.frame);
+  const data = shown.get('left-now').overlay;
   if (!data || !state.detail) return false;
   const sx = w / state.detail.width;
   const sy = h / state.detail.height;
@@ -120,22 +121,28 @@ function drawTrajectories(g, w, h) {
   return true;
 }
 
+const shown = new Map(); // view id -> what its canvas shows now (skip redrawing the same)
+
 function paint() {
   if (!state.run || !state.frames) return;
   let exact = true;
   for (const view of VIEWS) {
     const c = canvases[view.id];
-    const g = c.getContext('2d');
     const index = Math.max(0, state.frame + view.dt);
     const hit = frames.nearest(index, view.camera);
+    if (!hit || hit.index !== index) exact = false;
+    const overlay = view.id === 'left-now' ? nearestPaths(state.frame) : null;
+    const what = hit ? hit.bitmap : null;
+    const last = shown.get(view.id);
+    if (last && last.what === what && last.overlay === overlay && last.size === c.width) continue;
+    shown.set(view.id, { what, overlay, size: c.width });
+    const g = c.getContext('2d');
     if (!hit) {
       g.fillStyle = '#2a2f36';
       g.fillRect(0, 0, c.width, c.height);
-      exact = false;
       continue;
     }
     g.drawImage(hit.bitmap, 0, 0, c.width, c.height);
-    if (hit.index !== index) exact = false;
     if (view.id === 'left-now') {
       const drawn = drawTrajectories(g, c.width, c.height);
       root.dataset.paths = drawn ? 'drawn' : 'none';
@@ -192,7 +199,7 @@ export function initMoment(el) {
     root.querySelector('[data-paths-error]').textContent = '';
     invalidate();
   });
-  subscribe('chosen', () => { buildLegend(); requestPaths(state.frame); invalidate(); });
+  subscribe('chosen', () => { buildLegend(); shown.clear(); requestPaths(state.frame); invalidate(); });
   subscribe('detail', (detail) => {
     if (!detail) return;
     for (const c of Object.values(canvases)) {
@@ -206,6 +213,7 @@ export function initMoment(el) {
 
 /** A new run is open: forget its predecessor's frames and paths. */
 export function openMoment(run, count) {
+  shown.clear();
   frames.open(run, count);
   paths.clear();
   pathsFor = pathKey();
@@ -217,5 +225,6 @@ export function openMoment(run, count) {
 /** Forget cached paths (predictions changed, e.g. labels edited). */
 export function forgetPaths() {
   paths.clear();
+  shown.clear();
   requestPaths(state.frame);
 }

@@ -17,9 +17,14 @@ export function invalidate() {
   requestAnimationFrame(paint);
 }
 
+let paintMs = 0; // a running average of how long one paint takes
+
 function paint(now) {
   pending = false;
+  const t0 = performance.now();
   for (const fn of painters) fn(now);
+  paintMs = 0.9 * paintMs + 0.1 * (performance.now() - t0);
+  document.body.dataset.paintMs = paintMs.toFixed(2);
   drawn.push(now);
   while (drawn.length && now - drawn[0] > 1000) drawn.shift();
   document.body.dataset.fps = String(drawn.length);

@@ -115,7 +115,7 @@ function pointerDown(e) {
   const y = e.clientY - rect.top;
   const frame = frameAt(e.clientX - rect.left);
   const select = e.shiftKey || y >= ROWS.range[0] - 2;
-  canvas.setPointerCapture(e.pointerId);
+  try { canvas.setPointerCapture(e.pointerId); } catch { /* a synthetic pointer: nothing to capture */ }
   drag = { kind: select ? 'select' : 'scrub', anchor: frame, t0: performance.now(), f0: framesDrawn(), frames: new Set() };
   canvas.dataset.dragging = drag.kind;
   if (select) setSelection(frame, frame + 1);

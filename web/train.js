@@ -3,7 +3,7 @@
 // come from the job's result when the trainer reports it, else from the checkpoint's metadata.
 // When the job succeeds the new model is listed (and ticked) in Compare.
 
-import { ApiError, getJson, startJob } from './api.js';
+import { listModels, startJob } from './api.js';
 import { guarded, showError } from './errors.js';
 import { announce, followJob, jobCard } from './jobs.js';
 import { refreshModels } from './compare.js';
@@ -33,6 +33,8 @@ function readForm(form) {
   if (Number.isFinite(mpe) && mpe > 0) params.moments_per_epoch = mpe;
   const batch = Number.parseInt(data.get('batch_size'), 10);
   if (Number.isFinite(batch) && batch > 0) params.batch_size = batch;
+  const segment = Number.parseInt(data.get('segment_frames'), 10);
+  if (Number.isFinite(segment) && segment > 0) params.segment_frames = segment;
   const modes = data.getAll('modes');
   if (!modes.length) throw new TrainFormError('tick at least one behavioral mode to train on');
   params.modes = modes.join(',');
@@ -43,13 +45,9 @@ function readForm(form) {
 async function history(job) {
   const h = job.result && (job.result.history || job.result.losses);
   if (Array.isArray(h)) return h;
-  try {
-    const model = await getJson(`/models/${encodeURIComponent(job.params.name)}`);
-    return (model.meta && model.meta.history) || [];
-  } catch (err) {
-    if (err instanceof ApiError && err.status === 404) return []; // no epoch finished yet
-    throw err;
-  }
+  const models = await listModels(); // the list, not /models/{name}: no 404 before epoch 1
+  const model = models.find((m) => m.name === job.params.name);
+  return (model && model.meta && model.meta.history) || [];
 }
 
 function drawCurves(box, records) {

@@ -1,0 +1,173 @@
+"""Browser tests: real headless Chromium (Debian's) against a real `multinet-view serve` on a free
+127.0.0.1 port, over a temporary copy of a small workspace of real run files and checkpoints.
+
+Chromium is Debian's /usr/bin/chromium driven by PyPI playwright (never `playwright install`).
+Without it the tests fail under CI (CI=true) and are skipped elsewhere, saying why.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import pytest
+from tests.browser.ui_workspace import make_workspace
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+VIEWPORT = {"width": 1280, "height": 800}
+SCREENSHOTS = Path(__file__).parent / "screenshots"
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if Path(str(item.fspath)).parent == Path(__file__).parent:
+            item.add_marker(pytest.mark.browser)
+            item.add_marker(pytest.mark.slow)
+
+
+def _need_chromium() -> None:
+    if Path(CHROMIUM).exists():
+        return
+    message = f"{CHROMIUM} is missing: install Debian's chromium (apt-get install chromium)"
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(message)
+    pytest.skip(message)
+
+
+@dataclass
+class Server:
+    url: str
+    workspace: Path
+    proc: subprocess.Popen
+
+    def api(self) -> httpx.Client:
+        return httpx.Client(base_url=f"{self.url}/api/v1", timeout=30)
+
+
+def _start(workspace: Path, timeout: float = 90) -> Server:
+    cmd = [sys.executable, "-m", "viewer.cli", "serve", str(workspace), "--port", "0"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    line = proc.stdout.readline()  # type: ignore[union-attr]
+    match = re.search(r"at (http://127\.0\.0\.1:\d+)/", line)
+    if not match:
+        _stop(proc)
+        raise RuntimeError(f"multinet-view serve did not start: {line!r}")
+    url = match.group(1)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"{url}/api/v1/health", timeout=2).status_code == 200:
+                return Server(url, workspace, proc)
+        except httpx.TransportError:
+            time.sleep(0.2)
+    _stop(proc)
+    raise RuntimeError(f"the server at {url} did not answer within {timeout} s")
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    if proc.stdout:
+        proc.stdout.close()
+
+
+@pytest.fixture(scope="session")
+def workspace_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_workspace(tmp_path_factory.mktemp("browser-template"))
+
+
+@pytest.fixture(scope="session")
+def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    _need_chromium()
+    folder = tmp_path_factory.mktemp("browser") / "workspace"
+    shutil.copytree(workspace_template, folder)
+    s = _start(folder)
+    yield s
+    _stop(s.proc)
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[object]:
+    _need_chromium()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
+        yield b
+        b.close()
+
+
+@dataclass
+class Console:
+    """What the page said: errors from our own origin fail the test."""
+
+    origin: str
+    errors: list[str] = field(default_factory=list)
+    foreign: list[str] = field(default_factory=list)  # from the embedded viewers' own origins
+    allowed: list[re.Pattern] = field(default_factory=list)
+
+    def allow(self, pattern: str) -> None:
+        """A test that provokes a failure on purpose (a 409) expects the browser to log it."""
+        self.allowed.append(re.compile(pattern))
+
+    def on_console(self, msg) -> None:  # noqa: ANN001 - playwright ConsoleMessage
+        if msg.type != "error":
+            return
+        where = (msg.location or {}).get("url", "")
+        text = f"{msg.text} ({where})"
+        if where and not where.startswith(self.origin):
+            self.foreign.append(text)
+        elif not any(p.search(text) for p in self.allowed):
+            self.errors.append(text)
+
+    def on_page_error(self, err) -> None:  # noqa: ANN001
+        self.errors.append(f"uncaught: {err}")
+
+
+@pytest.fixture
+def page(browser, server: Server) -> Iterator[object]:
+    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+    page = context.new_page()
+    console = Console(server.url)
+    page.on("console", console.on_console)
+    page.on("pageerror", console.on_page_error)
+    page.console = console  # type: ignore[attr-defined]
+    page.set_default_timeout(30_000)
+    yield page
+    context.close()
+    assert not console.errors, f"errors in the browser console: {console.errors}"
+
+
+def open_page(page, server: Server, query: str = "") -> None:  # noqa: ANN001
+    """Open the page and wait until it has shown a moment (DOM state, no sleeps)."""
+    page.goto(f"{server.url}/{query}")
+    page.wait_for_selector("body[data-ready='true']")
+    page.wait_for_selector("#moment[data-exact='true']")
+
+
+def screenshot(page, name: str) -> Path:  # noqa: ANN001
+    SCREENSHOTS.mkdir(exist_ok=True)
+    path = SCREENSHOTS / f"{name}.png"
+    page.screenshot(path=str(path))
+    return path
