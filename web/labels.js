@@ -36,7 +36,7 @@ function adopt(labels) {
 }
 
 const staleMessage = (err) =>
-  `Someone else changed the labels of this run first (${err.message}). Their labels are shown now; make your edit again.`;
+  `Someone else changed the labels of this run first (${err.message.split(';')[0]}). Their labels are shown now: make your edit again.`;
 
 async function afterConflict(err) {
   toast(staleMessage(err), { kind: 'error', title: 'Labels changed elsewhere' });

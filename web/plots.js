@@ -76,15 +76,16 @@ function drawAxes(g, w, h, spec, x0, x1, yOf) {
   g.fillText(`0 ${spec.low} · 1 ${spec.high}`, PAD.left + 40, 11);
 }
 
-function line(g, x0, x1, scale, yOf, color, width, valueAt) {
+/** A line over frames [from, to] of a plot whose left edge is frame `origin`. */
+function line(g, origin, from, to, scale, yOf, color, width, valueAt) {
   g.strokeStyle = color;
   g.lineWidth = width;
   g.beginPath();
   let open = false;
-  for (let i = Math.max(0, Math.floor(x0)); i <= Math.min(state.frames - 1, Math.ceil(x1)); i += 1) {
+  for (let i = Math.max(0, Math.floor(from)); i <= Math.min(state.frames - 1, Math.ceil(to)); i += 1) {
     const v = valueAt(i);
     if (v === null || Number.isNaN(v)) { open = false; continue; }
-    const x = PAD.left + (i - x0) * scale;
+    const x = PAD.left + (i - origin) * scale;
     if (open) g.lineTo(x, yOf(v));
     else g.moveTo(x, yOf(v));
     open = true;
@@ -107,20 +108,20 @@ function paintPlot({ canvas, spec }) {
   for (const name of state.chosen) {
     const pred = state.predictions.get(name);
     if (!pred || pred.status !== 'ready') continue;
-    line(g, x0, x1, scale, yOf, modelColor(state.chosen, name), 1.2, (i) => {
+    line(g, x0, x0, x1, scale, yOf, modelColor(state.chosen, name), 1.2, (i) => {
       const p = predictionAt(pred, i);
       return p ? p[spec.key][0] : null;
     });
   }
-  line(g, x0, x1, scale, yOf, GROUND_TRUTH_COLOR, 1.6, (i) => truth[i]);
+  line(g, x0, x0, x1, scale, yOf, GROUND_TRUTH_COLOR, 1.6, (i) => truth[i]);
   // the 10-step forecast at the playhead
   const f = state.frame;
   for (const name of state.chosen) {
     const p = predictionAt(state.predictions.get(name), f);
     if (!p) continue;
-    line(g, f, f + 9, scale, yOf, modelColor(state.chosen, name), 3, (i) => p[spec.key][i - f]);
+    line(g, x0, f, f + 9, scale, yOf, modelColor(state.chosen, name), 3, (i) => p[spec.key][i - f]);
   }
-  line(g, f, f + 9, scale, yOf, GROUND_TRUTH_COLOR, 3, (i) => truth[i]);
+  line(g, x0, f, f + 9, scale, yOf, GROUND_TRUTH_COLOR, 3, (i) => truth[i]);
   const px = PAD.left + (f - x0) * scale;
   g.fillStyle = 'rgba(17,17,17,0.8)';
   g.fillRect(Math.round(px) - 0.5, PAD.top - 2, 1, h - PAD.top - PAD.bottom + 4);

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+
 from tests.browser.ui_workspace import make_workspace
 
 CHROMIUM = "/usr/bin/chromium"

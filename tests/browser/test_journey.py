@@ -11,8 +11,9 @@ import importlib.util
 import re
 
 import pytest
-from tests.browser.conftest import Server, open_page, screenshot
 from playwright.sync_api import expect
+
+from tests.browser.conftest import Server, open_page, screenshot
 
 MIN_SCRUB_FPS = 30.0
 
