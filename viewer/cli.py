@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "import": "viewer.commands.import_",
     "dagger": "viewer.commands.dagger",
     "export-model": "viewer.commands.export_model",
+    "drive": "viewer.commands.drive",
 }
 
 

@@ -126,7 +126,7 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
     return settings, sock
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, prepare=None) -> int:  # noqa: ANN001 - prepare(app): `drive`
     import uvicorn
 
     from viewer.app import create_app
@@ -147,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(e)) from None
     settings, sock = resolve_settings(args, workspace.root)
     app = create_app(settings)
+    if prepare is not None:
+        prepare(app)
     host = f"[{settings.host}]" if ":" in settings.host else settings.host
     views = []
     if settings.rerun:

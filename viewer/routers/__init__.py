@@ -1,6 +1,7 @@
 """One router per resource of the API; `viewer.app` mounts them all under /api/v1."""
 
 from viewer.routers import (
+    drive,
     health,
     jobs,
     labels,
@@ -22,6 +23,7 @@ ROUTERS = (
     recordings.router,
     results.router,
     views.router,
+    drive.router,
 )
 
 __all__ = ["ROUTERS"]

@@ -1,0 +1,238 @@
+"""The server's live drives: at most one at a time, and at most one browser tab steering it.
+
+`LiveSessions` starts a `viewer.live_drive.LiveSession` with a workspace model (or the person
+as the pilot), writes it to `runs/live/<time>-<model>-<mode>.h5` (run name `live--<stem>`),
+attaches the views (`viewer.live_views`), and hands out the right to steer: the request that
+starts a drive gets a token; the first WebSocket that presents it steers, any other tab only
+watches. When the steering tab goes away the drive ends (and its run is written).
+
+`retrain` is the DAgger step: the live runs whose corrections give training moments are part
+of the workspace's runs, so a `train` job (through the server's job queue) trains the next
+model on the recorded runs plus those corrections; a manifest under `results/live-dagger/`
+says which runs and how many correction moments went in.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import secrets
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from multinet.modes import BEHAVIORAL_NAMES
+from viewer.live_drive import PERSON, LiveConfig, LiveDriveError, LiveSession
+from viewer.live_views import LiveViews
+
+LIVE_FOLDER = "live"  # under runs/: the live drives (run names live--<stem>)
+MANIFESTS = "live-dagger"  # under results/: what each retraining was given
+
+
+class DriveConflict(RuntimeError):
+    """The request clashes with the drive's state (one running already, another tab steering)."""
+
+
+class NoDrive(LookupError):
+    """There is no live drive to act on; the message says how to start one."""
+
+
+@dataclass
+class Controller:
+    id: str
+    since: float
+
+
+class LiveSessions:
+    """One live drive per server, its views, and who steers it."""
+
+    def __init__(self, services: Any) -> None:
+        self.services = services  # viewer.services.Services
+        self.session: LiveSession | None = None
+        self.views: LiveViews | None = None
+        self._token: str | None = None
+        self._claimable = False
+        self._controller: Controller | None = None
+        self._lock = threading.Lock()
+
+    # ---- sessions --------------------------------------------------------------------------
+
+    def start(self, config: LiveConfig, *, claimable: bool = False) -> tuple[LiveSession, str]:
+        """Start a drive; returns it and the token that lets one tab steer it.
+
+        `claimable`: the first tab that connects may steer without the token (a drive started
+        from the command line, where no browser asked for it).
+        """
+        with self._lock:
+            if self.session is not None and self.session.state != "ended":
+                raise DriveConflict(f"a live drive ({self.session.name}) is running; stop it "
+                                    "before starting another")
+            policy, modes = self._policy(config)
+            path = self._run_path(config)
+            session = LiveSession(config, policy, path, name=path.stem, model_modes=modes)
+            if self.views is not None:
+                self.views.stop()
+            views_of = self.services.views
+            self.views = LiveViews(session, rerun=views_of.rerun.service,
+                                   viser=views_of.viser.service)
+            self.session, self._token = session, secrets.token_urlsafe(16)
+            self._claimable, self._controller = claimable, None
+            session.start()
+            self.views.start()
+            return session, self._token
+
+    def _policy(self, config: LiveConfig) -> tuple[Any, tuple[str, ...]]:
+        if config.model is None:
+            from multinet.sim import ConstantPolicy
+
+            return ConstantPolicy(0.5, 0.5), BEHAVIORAL_NAMES  # never asked: the person drives
+        from multinet.closed_loop import model_policy
+
+        info = self.services.live.info(config.model)  # ModelNotFound: 404
+        modes = tuple(info.modes)
+        if config.mode not in modes:
+            raise LiveDriveError(f"model {config.model!r} was not trained on mode "
+                                 f"{config.mode!r}; it knows {', '.join(modes)}")
+        try:
+            return model_policy(info, _device(self.services.settings.device)), modes
+        except (ValueError, KeyError, RuntimeError, OSError) as e:
+            raise LiveDriveError(f"model {config.model!r} cannot be loaded: {e}") from None
+
+    def _run_path(self, config: LiveConfig) -> Path:
+        folder = self.services.workspace.runs / LIVE_FOLDER
+        folder.mkdir(parents=True, exist_ok=True)
+        pilot = re.sub(r"[^A-Za-z0-9_.-]+", "_", config.model or PERSON)[:60]
+        stem = f"{time.strftime('%Y%m%d-%H%M%S')}-{pilot}-{config.mode}"
+        path, n = folder / f"{stem}.h5", 1
+        while path.exists():
+            n += 1
+            path = folder / f"{stem}-{n}.h5"
+        return path
+
+    def current(self) -> LiveSession:
+        if self.session is None:
+            raise NoDrive("no live drive has been started; POST /api/v1/drive to start one")
+        return self.session
+
+    def running(self) -> LiveSession:
+        s = self.current()
+        if s.state == "ended":
+            raise DriveConflict(f"the live drive {s.name} has ended ({s.reason}); start a new one")
+        return s
+
+    def stop(self, reason: str = "stopped") -> LiveSession:
+        s = self.current()
+        s.stop(reason)
+        return s
+
+    def close(self) -> None:
+        """Server shutdown: end the drive (its run is written) and the views."""
+        if self.session is not None:
+            self.session.stop("the server stopped")
+        if self.views is not None:
+            self.views.stop()
+
+    def status(self) -> dict[str, Any]:
+        if self.session is None:
+            return {"state": "idle", "name": None, "controlled": False, "rerun_url": None,
+                    "viser_url": self._viser_url(), "run_name": None}
+        s = self.session.status()
+        run = self.session.run_path
+        s.update(controlled=self._controller is not None,
+                 rerun_url=self.views.rerun_url if self.views else None,
+                 viser_url=self._viser_url(),
+                 views=dict(self.views.reasons) if self.views else {},
+                 run_name=f"{LIVE_FOLDER}--{run.stem}" if run else None)
+        return s
+
+    def _viser_url(self) -> str | None:
+        return getattr(self.services.views.viser, "url", None)
+
+    # ---- who steers -------------------------------------------------------------------------
+
+    def claim(self, token: str | None) -> tuple[Controller | None, str]:
+        """The controller for this connection, or None (watch only) with the reason."""
+        with self._lock:
+            s = self.session
+            if s is None or s.state == "ended":
+                return None, "no live drive is running"
+            allowed = (token is not None and secrets.compare_digest(token, self._token or "")) \
+                or (self._claimable and self._controller is None)
+            if not allowed:
+                return None, "watching: another tab started this drive and steers it"
+            if self._controller is not None:
+                return None, "another tab is steering this drive; close it to steer here"
+            self._controller = Controller(secrets.token_hex(8), time.monotonic())
+            self._claimable = False
+            return self._controller, ""
+
+    def release(self, controller: Controller, reason: str) -> None:
+        """The steering tab went away: the drive ends, so nobody drives blind."""
+        with self._lock:
+            if self._controller is None or self._controller.id != controller.id:
+                return
+            self._controller = None
+            s = self.session
+        if s is not None and s.state != "ended":
+            s.stop(reason)
+
+    @property
+    def token(self) -> str | None:
+        return self._token
+
+    # ---- DAgger -----------------------------------------------------------------------------
+
+    def retrain(self, model: str, *, epochs: int, moments_per_epoch: int | None,
+                name: str | None) -> dict[str, Any]:
+        """Merge the live corrections into the training set and start a `train` job."""
+        from multinet.checkpoints import write_atomic
+        from multinet.dagger import correction_moments
+        from multinet.moments import MomentConfig
+        from multinet.runs import list_runs
+
+        ws = self.services.workspace
+        info = self.services.live.info(model)  # ModelNotFound: 404
+        gives = {p: correction_moments(p, MomentConfig()) for p in list_runs(ws.runs / LIVE_FOLDER)}
+        added = {p: n for p, n in gives.items() if n > 0}
+        if not added:
+            raise LiveDriveError("no live drive has correction segments yet: drive, hold the "
+                                 "takeover key where the model errs, then retrain")
+        name = name or self._next_name(model)
+        if name in {m.name for m in self.services.live.models()}:
+            raise DriveConflict(f"a model named {name!r} exists; choose another name")
+        params: dict[str, Any] = {"kind": info.kind, "name": name, "epochs": epochs,
+                                  "fresh": True}
+        if moments_per_epoch:
+            params["moments_per_epoch"] = moments_per_epoch
+        job = self.services.jobs.submit("train", params)  # JobParamsError: 422
+        manifest = ws.results / MANIFESTS / f"{name}.json"
+        doc = {"model": name, "base_model": model, "job": job.id,
+               "runs": [str(p.relative_to(ws.root)) for p in list_runs(ws.runs)],
+               "added": [str(p.relative_to(ws.root)) for p in added],
+               "added_moments": int(sum(added.values())), "params": params,
+               "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        write_atomic(manifest, json.dumps(doc, indent=1).encode())
+        return {"job": job.public(), "model": name, "added_runs": doc["added"],
+                "added_moments": doc["added_moments"],
+                "manifest": str(manifest.relative_to(ws.root))}
+
+    def _next_name(self, model: str) -> str:
+        base = re.sub(r"-live\d+$", "", model)
+        taken = {m.name for m in self.services.live.models()}
+        n = 1
+        while f"{base}-live{n}" in taken:
+            n += 1
+        return f"{base}-live{n}"
+
+
+def _device(name: str) -> str:
+    if name != "auto":
+        return name
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+__all__ = ["LIVE_FOLDER", "Controller", "DriveConflict", "LiveSessions", "NoDrive"]
