@@ -112,10 +112,32 @@ def load(url: str, paths: list[str], clients: int) -> tuple[np.ndarray, float]:
     return np.array(out), time.perf_counter() - t0
 
 
-def report(name: str, lat: np.ndarray, wall: float) -> tuple[float, float]:
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux /proc), to price a request in CPU."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+SERVER_PID = 0
+
+
+def measured(url: str, paths: list[str], clients: int) -> tuple[np.ndarray, float, float]:
+    """Latencies, wall time, and the server's CPU milliseconds per request.
+
+    CPU per request does not depend on what else the machine runs: on an idle core, 16
+    concurrent clients would wait about 16 x that in the queue (p50), which is what the
+    latency goal really asks of the server on a quiet machine.
+    """
+    c0 = cpu_seconds(SERVER_PID)
+    lat, wall = load(url, paths, clients)
+    return lat, wall, (cpu_seconds(SERVER_PID) - c0) / len(paths) * 1e3
+
+
+def report(name: str, lat: np.ndarray, wall: float, cpu_ms: float) -> tuple[float, float, float]:
     p50, p99 = np.percentile(lat, 50) * 1e3, np.percentile(lat, 99) * 1e3
-    print(f"  {name:<28} p50 {p50:6.2f} ms   p99 {p99:6.2f} ms   {len(lat) / wall:7.0f} req/s")
-    return p50, p99
+    print(f"  {name:<28} p50 {p50:6.2f} ms   p99 {p99:6.2f} ms   {len(lat) / wall:7.0f} req/s"
+          f"   server CPU {cpu_ms:.3f} ms/request")
+    return p50, p99, cpu_ms
 
 
 def bench_frames(url: str, run: Path, n: int, requests: int, clients: int) -> None:
@@ -126,8 +148,9 @@ def bench_frames(url: str, run: Path, n: int, requests: int, clients: int) -> No
               for _ in range(requests)]
     load(url, frames[:200], clients)  # warm up: open the run, fill the page cache
     print(f"frame endpoint, {clients} concurrent clients, {requests} requests:")
-    h50, h99 = report("baseline: /api/v1/health", *load(url, ["/api/v1/health"] * requests, clients))
-    f50, f99 = report("frames", *load(url, frames, clients))
+    h50, h99, hcpu = report("baseline: /api/v1/health",
+                            *measured(url, ["/api/v1/health"] * requests, clients))
+    f50, f99, fcpu = report("frames", *measured(url, frames, clients))
     with Run(run) as r:
         idx = [rng.randrange(n) for _ in range(2000)]
         t0 = time.perf_counter()
@@ -135,8 +158,9 @@ def bench_frames(url: str, run: Path, n: int, requests: int, clients: int) -> No
             r.jpeg(i, "left")
         read_us = (time.perf_counter() - t0) / len(idx) * 1e6
     print(f"  in-process Run.jpeg read: {read_us:.0f} us a frame")
-    print(f"  ratio frames / health: p50 {f50 / h50:.2f}x, p99 {f99 / h99:.2f}x;  "
-          f"goal p99 <= 20 ms: {'met' if f99 <= 20 else 'NOT met'} ({f99:.1f} ms)")
+    print(f"  ratio frames / health: p50 {f50 / h50:.2f}x, p99 {f99 / h99:.2f}x, "
+          f"CPU {fcpu / hcpu:.2f}x;  goal p99 <= 20 ms: {'met' if f99 <= 20 else 'NOT met'} "
+          f"({f99:.1f} ms; {clients} x CPU per request = {clients * fcpu:.1f} ms on an idle core)")
 
 
 def bench_predictions(url: str, n: int, batch: int) -> None:
@@ -145,7 +169,7 @@ def bench_predictions(url: str, n: int, batch: int) -> None:
     from multinet.checkpoints import list_models, load_predictor
 
     print(f"predictions for a whole {n}-frame run through the API:")
-    t0 = time.perf_counter()
+    c0, t0 = cpu_seconds(SERVER_PID), time.perf_counter()
     with httpx.Client(base_url=url, timeout=60) as c:
         while True:
             r = c.get("/api/v1/runs/long/predictions", params={"model": "bench"})
@@ -155,6 +179,7 @@ def bench_predictions(url: str, n: int, batch: int) -> None:
                 raise SystemExit(f"predictions failed: {r.status_code} {r.text}")
             time.sleep(0.2)
         api_s = time.perf_counter() - t0
+        api_cpu = cpu_seconds(SERVER_PID) - c0
         rows = len(r.json()["values"])
     # baseline: the same forward passes on random input, in this process
     info = list_models(Path(WORKSPACE) / "models")[0]
@@ -162,12 +187,16 @@ def bench_predictions(url: str, n: int, batch: int) -> None:
     x = torch.rand(batch, 12, HEIGHT, WIDTH) - 0.5  # (B, 12, 94, 168)
     modes = torch.zeros(batch, dtype=torch.int64)
     predictor(x, modes)
+    batches = -(-n // batch)
+    sampled = min(batches, 20)  # timed on up to 20 batches, scaled to the run
     t1 = time.perf_counter()
-    for _ in range(-(-n // batch)):
+    for _ in range(sampled):
         predictor(x, modes)  # (B, 20)
-    net_s = time.perf_counter() - t1
+    net_s = (time.perf_counter() - t1) * batches / sampled
     print(f"  API, first request to 200 with {rows} rows: {api_s:.1f} s "
           f"({n / api_s:.0f} moments/s); goal <= 30 s: {'met' if api_s <= 30 else 'NOT met'}")
+    print(f"  server CPU time for it: {api_cpu:.1f} s (over {os.cpu_count()} cores: "
+          f"{api_cpu / (os.cpu_count() or 1):.1f} s of wall time on an idle machine)")
     print(f"  baseline, network forward passes only (batch {batch}, this process): {net_s:.1f} s")
     print(f"  ratio API / network alone: {api_s / net_s:.2f}x")
 
@@ -176,7 +205,7 @@ WORKSPACE = ""
 
 
 def main() -> None:
-    global WORKSPACE
+    global WORKSPACE, SERVER_PID
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=10_000)
     p.add_argument("--requests", type=int, default=4000)
@@ -195,6 +224,7 @@ def main() -> None:
         print(f"made a {args.frames}-frame run in {time.perf_counter() - t0:.1f} s; "
               f"{os.cpu_count()} CPUs")
         proc, url = start_server(root)
+        SERVER_PID = proc.pid
         try:
             bench_frames(url, root / "runs" / "long.h5", args.frames, args.requests, args.clients)
             if not args.skip_predictions:

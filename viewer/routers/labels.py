@@ -28,12 +28,16 @@ def labels_public(entry: OpenRun, labels: Labels | None = None) -> LabelsPublic:
         frames=labels.n_frames,
         edits=[
             LabelEditPublic(
-                start=e.start, stop=e.stop, mode=names[e.mode], made_on=e.made_on, at=e.at
+                start=e.start, stop=e.stop, mode=_name(names, e.mode), made_on=e.made_on, at=e.at
             )
             for e in labels.edits
         ],
         segments=segments(effective, names),
     )
+
+
+def _name(names: tuple[str, ...], mode: int) -> str:
+    return names[mode] if 0 <= mode < len(names) else str(mode)
 
 
 @router.get("", response_model=LabelsPublic, responses={**NOT_FOUND, **BAD_EDIT})
