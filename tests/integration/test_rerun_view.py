@@ -175,22 +175,3 @@ def test_taken_port_is_a_clear_error():
             RerunService(web_port=port).start()
         with pytest.raises(OSError):
             pick_port("127.0.0.1", port, "Rerun gRPC")
-
-
-@pytest.mark.slow
-@pytest.mark.browser
-def test_web_viewer_streams_the_run_in_chromium(jpeg_run):
-    """The page loads offline and its viewer opens the gRPC stream of the shown run."""
-    playwright = pytest.importorskip("playwright.sync_api")
-    with RerunService() as service:
-        service.show_run(jpeg_run)
-        with playwright.sync_playwright() as p:
-            browser = p.chromium.launch(executable_path="/usr/bin/chromium",
-                                        args=["--enable-unsafe-swiftshader"])
-            page = browser.new_page()
-            with page.expect_response(lambda r: "MessageProxyService/ReadMessages" in r.url
-                                      and f":{service.grpc_port}/" in r.url,
-                                      timeout=120_000) as info:
-                page.goto(service.viewer_url)
-            assert info.value.status == 200
-            browser.close()

@@ -11,7 +11,7 @@ import math
 from viewer.commands import CommandError
 from viewer.commands.train import add_data_arguments, train_config_from
 
-HELP = "MultiNet against one MTL network per mode over seeded trials: mean, 95% CI, dLoss%"
+HELP = "MultiNet against one MTL network per mode over seeded trials: mean, 95%% CI, dLoss%%"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
