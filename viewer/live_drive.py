@@ -18,6 +18,7 @@ failing in the policy still publishes a valid run of the frames it drove.
 
 from __future__ import annotations
 
+import gc
 import math
 import threading
 import time
@@ -112,6 +113,7 @@ class LoopStats:
     busy: list[float] = field(default_factory=list)  # seconds of work per tick
     latencies: list[float] = field(default_factory=list)  # input received -> actuated, seconds
     ages: list[int] = field(default_factory=list)  # frames old, of each actuated prediction
+    gc_pauses: list[float] = field(default_factory=list)  # seconds, of each garbage collection
     overruns: int = 0  # ticks that came more than a period late (the clock re-anchored)
 
     def live(self) -> tuple[float, float]:
@@ -138,6 +140,7 @@ class LoopStats:
             "prediction_age_frames": {
                 "mean": round(float(np.mean(self.ages)), 3) if self.ages else None,
                 "max": int(max(self.ages)) if self.ages else None},
+            "gc_ms": {"n": len(self.gc_pauses), "max": ms(self.gc_pauses, 1.0)},
             "overruns": self.overruns,
         }
 
@@ -233,6 +236,7 @@ class LiveSession:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"live-drive {name}", daemon=True)
         self._latest_policy: LatestPrediction | None = None
+        self._gc_start: float | None = None
         self._frames = 0
         self._corrected = 0
         self._corrections = 0
@@ -317,11 +321,18 @@ class LiveSession:
                                 f"live:{c.model or PERSON}"))
             self.state = "driving"
             self._latest_policy = latest
+            # A server holds millions of long-lived objects (FastAPI, torch, viser, rerun):
+            # a full collection of them measured ~0.5 s, stalling the loop. Frozen, they are
+            # skipped; what the drive allocates is still collected (and timed, in the stats).
+            gc.freeze()
+            gc.callbacks.append(self._time_gc)
             self._loop(drive, writer)
         except Exception as e:  # noqa: BLE001 - a failing policy ends the drive, not the server
             self.error = f"{type(e).__name__}: {e}"
             self.reason = self.reason or "failed"
         finally:
+            if self._time_gc in gc.callbacks:
+                gc.callbacks.remove(self._time_gc)
             if latest is not None:
                 latest.close()
             torch.set_num_threads(threads)
@@ -329,6 +340,13 @@ class LiveSession:
             self.state = "ended"
             self.ended.set()
             self.new_frame.set()
+
+    def _time_gc(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._gc_start = time.perf_counter()
+        elif self._gc_start is not None:
+            self.stats.gc_pauses.append(time.perf_counter() - self._gc_start)
+            self._gc_start = None
 
     def _loop(self, drive: SteppedDrive, writer: RunWriter) -> None:
         limit = max(1, round(self.config.max_seconds * FRAME_RATE))

@@ -206,6 +206,7 @@ class LiveSessions:
                                   "fresh": True}
         if moments_per_epoch:
             params["moments_per_epoch"] = moments_per_epoch
+            params["batch_size"] = min(64, moments_per_epoch)  # the trainer's default batch: 64
         job = self.services.jobs.submit("train", params)  # JobParamsError: 422
         manifest = ws.results / MANIFESTS / f"{name}.json"
         doc = {"model": name, "base_model": model, "job": job.id,

@@ -20,6 +20,7 @@ import logging
 import math
 import threading
 import uuid
+from collections.abc import Callable
 from typing import Any
 from urllib.parse import quote
 
@@ -82,6 +83,7 @@ def web_message(frame: LiveFrame, session: LiveSession, pixels: list | None) -> 
         "pixels": pixels, "autonomy": None if frame.autonomy is None else round(frame.autonomy, 2),
         "corrections": frame.corrections, "input_seq": frame.input_seq,
         "rate_hz": round(frame.rate_hz, 2), "jitter_ms": round(frame.jitter_ms, 2),
+        "actuated_at": round(frame.wall, 6), "prediction_age": frame.prediction_age,
         "model": session.config.model, "width": session.camera.width,
         "height": session.camera.height,
     }
@@ -268,6 +270,7 @@ class LiveViews:
         self.reasons: dict[str, str] = {}
         self._rerun_service, self._viser_scene = rerun, viser
         self._trace: list[tuple[float, float]] = []
+        self._listeners: set[Callable[[], None]] = set()  # told of each new `web` frame
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="live-views", daemon=True)
 
@@ -277,6 +280,14 @@ class LiveViews:
 
     def start(self) -> None:
         self._thread.start()
+
+    def listen(self, fn: Callable[[], None]) -> None:
+        """Call `fn` (from this thread: it must only hand over, e.g. call_soon_threadsafe)
+        whenever a new frame is in `web`, so a WebSocket sends it without polling."""
+        self._listeners.add(fn)
+
+    def unlisten(self, fn: Callable[[], None]) -> None:
+        self._listeners.discard(fn)
 
     def stop(self, timeout: float = 5.0) -> None:
         self._stop.set()
@@ -340,6 +351,8 @@ class LiveViews:
                             for (u, v), good in zip(uv, ok, strict=True)]
         jpeg_left = encode_jpeg(t.left, 80)
         self.web = (t.frame, web_message(frame, s, shown_pixels), jpeg_left)
+        for fn in list(self._listeners):
+            fn()
         if t.frame % TRACE_STEP == 0:
             self._trace.append(t.pose[:2])
             del self._trace[:-TRACE_POINTS]

@@ -108,7 +108,7 @@ RESPONSES: dict[int | str, dict[str, Any]] = {
 def _check_token(drives: LiveSessions, token: str) -> None:
     import secrets
 
-    if drives.token is None or not secrets.compare_digest(token, drives.token):
+    if drives.token is None or not secrets.compare_digest(token.encode(), drives.token.encode()):
         raise HTTPException(403, "this tab does not steer the drive (wrong token); only the "
                                  "tab that started it may stop it or switch its mode")
 
@@ -242,21 +242,39 @@ async def _control(ws: WebSocket, drives: LiveSessions, message: dict[str, Any])
 
 
 async def _send_frames(ws: WebSocket, drives: LiveSessions) -> None:
-    """The newest frame, at most SEND_HZ a second; then `ended` with the run when it ends."""
-    shown, status_at = -1, 0.0
+    """Each new frame as soon as the views have it (newest only); `ended` when the drive ends.
+
+    The views' thread wakes this coroutine through the event loop (no polling), so a frame
+    reaches the page within a millisecond or two of being published; at most SEND_HZ a second.
+    """
     loop = asyncio.get_running_loop()
-    while True:
-        views, session = drives.views, drives.session
-        web = views.web if views is not None else None
-        if web is not None and web[0] != shown:
-            shown = web[0]
-            await ws.send_json(web[1])
-            await ws.send_bytes(web[2])
-        if loop.time() - status_at > 0.5:
-            status_at = loop.time()
-            await ws.send_json({"type": "status", **drives.status()})
-        if session is not None and session.state == "ended":
-            await asyncio.to_thread(session.wait, 30)
-            await ws.send_json({"type": "ended", **drives.status()})
-            return
-        await asyncio.sleep(1.0 / SEND_HZ)
+    fresh = asyncio.Event()
+    wake = lambda: loop.call_soon_threadsafe(fresh.set)  # noqa: E731 - called from a thread
+    shown, status_at, sent_at, views = -1, 0.0, 0.0, None
+    try:
+        while True:
+            if drives.views is not views:
+                if views is not None:
+                    views.unlisten(wake)
+                views = drives.views
+                if views is not None:
+                    views.listen(wake)
+            fresh.clear()  # before reading: a frame published from here on wakes the wait
+            web = views.web if views is not None else None
+            if web is not None and web[0] != shown and loop.time() - sent_at >= 0.8 / SEND_HZ:
+                shown, sent_at = web[0], loop.time()
+                await ws.send_json(web[1])
+                await ws.send_bytes(web[2])
+            if loop.time() - status_at > 0.5:
+                status_at = loop.time()
+                await ws.send_json({"type": "status", **drives.status()})
+            session = drives.session
+            if session is not None and session.state == "ended":
+                await asyncio.to_thread(session.wait, 30)
+                await ws.send_json({"type": "ended", **drives.status()})
+                return
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(fresh.wait(), 0.5)
+    finally:
+        if views is not None:
+            views.unlisten(wake)

@@ -1,0 +1,374 @@
+// The Drive tab: a model drives the simulated world live (30 Hz on the server) and you take
+// over by holding Space (or any gamepad button); the arrow keys steer and speed up while you
+// hold it. The page shows the camera with the predicted path, who drives, autonomy % and the
+// correction count; the drive is written as a run, and one click merges its corrections into
+// the training set and retrains (DAgger). Protocol: docs/LIVE_DRIVE.md.
+//
+// This module builds its own tab (button and panel) before app.js wires the tabs, so the
+// rest of the page needs only its <script> line.
+
+import { API, getJson, listModels, postJson } from './api.js';
+import { refreshModels } from './compare.js';
+import { guarded, showError, toast } from './errors.js';
+import { announce, followJob, jobCard } from './jobs.js';
+import { operationColor } from './modes.js';
+import { refreshRuns } from './runs.js';
+import { subscribe } from './state.js';
+
+const MODES = ['direct', 'follow', 'furtive'];
+const CONDITIONS = ['day', 'evening', 'night', 'day-wet', 'evening-wet', 'night-wet', 'day-mud'];
+const INPUT_MS = 50; // how often the input loop looks at the keys and the gamepad
+const HEARTBEAT_MS = 200; // the server ends a drive whose steering tab is silent for 3 s
+const STEER_KEY = 0.35; // how far an arrow key turns the wheel from straight
+const CRUISE = 0.62; // motor while you hold the takeover (about 2 m/s); Up adds, Down stops
+const PATH_COLOR = '#ff8c00';
+const TOKEN_KEY = 'multinet-drive-token';
+
+export class DriveError extends Error {
+  constructor(message) {
+    super(message);
+    this.name = 'DriveError';
+  }
+}
+
+const drive = {
+  root: null, ws: null, role: 'none', token: null, name: null, model: null, seq: 0,
+  keys: new Set(), lastSent: 0, lastInput: '', pressAt: null, lastTick: null, bitmap: null,
+};
+
+function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === 'text') node.textContent = v;
+    else if (k.startsWith('data-') || k === 'role' || k === 'for' || k === 'title') node.setAttribute(k, v);
+    else node[k] = v;
+  }
+  node.append(...children);
+  return node;
+}
+
+const options = (values, chosen) => values.map((v) => el('option', { value: v, text: v, selected: v === chosen }));
+const $ = (sel) => drive.root.querySelector(sel);
+
+function buildPanel(panels) {
+  const nav = panels.querySelector('nav.tabs');
+  nav.append(el('button', { type: 'button', role: 'tab', 'data-tab': 'drive', text: 'Drive' }));
+  const form = el('form', { className: 'form', 'data-drive-form': '' },
+    el('label', { text: 'Model ' }, el('select', { name: 'model', 'data-drive-model': '' })),
+    el('label', { text: 'Behavioral mode ' }, el('select', { name: 'mode' }, ...options(MODES, 'direct'))),
+    el('label', { text: 'World ' }, el('input', { name: 'world_seed', type: 'number', min: 0, value: 0 })),
+    el('label', { text: 'Condition ' }, el('select', { name: 'condition' }, ...options(CONDITIONS, 'day'))),
+    el('label', { className: 'inline', text: ' simulated safety driver' },
+      el('input', { name: 'safety', type: 'checkbox', checked: true })),
+    el('button', { type: 'submit', className: 'primary', 'data-drive-start': '', text: 'Start driving' }));
+  form.querySelector('label.inline').prepend(form.querySelector('[name=safety]'));
+  const facts = el('div', { className: 'row drive-facts' },
+    el('strong', { 'data-drive-operation': '', text: '—' }),
+    el('span', { text: 'autonomy ' }, el('b', { 'data-drive-autonomy': '', text: '—' })),
+    el('span', { text: 'corrections ' }, el('b', { 'data-drive-corrections': '', text: '0' })),
+    el('span', { className: 'muted', 'data-drive-rate': '' }),
+    el('span', { className: 'muted', 'data-drive-latency': '' }));
+  const canvas = el('canvas', { width: 336, height: 188, 'data-drive-camera': '' });
+  canvas.style.width = '100%';
+  canvas.style.border = '3px solid #888';
+  canvas.style.borderRadius = '4px';
+  const modes = el('div', { className: 'mode-buttons', 'data-drive-modes': '' },
+    ...MODES.map((m, i) => el('button', { type: 'button', 'data-drive-mode': m, text: `${i + 1} ${m}` })));
+  const live = el('div', { 'data-drive-live': '', hidden: true }, facts, canvas, modes,
+    el('div', { className: 'row' },
+      el('button', { type: 'button', 'data-drive-stop': '', text: 'Stop and save the run' }),
+      el('span', { className: 'muted', 'data-drive-role': '' })),
+    el('p', { className: 'hint', innerHTML: '' }),
+    el('details', { 'data-drive-views': '' }, el('summary', { text: 'Live Rerun and viser views' }),
+      el('div', { className: 'views', 'data-drive-view-frames': '' })));
+  live.querySelector('p.hint').append('Hold ', el('kbd', { text: 'Space' }),
+    ' (or a gamepad button) to take over; ', el('kbd', { text: '←' }), el('kbd', { text: '→' }),
+    ' steer, ', el('kbd', { text: '↑' }), ' faster, ', el('kbd', { text: '↓' }), ' stop; release to hand back. ',
+    el('kbd', { text: '1' }), '–', el('kbd', { text: '3' }), ' switch the behavioral mode.');
+  const retrain = el('form', { className: 'form', 'data-drive-retrain': '' },
+    el('h3', { text: 'DAgger: merge the corrections, retrain' }),
+    el('label', { text: 'Epochs ' }, el('input', { name: 'epochs', type: 'number', min: 1, max: 100, value: 2 })),
+    el('label', { text: 'Moments per epoch ' }, el('input', { name: 'moments_per_epoch', type: 'number', min: 1, placeholder: 'all' })),
+    el('button', { type: 'submit', 'data-drive-retrain-start': '', disabled: true, text: 'Merge corrections and retrain' }));
+  const section = el('section', { id: 'tab-drive', role: 'tabpanel', className: 'panel', hidden: true,
+    'data-drive-state': 'idle' },
+    el('p', { className: 'status', 'data-drive-status': '', text: 'No live drive yet.' }), form, live,
+    el('p', { className: 'status', 'data-drive-result': '' }), retrain, el('div', { className: 'jobs', 'data-drive-jobs': '' }));
+  panels.append(section);
+  return section;
+}
+
+// ------------------------------------------------------------------------------ the session
+
+async function fillModels() {
+  const select = $('[data-drive-model]');
+  const models = await listModels();
+  const was = select.value;
+  select.replaceChildren(...models.filter((m) => !m.error).map((m) => el('option', { value: m.name, text: `${m.name} (${m.kind})` })),
+    el('option', { value: '', text: 'you drive (expert)' }));
+  if (was !== '' && [...select.options].some((o) => o.value === was)) select.value = was;
+}
+
+async function startDrive(e) {
+  e.preventDefault();
+  const f = new FormData(e.target);
+  const body = {
+    model: f.get('model') || null, mode: f.get('mode'), condition: f.get('condition'),
+    world_seed: Number(f.get('world_seed') || 0), safety: f.get('safety') === 'on',
+  };
+  const started = await guarded('starting the live drive', () => postJson('/drive', body));
+  if (!started) return;
+  drive.token = started.token;
+  sessionStorage.setItem(TOKEN_KEY, JSON.stringify({ name: started.name, token: started.token }));
+  show(started);
+  connect();
+}
+
+async function stopDrive() {
+  $('[data-drive-stop]').disabled = true;
+  const s = await guarded('stopping the live drive', () => postJson('/drive/stop', { token: drive.token }));
+  if (s) ended(s);
+}
+
+function show(s) {
+  drive.name = s.name;
+  drive.model = s.model;
+  drive.root.dataset.driveState = s.state;
+  const running = s.state === 'driving' || s.state === 'starting';
+  $('[data-drive-form]').hidden = running;
+  $('[data-drive-live]').hidden = !running;
+  $('[data-drive-stop]').disabled = drive.role !== 'controller';
+  $('[data-drive-status]').textContent = running
+    ? `${s.state === 'starting' ? 'Starting' : 'Driving'} ${s.name}: ${s.model} in ${s.mode} mode`
+    : (s.name ? `Last drive: ${s.name} (${s.state})` : 'No live drive yet.');
+  for (const b of drive.root.querySelectorAll('[data-drive-mode]')) {
+    b.setAttribute('aria-pressed', String(b.dataset.driveMode === s.mode));
+    b.disabled = drive.role !== 'controller';
+  }
+  drive.root.dataset.driveMode = s.mode || '';
+  if (s.rerun_url || s.viser_url) drive.views = { rerun: s.rerun_url, viser: s.viser_url };
+}
+
+function ended(s) {
+  show(s);
+  const result = $('[data-drive-result]');
+  const why = s.error ? `failed: ${s.error}` : s.reason;
+  result.replaceChildren();
+  if (s.run_name) {
+    const auto = s.autonomy === null ? 'you drove (expert)' : `autonomy ${s.autonomy.toFixed(1)} %`;
+    result.append(`${s.frames} frames (${s.seconds.toFixed(1)} s), ${s.corrections} corrections, ${auto}; ended: ${why}. `,
+      el('a', { href: `?run=${encodeURIComponent(s.run_name)}`, 'data-drive-run': s.run_name, text: `Open ${s.run_name}` }));
+    $('[data-drive-retrain-start]').disabled = s.model === 'person' || !s.corrections;
+  } else {
+    result.textContent = `The drive ended (${why}) before any frame was driven.`;
+  }
+  drive.root.dataset.driveState = 'ended';
+  if (drive.ws) drive.ws.close();
+  guarded('listing the runs', refreshRuns);
+}
+
+// ---------------------------------------------------------------------------- the WebSocket
+
+function connect() {
+  if (drive.ws) drive.ws.close();
+  const url = new URL(`${API}/drive/ws`, window.location.href);
+  url.protocol = url.protocol === 'https:' ? 'wss:' : 'ws:';
+  if (drive.token) url.searchParams.set('token', drive.token);
+  const ws = new WebSocket(url);
+  ws.binaryType = 'blob';
+  drive.ws = ws;
+  ws.onmessage = (e) => (typeof e.data === 'string' ? onMessage(JSON.parse(e.data)) : onFrame(e.data));
+  ws.onclose = () => {
+    if (drive.ws === ws) drive.ws = null;
+    drive.role = 'none';
+    drive.root.dataset.driveRole = 'none';
+  };
+}
+
+function onMessage(m) {
+  if (m.type === 'hello') {
+    drive.role = m.role;
+    drive.root.dataset.driveRole = m.role;
+    $('[data-drive-role]').textContent = m.role === 'controller' ? 'this tab steers' : `watching only: ${m.reason}`;
+    show(m.status);
+  } else if (m.type === 'tick') {
+    onTick(m);
+  } else if (m.type === 'status') {
+    if (m.state !== drive.root.dataset.driveState) show(m);
+  } else if (m.type === 'ended') {
+    ended(m);
+  } else if (m.type === 'error') {
+    showError(new DriveError(m.detail), 'steering the drive');
+  }
+}
+
+function onTick(m) {
+  drive.lastTick = m;
+  const op = $('[data-drive-operation]');
+  op.textContent = m.operation;
+  op.dataset.operation = m.operation;
+  op.style.color = operationColor(m.operation);
+  drive.root.dataset.operation = m.operation;
+  drive.root.dataset.frame = String(m.frame);
+  $('[data-drive-autonomy]').textContent = m.autonomy === null ? '—' : `${m.autonomy.toFixed(1)} %`;
+  $('[data-drive-corrections]').textContent = String(m.corrections);
+  $('[data-drive-rate]').textContent = `${m.rate_hz.toFixed(1)} Hz ±${m.jitter_ms.toFixed(1)} ms · ${m.speed.toFixed(1)} m/s`;
+  if (drive.root.dataset.driveMode !== m.behavioral) show({ ...statusOf(), mode: m.behavioral });
+  if (drive.pressAt !== null && m.operation === 'correctional' && m.input_seq >= drive.pressSeq) {
+    const ms = performance.now() - drive.pressAt; // key press -> a frame driven by it, seen here
+    drive.pressAt = null;
+    drive.root.dataset.latencyMs = ms.toFixed(1);
+    $('[data-drive-latency]').textContent = `takeover seen after ${ms.toFixed(0)} ms`;
+  }
+}
+
+const statusOf = () => ({ name: drive.name, model: drive.model, state: drive.root.dataset.driveState });
+
+async function onFrame(blob) {
+  const bitmap = await createImageBitmap(blob);
+  const c = $('[data-drive-camera]');
+  const g = c.getContext('2d');
+  g.drawImage(bitmap, 0, 0, c.width, c.height);
+  const t = drive.lastTick;
+  if (t && t.pixels) {
+    const sx = c.width / t.width;
+    const sy = c.height / t.height;
+    g.strokeStyle = PATH_COLOR;
+    g.lineWidth = 3;
+    g.beginPath();
+    let started = false;
+    for (const p of t.pixels) {
+      if (!p) continue;
+      if (started) g.lineTo(p[0] * sx, p[1] * sy); else g.moveTo(p[0] * sx, p[1] * sy);
+      started = true;
+    }
+    g.stroke();
+  }
+  if (t) c.style.borderColor = operationColor(t.operation);
+  bitmap.close();
+}
+
+// ------------------------------------------------------------------------ keys and gamepad
+
+function hands() {
+  const k = drive.keys;
+  let takeover = k.has(' ') || k.has('ArrowLeft') || k.has('ArrowRight') || k.has('ArrowUp') || k.has('ArrowDown');
+  let steer = 0.5 + (k.has('ArrowRight') ? STEER_KEY : 0) - (k.has('ArrowLeft') ? STEER_KEY : 0);
+  let motor = k.has('ArrowDown') ? 0.5 : CRUISE + (k.has('ArrowUp') ? 0.12 : 0);
+  for (const pad of (navigator.getGamepads ? navigator.getGamepads() : [])) {
+    if (!pad || !pad.connected) continue;
+    const held = pad.buttons.some((b) => b.pressed);
+    if (!held) continue;
+    takeover = true;
+    steer = 0.5 + 0.5 * (pad.axes[0] || 0);
+    const push = Math.max(pad.buttons[7] ? pad.buttons[7].value : 0, -(pad.axes[1] || 0), 0);
+    motor = push > 0.05 ? 0.5 + 0.5 * push : CRUISE; // right trigger or stick forward
+  }
+  const clip = (v) => Math.max(0, Math.min(1, v));
+  return { takeover, steer: clip(steer), motor: clip(motor) };
+}
+
+function sendInput(force = false) {
+  if (drive.role !== 'controller' || !drive.ws || drive.ws.readyState !== WebSocket.OPEN) return;
+  const h = hands();
+  const key = JSON.stringify(h);
+  const now = performance.now();
+  if (!force && key === drive.lastInput && now - drive.lastSent < HEARTBEAT_MS) return;
+  drive.seq += 1;
+  drive.ws.send(JSON.stringify({ type: 'input', seq: drive.seq, ...h }));
+  drive.lastInput = key;
+  drive.lastSent = now;
+}
+
+const typing = (t) => t && (t.tagName === 'INPUT' || t.tagName === 'SELECT' || t.tagName === 'TEXTAREA');
+const DRIVE_KEYS = new Set([' ', 'ArrowLeft', 'ArrowRight', 'ArrowUp', 'ArrowDown']);
+
+function onKey(e) {
+  if (drive.role !== 'controller' || drive.root.dataset.driveState !== 'driving' || typing(e.target)) return;
+  if (e.type === 'keydown' && ['1', '2', '3'].includes(e.key)) {
+    drive.ws.send(JSON.stringify({ type: 'mode', mode: MODES[Number(e.key) - 1] }));
+  } else if (DRIVE_KEYS.has(e.key)) {
+    if (e.type === 'keydown') {
+      if (!drive.keys.size && !e.repeat) {
+        drive.pressAt = performance.now();
+        drive.pressSeq = drive.seq + 1;
+      }
+      drive.keys.add(e.key);
+    } else {
+      drive.keys.delete(e.key);
+    }
+    sendInput(true);
+  } else {
+    return;
+  }
+  e.preventDefault();
+  e.stopImmediatePropagation(); // the timeline's Space and arrows wait while you drive
+}
+
+// ------------------------------------------------------------------------------- DAgger
+
+async function retrain(e) {
+  e.preventDefault();
+  const f = new FormData(e.target);
+  const body = { model: drive.model, epochs: Number(f.get('epochs') || 2) };
+  if (f.get('moments_per_epoch')) body.moments_per_epoch = Number(f.get('moments_per_epoch'));
+  const answer = await guarded('starting the retraining', () => postJson('/drive/retrain', body));
+  if (!answer) return;
+  toast(`${answer.added_moments} correction moments from ${answer.added_runs.length} live drives join the training set`, { kind: 'info' });
+  const card = jobCard($('[data-drive-jobs]'), answer.job, `retrain → ${answer.model}`);
+  const job = await followJob(answer.job.id, card.update);
+  if (announce(job, `retraining ${answer.model}`)) {
+    await guarded('listing the models', refreshModels);
+    await guarded('listing the models', fillModels);
+    $('[data-drive-model]').value = answer.model;
+  }
+}
+
+function openViews(e) {
+  if (!e.target.open || !drive.views) return;
+  const box = $('[data-drive-view-frames]');
+  box.replaceChildren();
+  for (const [name, url] of Object.entries(drive.views)) {
+    if (!url) continue;
+    const u = new URL(url, window.location.href);
+    if (name === 'rerun') u.searchParams.set('renderer', 'webgl');
+    const frame = el('iframe', { title: `${name} live view`, src: u.toString() });
+    frame.style.width = '100%';
+    frame.style.height = '320px';
+    box.append(frame);
+  }
+}
+
+async function resume() {
+  const s = await getJson('/drive');
+  if (s.state === 'idle') return;
+  const saved = JSON.parse(sessionStorage.getItem(TOKEN_KEY) || 'null');
+  drive.token = saved && saved.name === s.name ? saved.token : null;
+  if (s.state === 'ended') { ended(s); return; }
+  show(s);
+  connect();
+}
+
+function init() {
+  const panels = document.getElementById('panels');
+  if (!panels) return;
+  drive.root = buildPanel(panels);
+  $('[data-drive-form]').addEventListener('submit', startDrive);
+  $('[data-drive-retrain]').addEventListener('submit', retrain);
+  $('[data-drive-stop]').addEventListener('click', stopDrive);
+  $('[data-drive-views]').addEventListener('toggle', openViews);
+  for (const b of drive.root.querySelectorAll('[data-drive-mode]')) {
+    b.addEventListener('click', () => drive.ws && drive.ws.send(JSON.stringify({ type: 'mode', mode: b.dataset.driveMode })));
+  }
+  window.addEventListener('keydown', onKey, true);
+  window.addEventListener('keyup', onKey, true);
+  window.addEventListener('blur', () => { drive.keys.clear(); sendInput(true); });
+  setInterval(() => sendInput(false), INPUT_MS);
+  subscribe('models', () => guarded('listing the models', fillModels));
+  document.addEventListener('DOMContentLoaded', () => {
+    if (window.location.hash === '#drive') document.querySelector('[role=tab][data-tab=drive]').click();
+    guarded('listing the models', fillModels).then(() => guarded('looking for a live drive', resume));
+  });
+}
+
+init();
