@@ -3,7 +3,7 @@
 This is how the paper measured autonomy in closed loop: a person walks behind the car and
 corrects it when it goes wrong. Here the person takes over (operation mode correctional) when
 the car leaves the path or turns the wrong way, is about to hit a shrub, an obstacle or the
-lead car, or (follow mode) loses the lead car; drives as the mode's expert until the car is
+lead car, or (follow mode) loses the lead car, or stands still (stalled) for `stall_s`; drives as the mode's expert until the car is
 back near the path centre, heading along it, clear of obstacles and (follow) at a sensible
 gap, for at least `min_correction_s`; then hands back. Each takeover is logged with its reason.
 """
@@ -32,9 +32,13 @@ class SafetyConfig:
     back_fraction: float = 0.6  # hand back once |offset| < this fraction of the half width
     back_heading_rad: float = 0.25  # and the heading is this close to the path's
     wrong_way_rad: float = 1.2  # take over when the car turns this far from the path's heading
+    # a car that stands still is never in danger, yet it is not driving: a person behind it would
+    # push it on, so standing still this long counts as a correction (else 0 m scores 100 %)
+    stall_speed_mps: float = 0.15
+    stall_s: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("horizon_s", "lost_gap_m", "min_correction_s", "back_fraction"):
+        for name in ("horizon_s", "lost_gap_m", "min_correction_s", "back_fraction", "stall_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"SafetyConfig.{name} must be positive, got {getattr(self, name)}")
 
@@ -55,6 +59,7 @@ class SafetyDriver:
         self._obj_xy = np.concatenate([w.shrubs[:, :2], w.obstacles[:, :2]])
         self._obj_r = np.concatenate([w.shrubs[:, 2], 0.5 * w.obstacles[:, 2]])
         self._since = 0.0
+        self._stalled = 0.0
 
     def danger(self, vehicle: Vehicle, lead: LeadCar | None, horizon_s: float) -> str | None:
         """Why a person would grab the controls now, or None when all is well."""
@@ -122,8 +127,12 @@ class SafetyDriver:
                 self.correcting = False
             return self.correcting
         reason = self.danger(vehicle, lead, self.config.horizon_s)
+        stalled = abs(vehicle.speed) < self.config.stall_speed_mps
+        self._stalled = self._stalled + DT if stalled else 0.0
+        if reason is None and self._stalled >= self.config.stall_s:
+            reason = "stalled"
         if reason is not None:
-            self.correcting, self._since = True, 0.0
+            self.correcting, self._since, self._stalled = True, 0.0, 0.0
             self.takeovers.append((frame, reason))
         return self.correcting
 

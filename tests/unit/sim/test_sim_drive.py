@@ -145,3 +145,16 @@ def test_a_policy_returning_the_wrong_shape_is_a_clear_error(world: World, tmp_p
             world, lambda x, m: [0.5] * 5, 0, seconds=0.2, out_path=tmp_path / "x.h5", camera=SMALL
         )
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_a_car_that_stands_still_is_taken_over_as_stalled(world: World, tmp_path: Path) -> None:
+    """Standing still is never dangerous, yet it is not driving: it must not score 100 %."""
+    path = drive_autonomous(
+        world, ConstantPolicy(steer=0.5, motor=0.5), BehavioralMode.DIRECT, seconds=6,
+        out_path=tmp_path / "stop.h5", seed=0, start_s=0.0, camera=SMALL,
+    )
+    with Run(path) as r:
+        reasons = [f["reason"] for f in r.attrs["takeovers"]]
+        autonomy = r.summary().autonomy
+    assert reasons and reasons[0] == "stalled"
+    assert autonomy is not None and autonomy < 90  # 2 s still, then at least 1 s corrected
