@@ -8,6 +8,12 @@ import { showError } from './errors.js';
 import { state, subscribe } from './state.js';
 
 const SELECT_EVERY_MS = 300;
+// The server shows a new run in Rerun on a fresh gRPC stream (a new URL, `generation` bumped),
+// first without predictions and again once they are ready, in the background: so the page
+// re-reads where the viewer is and reloads the iframe when its URL changed.
+const FOLLOW_EVERY_MS = 2000;
+let following = null;
+let followFailed = false;
 let root;
 let info = null;
 let opened = false;
@@ -64,6 +70,24 @@ async function open() {
   else pane('rerun', info.rerun, '');
   pane('viser', info.viser, info.viser && info.viser.url);
   scheduleSelect();
+  if (!following) following = setInterval(followRerun, FOLLOW_EVERY_MS);
+}
+
+/** Reload the Rerun pane when the server moved it to another stream (another run shown). */
+async function followRerun() {
+  let views;
+  try {
+    views = await getViews();
+  } catch (err) {
+    if (!followFailed) showError(err, 'following the Rerun viewer');
+    followFailed = true;
+    return;
+  }
+  followFailed = false;
+  if (views.rerun && views.rerun.available && views.rerun.url) {
+    pane('rerun', views.rerun, rerunUrl(views.rerun.url));
+    root.dataset.rerunGeneration = String(views.rerun.generation ?? '');
+  }
 }
 
 function scheduleSelect() {

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import time
 
 import pytest
 from playwright.sync_api import expect
@@ -277,7 +278,19 @@ def test_a_failing_request_is_a_readable_message(page, server: Server) -> None:
     expect(page.locator(".job-card[data-state='failed'] .job-log")).to_be_visible()
 
 
+def _wait_for_predictions(server: Server, run: str, timeout_s: float = 120) -> None:
+    """Poll the API until every model's predictions for the run are computed."""
+    deadline = time.monotonic() + timeout_s
+    with server.api() as api:
+        for model in api.get("/models").json():
+            url = f"/runs/{run}/predictions"
+            while api.get(url, params={"model": model["name"]}).status_code != 200:
+                assert time.monotonic() < deadline, f"predictions of {model['name']} never came"
+                time.sleep(0.25)
+
+
 def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
+    _wait_for_predictions(server, "sidewalk_000")  # else Rerun is shown twice: without, then with
     open_page(page, server, "?run=sidewalk_000&frame=30")
     page.click("details.views-box summary")
     rerun = page.locator("[data-view='rerun']")
@@ -298,3 +311,10 @@ def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
     expect(page.locator("[data-view='viser']")).to_have_attribute("data-available", "true")
     page.locator("details.views-box").scroll_into_view_if_needed()
     screenshot(page, "09-views")
+    # another run: the server shows it on a new Rerun stream, and the pane follows to its URL
+    page.click("li[data-run='sidewalk_001'] button")
+    page.wait_for_selector("#views[data-selected*='sidewalk_001']")
+    page.wait_for_function(
+        "old => { const f = document.querySelector(\"[data-view='rerun'] iframe\");"
+        " return f && f.dataset.src !== old && f.dataset.src.includes('renderer=webgl'); }",
+        arg=src, timeout=30_000)
