@@ -74,9 +74,7 @@ class LiveSessions:
             session = LiveSession(config, policy, path, name=path.stem, model_modes=modes)
             if self.views is not None:
                 self.views.stop()
-            views_of = self.services.views
-            self.views = LiveViews(session, rerun=views_of.rerun.service,
-                                   viser=views_of.viser.service)
+            self.views = LiveViews(session, services=self.services.views)
             self.session, self._token = session, secrets.token_urlsafe(16)
             self._claimable, self._controller = claimable, None
             session.start()

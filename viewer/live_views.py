@@ -19,8 +19,10 @@ import contextlib
 import logging
 import math
 import threading
+import time
 import uuid
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
@@ -90,20 +92,29 @@ def web_message(frame: LiveFrame, session: LiveSession, pixels: list | None) -> 
 
 
 class LiveRerun:
-    """A live recording of one session, served by its own gRPC server on `host`."""
+    """A live recording of one session, served by its own gRPC server on `host` (the server's
+    Rerun web viewer, on `web_port`, opens it) and, with `save_to`, written to an .rrd too."""
 
-    def __init__(self, host: str, web_port: int, model: str) -> None:
+    def __init__(self, model: str, *, host: str | None = None, web_port: int = 0,
+                 save_to: Path | None = None) -> None:
         self.host, self.web_port, self.model = host, web_port, model
-        self.grpc_port = pick_port(host, 0, "Rerun gRPC (live drive)")
+        self.grpc_port = pick_port(host, 0, "Rerun gRPC (live drive)") if host else 0
         self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
-        origins = [f"http://{host}:{web_port}", f"http://localhost:{web_port}"]
-        self.rec.set_sinks(rr.GrpcServerSink(bind_ip=host, port=self.grpc_port,
-                                             server_memory_limit="512MiB",
-                                             cors_allow_origin=origins))
+        sinks: list[Any] = []
+        if host:
+            origins = [f"http://{host}:{web_port}", f"http://localhost:{web_port}"]
+            sinks.append(rr.GrpcServerSink(bind_ip=host, port=self.grpc_port,
+                                           server_memory_limit="512MiB",
+                                           cors_allow_origin=origins))
+        if save_to is not None:
+            sinks.append(rr.FileSink(str(save_to)))
+        self.rec.set_sinks(*sinks)
         self._last: tuple[str, str, bool] | None = None
 
     @property
-    def url(self) -> str:
+    def url(self) -> str | None:
+        if not self.host:
+            return None
         grpc = quote(f"rerun+http://{self.host}:{self.grpc_port}/proxy", safe="")
         return f"http://{self.host}:{self.web_port}/?url={grpc}&persist=0&hide_welcome_screen"
 
@@ -261,8 +272,14 @@ def _segments(xy: np.ndarray, z: float) -> np.ndarray:
 class LiveViews:
     """The thread that feeds a session's frames to the page, Rerun and viser, newest first."""
 
-    def __init__(self, session: LiveSession, *, rerun: Any = None, viser: Any = None) -> None:
+    def __init__(self, session: LiveSession, *, rerun: Any = None, viser: Any = None,
+                 services: Any = None, rerun_file: Path | None = None) -> None:
+        """`rerun` and `viser`: the server's services, or `services` (viewer.viewers.
+        ViewServices), asked once the world is ready (the viewers start in the background).
+        `rerun_file`: also write the live recording there (.rrd)."""
         self.session = session
+        self.rerun_file = rerun_file
+        self._services = services
         self.web: tuple[int, dict[str, Any], bytes] | None = None  # the page's newest frame
         self.published = 0  # frames shown (the rest were skipped: views never hold the loop)
         self.rerun: LiveRerun | None = None
@@ -300,10 +317,14 @@ class LiveViews:
     def _attach(self) -> None:
         """Open the Rerun recording and draw the world, once the session has generated it."""
         s, model = self.session, self.session.config.model or "person"
+        self._find_services()
         r = self._rerun_service
-        if r is not None and getattr(r, "web_port", 0):
+        served = r is not None and getattr(r, "web_port", 0)
+        if served or self.rerun_file is not None:
             try:
-                self.rerun = LiveRerun(r.host, r.web_port, model)
+                self.rerun = LiveRerun(model, host=r.host if served else None,
+                                       web_port=r.web_port if served else 0,
+                                       save_to=self.rerun_file)
                 self.rerun.log_world(s)
             except Exception as e:  # noqa: BLE001 - a view that fails leaves the drive running
                 self.rerun, self.reasons["rerun"] = None, f"Rerun: {e}"
@@ -313,6 +334,17 @@ class LiveViews:
                 self.viser.draw_world(s)
             except Exception as e:  # noqa: BLE001
                 self.viser, self.reasons["viser"] = None, f"viser: {e}"
+
+    def _find_services(self, timeout: float = 30.0) -> None:
+        """The server's viewers, waiting (here, not in the drive) while they still start."""
+        v = self._services
+        if v is None:
+            return
+        deadline = time.monotonic() + timeout
+        while "starting" in (v.rerun.reason, v.viser.reason) and time.monotonic() < deadline:
+            if self._stop.wait(0.1):
+                return
+        self._rerun_service, self._viser_scene = v.rerun.service, v.viser.service
 
     def _run(self) -> None:
         s, shown, last_viser = self.session, -1, 0.0
@@ -335,8 +367,6 @@ class LiveViews:
                 log.exception("publishing live frame %d failed", shown)
 
     def _publish(self, frame: LiveFrame, last_viser: float) -> float:
-        import time
-
         s, t = self.session, frame.tick
         car = s.car
         path = predicted_path(t.prediction, t.speed, car)

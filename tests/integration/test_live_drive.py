@@ -248,3 +248,40 @@ def test_dagger_step_trains_on_the_corrections_and_the_new_model_drives(
     start(api, model=answer["model"], max_seconds=1)
     status = wait_ended(api)
     assert status["model"] == answer["model"] and status["frames"] == 30 and not status["error"]
+
+
+def test_live_views_stream_to_a_rerun_recording_read_back(tmp_path: Path) -> None:
+    from multinet.sim import ConstantPolicy
+    from tests.integration.test_rerun_view import verify
+    from viewer.live_drive import LiveConfig, LiveSession
+    from viewer.live_views import LiveViews
+
+    session = LiveSession(LiveConfig(model="const", start_s=5.0, max_seconds=1.5),
+                          ConstantPolicy(0.45, 0.6), tmp_path / "live.h5", name="live")
+    views = LiveViews(session, rerun_file=tmp_path / "live.rrd")
+    session.start()
+    views.start()
+    assert session.wait(60) and session.run_path is not None
+    views.stop()
+    assert views.web is not None and views.web[2][:2] == b"\xff\xd8"  # the page's JPEG
+    assert verify(tmp_path / "live.rrd").returncode == 0
+    rec = frames_by_entity(tmp_path / "live.rrd")
+    frames = rec["camera/left"]
+    assert len(frames) >= 10 and frames == sorted(frames) and len(frames) == views.published
+    assert rec["steer/actuated"] == frames and rec["world/car"] == frames
+    assert "camera/left/path/const" in rec and "world/predicted" in rec
+    assert rec["world/edges"] == []  # static only: logged once
+    assert rec["modes/operation"][0] == frames[0]
+
+
+def frames_by_entity(path: Path) -> dict[str, list]:
+    """entity -> the `frame` of each row logged on the timeline (static rows left out)."""
+    import rerun as rr
+
+    out: dict[str, list] = {}
+    for chunk in rr.chunk.RrdReader(path).stream():
+        rows = out.setdefault(chunk.entity_path.lstrip("/"), [])
+        batch = chunk.to_record_batch()
+        if not chunk.is_static and "frame" in batch.schema.names:
+            rows.extend(batch.column("frame").cast("int64").to_pylist())
+    return {k: sorted(v) for k, v in out.items()}

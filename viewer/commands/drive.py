@@ -1,4 +1,4 @@
-"""`multinet-view drive WORKSPACE --model CKPT --mode furtive`: a live drive, steered in the browser.
+"""`multinet-view drive WORKSPACE --model CKPT --mode furtive`: a live drive, steered live.
 
 Serves the workspace as `serve` does and starts a live drive at once: the model drives the
 simulated world at 30 Hz, streamed to the page's Drive tab, the Rerun viewer and viser. The
