@@ -391,6 +391,11 @@ class MomentDataset(torch.utils.data.Dataset):
         out[flipped, :N_STEPS] = 1.0 - out[flipped, :N_STEPS]
         return out
 
+    def targets(self, indices: Sequence[int] | np.ndarray) -> np.ndarray:
+        """(B, 20) float32 targets of moments `indices`, without reading any image."""
+        idx = self._check(np.asarray(indices, dtype=np.int64).reshape(-1))  # (B,)
+        return self._targets(self.run_index[idx], self.frame_index[idx], idx >= self._n_recorded)
+
     def __getitem__(self, i: int | Sequence[int] | np.ndarray) -> dict[str, torch.Tensor]:
         """One moment (an int), or a batch of them (a list or array of ints)."""
         if isinstance(i, (int, np.integer)):

@@ -7,6 +7,11 @@ batches that hold each mode equally often; MTL trains one network per mode on th
 moments only. Every network sees the same number of moments per epoch (`moments_per_epoch`), so
 MultiNet and each MTL network are trained on the same number of moments.
 
+Two knobs beyond the paper, for short trainings (the sample models): `lr`, Adadelta's learning
+rate (the paper's 1.0 overshoots in the first hundred steps: its steps grow as E[dx^2] fills
+and the output layer swings by many times the targets' range), and `output_init="mean"`, which
+starts the output layer at the training targets' mean (see `start_outputs_at_mean`).
+
 Resume: a state file (`models/<name>.state.pt`, plain tensors and numbers, loaded with
 weights_only=True) is written atomically every `save_every_steps` steps and after each epoch.
 The batches of an epoch are a pure function of (seed, epoch), so a run killed mid-epoch and
@@ -40,7 +45,7 @@ from multinet.distributed import (
 from multinet.evaluate import LossAccumulator, train_loss, validation_errors
 from multinet.modes import BEHAVIORAL_NAMES
 from multinet.moments import MomentConfig, MomentDataset
-from multinet.nets import Kind, NetConfig, build_net, count_parameters, mode_tensor
+from multinet.nets import Head, Kind, NetConfig, build_net, count_parameters, mode_tensor
 from multinet.sampling import ModeBalancedBatchSampler
 
 Event = dict
@@ -70,9 +75,10 @@ class TrainConfig:
     batch_size: int = 64  # global: split across processes under torchrun
     moments_per_epoch: int | None = None  # None: the size of the training split
     seed: int = 0
-    lr: float = 1.0  # Adadelta's defaults, as the paper used
+    lr: float = 1.0  # Adadelta's defaults, as the paper used (the sample models use 0.1)
     rho: float = 0.9
     eps: float = 1e-6
+    output_init: Literal["net", "mean"] = "net"  # mean: see start_outputs_at_mean
     clip_norm: float = 1.0
     device: str = "auto"  # auto: cuda when available, else cpu
     threads: int | None = None  # CPU threads; None: the cores this process may use
@@ -90,6 +96,10 @@ class TrainConfig:
         for key in ("epochs", "batch_size", "save_every_steps", "val_batch_size"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.output_init not in ("net", "mean"):
+            raise ValueError(f"output_init must be 'net' or 'mean', got {self.output_init!r}")
         if self.moments_per_epoch is not None and self.moments_per_epoch < self.batch_size:
             raise ValueError(
                 f"moments_per_epoch {self.moments_per_epoch} is below batch_size {self.batch_size}"
@@ -173,8 +183,23 @@ def configure_threads(device: torch.device, threads: int | None, local_world: in
     torch.set_num_threads(max(1, threads or cores // max(1, local_world)))
 
 
+def start_outputs_at_mean(net: nn.Module, mean: torch.Tensor) -> None:
+    """Every output layer (fc2) starts at the training targets' mean with zero weights.
+
+    Why: steer and motor vary little (std ~0.04 on the sample), while the net's own start
+    (weights x 0.1, bias 0.5) already spreads its outputs by ~0.06 around 0.5, so a short
+    training spends its steps unlearning that noise and offset. Starting at the mean, the loss
+    begins at the constant-prediction baseline and every step learns signal. Zero weights still
+    train: fc2's gradient is error x features; the layers below get theirs from the next step.
+    """
+    with torch.no_grad():
+        for head in (m for m in net.modules() if isinstance(m, Head)):
+            head.fc2.weight.zero_()
+            head.fc2.bias.copy_(mean.to(head.fc2.bias.dtype))  # (20,)
+
+
 def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch.device,
-                   dist: DistEnv) -> list[Member]:
+                   dist: DistEnv, train_ds: MomentDataset) -> list[Member]:
     names = config.mode_names
     specs: list[tuple[str, int | None]]
     if config.kind == "mtl":
@@ -189,7 +214,10 @@ def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch
             raise TrainError(f"no training moments of mode {names[mode or 0]!r}; label some "
                              "frames with it or drop it from mode_names")
         torch.manual_seed(config.seed * 1000 + k)  # same init whatever the resume point
-        net = build_net(NetConfig(kind=config.kind, mode_names=names)).to(device)
+        net = build_net(NetConfig(kind=config.kind, mode_names=names))
+        if config.output_init == "mean":
+            start_outputs_at_mean(net, torch.from_numpy(train_ds.targets(indices).mean(0)))
+        net = net.to(device)
         if config.channels_last:
             net = net.to(memory_format=torch.channels_last)
         if dist.world > 1:
@@ -428,7 +456,7 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
     fingerprint = train_ds.fingerprint()
     mode_map = ModeMap(config.mode_names)
     all_modes = mode_map(torch.as_tensor(train_ds.behavioral))  # (N,) -1: mode not trained
-    members = _build_members(config, all_modes, device, dist)
+    members = _build_members(config, all_modes, device, dist, train_ds)
     used = sum(len(m.indices) for m in members)
     steps = (config.moments_per_epoch or used) // config.batch_size
     total = steps * len(members)
@@ -443,7 +471,7 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
         "type": "start", "name": config.run_name, "kind": config.kind, "epochs": config.epochs,
         "epoch": start_epoch, "step": start_step, "steps": total, "parameters": params,
         "train_moments": len(train_ds), "val_moments": len(val_ds), "device": str(device),
-        "world_size": dist.world, "resumed": state is not None})
+        "world_size": dist.world, "resumed": state is not None, "history": list(history)})
     for epoch in range(start_epoch, config.epochs):
         t0 = time.perf_counter()
         for k, member in enumerate(members):
@@ -521,7 +549,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     def log(event: Event) -> None:
-        if event["type"] in ("start", "epoch"):
+        if event["type"] in ("start", "epoch"):  # history: start (resumed) and done hold it
             print(json.dumps({k: v for k, v in event.items() if k != "history"}), flush=True)
 
     result = train(config, log)

@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from multinet.checkpoints import list_models
+from multinet.checkpoints import list_models, read_meta
+from viewer.commands import CommandError
+from viewer.commands.train import workspace_runs
 
 TINY = ["--batch-size", "6", "--moments-per-epoch", "12", "--segment-frames", "30",
         "--val-fraction", "0.5", "--threads", "1"]
@@ -50,7 +52,7 @@ def test_train_prints_progress_and_a_summary(workspace: Path) -> None:
     ev = cli("evaluate", str(workspace), "--models", "mtl-t")
     assert ev.returncode == 0, ev.stderr
     assert "mtl-t" in ev.stdout and "furtive" in ev.stdout
-    rows = list(csv.DictReader((workspace / "results" / "evaluation.csv").open()))
+    rows = list(csv.DictReader((workspace / "results" / "evaluation" / "evaluation.csv").open()))
     assert rows[0]["model"] == "mtl-t" and float(rows[0]["overall"]) >= 0
 
 
@@ -61,6 +63,49 @@ def test_bad_input_is_one_line_and_exit_2(workspace: Path, tmp_path: Path) -> No
     assert p.returncode == 2 and "race" in p.stderr and "Traceback" not in p.stderr
     p = cli("evaluate", str(workspace), "--models", "ghost")
     assert p.returncode == 2 and "no models" in p.stderr
+    p = cli("train", str(workspace), "--runs", "run0", "ghost", *TINY)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().splitlines()[-1].endswith("no run named 'ghost' in "
+                                                      f"{workspace / 'runs'}; runs: run0, run1")
+
+
+def test_runs_are_chosen_by_their_api_names(workspace: Path) -> None:
+    sub = workspace / "runs" / "dagger"
+    sub.mkdir()
+    (workspace / "runs" / "run1.h5").rename(sub / "r1.h5")
+    runs = workspace / "runs"
+    assert workspace_runs(workspace) == [runs / "dagger" / "r1.h5", runs / "run0.h5"]
+    assert workspace_runs(workspace, ["dagger--r1", "run0", "dagger--r1"]) == [
+        runs / "dagger" / "r1.h5", runs / "run0.h5"]
+    with pytest.raises(CommandError, match="'r1'.*runs: dagger--r1, run0"):
+        workspace_runs(workspace, ["r1"])
+
+
+def test_a_train_job_reports_each_epochs_losses_as_result_history(workspace: Path,
+                                                                 tmp_path: Path) -> None:
+    """What the server's job monitor reads: the worker's JSON lines, results merged in order."""
+    events = tmp_path / "events.jsonl"
+    p = subprocess.run(
+        [sys.executable, "-m", "viewer.job_worker", "--events", str(events), "--", "train",
+         str(workspace), "--runs", "run0", "--epochs", "2", "--name", "one", "--lr", "0.25",
+         *TINY], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    result: dict = {}
+    seen = []
+    for line in events.read_text().splitlines():
+        event = json.loads(line)
+        result |= event.get("result", {})
+        if "history" in event.get("result", {}):
+            seen.append(len(event["result"]["history"]))
+    assert seen == [1, 2] and result["model"] == "one"  # one report per epoch, as it happens
+    assert [r["epoch"] for r in result["history"]] == [1, 2]
+    for record in result["history"]:
+        assert set(record) == {"epoch", "train_loss", "val_loss", "val_loss_per_mode"}
+        assert record["train_loss"] > 0 and record["val_loss"] > 0
+        assert set(record["val_loss_per_mode"]) == {"direct", "follow", "furtive"}
+    meta = read_meta(workspace / "models" / "one.safetensors")
+    assert meta["train_config"]["lr"] == 0.25
+    assert [Path(r).name for r in meta["train_config"]["runs"]] == ["run0.h5"]
 
 
 @pytest.mark.slow

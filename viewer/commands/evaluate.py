@@ -1,8 +1,8 @@
 """`multinet-view evaluate WORKSPACE --models NAME...`: validation loss per mode of saved models.
 
 Each model is scored on the validation split it was trained with (the paper's loss: MSE of the
-10th steer and 10th motor); the table is printed and written to WORKSPACE/results/ as
-evaluation.json and evaluation.csv.
+10th steer and 10th motor); the table is printed and written to WORKSPACE/results/evaluation/
+as evaluation.json and evaluation.csv (a folder, as GET /api/v1/results lists).
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         except (CheckpointError, MomentError, ValueError) as e:
             raise CommandError(f"{name}: {e}") from None
     print(table(results))
-    out = args.workspace / "results"
+    out = args.workspace / "results" / "evaluation"  # results/ lists folders
     write_atomic(out / "evaluation.json", json.dumps(results, indent=1).encode())
     write_atomic(out / "evaluation.csv", to_csv(results).encode())
     if len({r["split_fingerprint"] for r in results}) > 1:

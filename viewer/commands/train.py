@@ -2,16 +2,21 @@
 
 Checkpoints go to WORKSPACE/models/ (`<name>.safetensors`; MTL `<name>-<mode>.safetensors`),
 the resume state beside them; run it again after an interruption and it goes on where it stopped
-(`--fresh` starts over). Under torchrun (`torchrun --nproc-per-node 4 -m viewer.cli train ...`)
-it trains on several GPUs or nodes.
+(`--fresh` starts over). `--runs NAME...` trains on some runs only (names as in the API:
+file stems under WORKSPACE/runs, `sub--stem` for a subfolder's). Run as a server job, each
+epoch's losses go to the job's `result.history` (viewer.progress). Under torchrun
+(`torchrun --nproc-per-node 4 -m viewer.cli train ...`) it trains on several GPUs or nodes.
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 from viewer.commands import CommandError
+
+HISTORY_KEYS = ("epoch", "train_loss", "val_loss", "val_loss_per_mode")  # job result.history
 
 HELP = "train MultiNet, the MTL networks (one per mode) or the branched net on a workspace"
 
@@ -19,8 +24,16 @@ HELP = "train MultiNet, the MTL networks (one per mode) or the branched net on a
 def add_data_arguments(p: argparse.ArgumentParser) -> None:
     """Flags shared with `experiment`: data moments, batches, device (TrainConfig fields)."""
     p.add_argument("workspace", type=Path, metavar="WORKSPACE", help="folder with runs/")
+    p.add_argument("--runs", nargs="+", default=None, metavar="NAME",
+                   help="train on these runs only (names as listed: stem, sub--stem; "
+                        "default all)")
     p.add_argument("--epochs", type=int, default=24, help="epochs (default 24, as the paper)")
     p.add_argument("--batch-size", type=int, default=64, help="moments per batch (default 64)")
+    p.add_argument("--lr", type=float, default=1.0,
+                   help="Adadelta learning rate (default 1.0, the paper's; the sample uses 0.1)")
+    p.add_argument("--output-init", choices=["net", "mean"], default="net",
+                   help="output layer start: net (its own init, default) or mean (zero "
+                        "weights, bias = the training targets' mean; the sample uses it)")
     p.add_argument("--moments-per-epoch", type=int, default=None,
                    help="moments each network sees per epoch (default: the training split size)")
     p.add_argument("--modes", default="direct,follow,furtive",
@@ -50,9 +63,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="delete the resume state when training completes")
 
 
-def workspace_runs(workspace: Path) -> list[Path]:
-    """The run files of WORKSPACE/runs (or of WORKSPACE itself when it has no runs/)."""
+def workspace_runs(workspace: Path, names: Sequence[str] | None = None) -> list[Path]:
+    """The run files of WORKSPACE/runs (or of WORKSPACE itself when it has no runs/).
+
+    `names` picks some by run name, as the API names them (`viewer.workspace.Workspace.
+    run_index`): the file stem, `sub--stem` for a run in a subfolder. An unknown name is a
+    CommandError listing the names there are.
+    """
     from multinet.runs import list_runs
+    from viewer.workspace import SUBFOLDER_JOIN
 
     if not workspace.is_dir():
         raise CommandError(f"no such workspace folder: {workspace}")
@@ -60,7 +79,15 @@ def workspace_runs(workspace: Path) -> list[Path]:
     runs = list_runs(folder)
     if not runs:
         raise CommandError(f"no run files (*.h5) in {folder}; record or simulate some first")
-    return runs
+    if not names:
+        return runs
+    index = {SUBFOLDER_JOIN.join(p.relative_to(folder).with_suffix("").parts): p for p in runs}
+    unknown = [n for n in names if n not in index]
+    if unknown:
+        known = sorted(index)
+        shown = ", ".join(known[:12]) + (f" (+{len(known) - 12} more)" if len(known) > 12 else "")
+        raise CommandError(f"--runs: no run named {unknown[0]!r} in {folder}; runs: {shown}")
+    return [index[n] for n in dict.fromkeys(names)]
 
 
 def train_config_from(args: argparse.Namespace, **fields: object):  # noqa: ANN201
@@ -74,7 +101,8 @@ def train_config_from(args: argparse.Namespace, **fields: object):  # noqa: ANN2
             segment_frames=args.segment_frames, split_seed=args.split_seed,
             operation_modes=tuple(m.strip() for m in args.operation_modes.split(",")))
         return TrainConfig(
-            runs=tuple(str(p) for p in workspace_runs(args.workspace)), moments=moments,
+            runs=tuple(str(p) for p in workspace_runs(args.workspace, args.runs)),
+            moments=moments, lr=args.lr, output_init=args.output_init,
             mode_names=tuple(m.strip() for m in args.modes.split(",") if m.strip()),
             epochs=args.epochs, batch_size=args.batch_size,
             moments_per_epoch=args.moments_per_epoch, device=args.device,
@@ -97,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     from multinet.moments import MomentError
     from multinet.runs import RunFormatError
     from multinet.train import TrainError, train
+    from viewer.progress import report
 
     config = train_config_from(
         args, kind=args.kind, name=args.name, seed=args.seed, resume=not args.fresh,
@@ -104,10 +133,14 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_dtype="float16" if args.fp16 else "float32",
         keep_state=not args.discard_state)
     bar: tqdm | None = None
+    history: list[dict] = []
 
     def on_event(e: dict) -> None:
         nonlocal bar
         if e["type"] == "start":
+            history[:] = [{k: r[k] for k in HISTORY_KEYS} for r in e.get("history", [])]
+            if history:  # resumed: the epochs done before
+                report(history=history, model=config.run_name)
             total = e["steps"] * e["epochs"]
             bar = tqdm(total=total, initial=e["epoch"] * e["steps"] + e["step"], unit="step",
                        desc=f"{e['name']} ({e['kind']})", dynamic_ncols=True)
@@ -118,8 +151,11 @@ def run(args: argparse.Namespace) -> int:
         elif e["type"] == "step" and bar is not None:
             bar.update(1)
             bar.set_postfix(epoch=e["epoch"] + 1, loss=f"{e['train_loss']:.4f}")
-        elif e["type"] == "epoch" and bar is not None:
-            bar.write(f"epoch {e['epoch']:3d}/{e['epochs']}  {format_losses(e)}")
+        elif e["type"] == "epoch":
+            history.append({k: e[k] for k in HISTORY_KEYS})
+            report(history=history, model=config.run_name)  # a server job's result.history
+            if bar is not None:
+                bar.write(f"epoch {e['epoch']:3d}/{e['epochs']}  {format_losses(e)}")
 
     try:
         result = train(config, on_event)

@@ -17,7 +17,7 @@ import safetensors.torch
 import torch
 
 from multinet.checkpoints import list_models, load_predictor, read_meta
-from multinet.moments import MomentConfig
+from multinet.moments import MomentConfig, MomentDataset
 from multinet.train import TrainConfig, TrainError, train
 
 TINY_MOMENTS = MomentConfig(segment_frames=30, val_fraction=0.5)  # per run: 1 of 2 segments
@@ -116,6 +116,7 @@ def test_killed_mid_epoch_resumes_to_the_same_state(tiny_runs: list[str], tmp_pa
     events: list[dict] = []
     resumed = train(config, events.append)
     assert events[0]["resumed"] and (events[0]["epoch"], events[0]["step"]) == (1, 2)
+    assert [r["epoch"] for r in events[0]["history"]] == [1]  # the epochs done before the kill
     assert sum(e["type"] == "step" for e in events) == 2  # only the steps not yet done
     a = safetensors.torch.load_file(tmp_path / "a" / "multinet.safetensors")
     b = safetensors.torch.load_file(tmp_path / "b" / "multinet.safetensors")
@@ -130,6 +131,37 @@ def test_resume_refuses_a_state_from_other_settings(tiny_runs: list[str], tmp_pa
     with pytest.raises(TrainError, match="different training"):
         train(_config(tiny_runs, tmp_path, seed=9, epochs=2))
     train(_config(tiny_runs, tmp_path, seed=9, epochs=1, resume=False))  # --fresh works
+
+
+def test_the_learning_rate_is_adadeltas_and_must_be_positive(tiny_runs: list[str],
+                                                              tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="lr must be > 0, got 0"):
+        _config(tiny_runs, tmp_path, lr=0.0)
+    small = train(_config(tiny_runs, tmp_path, lr=0.1))
+    assert read_meta(small.paths[0])["train_config"]["lr"] == 0.1
+    paper = train(_config(tiny_runs, tmp_path, save=False, models_dir=None, lr=1.0))
+    init = train(_config(tiny_runs, tmp_path, save=False, models_dir=None, lr=1e-9))
+    w0, w_small, w_paper = (r.nets[0].head.fc2.weight.detach() for r in (init, small, paper))
+    # Adadelta's step is lr x sqrt(E[dx^2] + eps) / sqrt(E[g^2] + eps) x g: lr scales it
+    assert 0 < float((w_small - w0).abs().sum()) < float((w_paper - w0).abs().sum())
+
+
+def test_output_init_mean_starts_each_net_at_its_training_targets_mean(
+    tiny_runs: list[str], tmp_path: Path
+) -> None:
+    config = _config(tiny_runs, tmp_path, save=False, models_dir=None, kind="mtl", lr=1e-12,
+                     output_init="mean")
+    result = train(config)
+    targets = MomentDataset(tiny_runs, TINY_MOMENTS, split="train")
+    for mode, net in enumerate(result.nets):
+        want = targets.targets(np.flatnonzero(targets.behavioral == mode)).mean(0)  # (20,)
+        fc2 = net.head.fc2
+        assert float(fc2.weight.abs().max()) < 1e-6
+        np.testing.assert_allclose(fc2.bias.detach().numpy(), want, atol=1e-5)
+    assert not np.allclose(result.nets[0].head.fc2.bias.detach(), result.nets[2].head.fc2.bias
+                           .detach())  # each MTL member its own mode's mean
+    with pytest.raises(ValueError, match="output_init"):
+        _config(tiny_runs, tmp_path, output_init="zeros")
 
 
 def test_a_mode_without_moments_is_a_clear_error(make_run: Callable[..., Path],
