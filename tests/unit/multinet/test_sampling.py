@@ -44,8 +44,14 @@ def test_split_is_deterministic_aims_at_the_fraction_and_follows_the_seed(make_r
     assert val.frame_index.tolist() == again.frame_index.tolist()
     segments = set((val.frame_index // 100).tolist())
     assert len(segments) == 2  # 10% of 20 segments
-    reseeded = MomentDataset([path], MomentConfig(segment_frames=100, split_seed=1), split="val")
-    assert set((reseeded.frame_index // 100).tolist()) != segments
+    # another seed picks other segments (run ids are random, so any one seed may pick the same
+    # 2 of 20 by chance, 1 in 190: three seeds all doing so would be a broken seed)
+    reseeded = [
+        set((MomentDataset([path], MomentConfig(segment_frames=100, split_seed=k), split="val")
+             .frame_index // 100).tolist())
+        for k in (1, 2, 3)
+    ]
+    assert any(r != segments for r in reseeded)
     everything = MomentDataset([path], config)
     train = MomentDataset([path], config, split="train")
     assert len(train) + len(val) < len(everything)  # moments across a boundary are dropped
