@@ -26,6 +26,7 @@ import safetensors.torch
 import torch
 from torch import nn
 
+from multinet.atomic import fsync_dir
 from multinet.nets import NetConfig, build_net, mode_tensor, prepare_for_inference
 
 META_KEY = "multinet"
@@ -36,17 +37,6 @@ class CheckpointError(ValueError):
     """A checkpoint file that is missing, not safetensors, or lacks multinet metadata."""
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -64,7 +54,7 @@ def write_atomic(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
 
 
 def _unwrap(model: nn.Module) -> nn.Module:

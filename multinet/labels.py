@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multinet.atomic import fsync_dir
 from multinet.runs import Run
 
 LABELS_FORMAT = "multinet-labels"
@@ -132,11 +133,7 @@ def save_labels(path: Path, labels: Labels) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    fsync_dir(path.parent)
 
 
 @contextmanager

@@ -64,7 +64,7 @@ def to_segments(values: np.ndarray) -> list[Segment]:
     change = np.flatnonzero(values[1:] != values[:-1]) + 1
     starts = np.concatenate(([0], change))
     stops = np.concatenate((change, [values.size]))
-    return [Segment(int(a), int(b), int(values[a])) for a, b in zip(starts, stops)]
+    return [Segment(int(a), int(b), int(values[a])) for a, b in zip(starts, stops, strict=True)]
 
 
 def from_segments(segments: list[Segment], n: int, fill: int = 0) -> np.ndarray:

@@ -22,6 +22,7 @@ import h5py
 import numpy as np
 import simplejpeg
 
+from multinet.atomic import fsync_dir
 from multinet.modes import (
     BEHAVIORAL_NAMES,
     OPERATION_NAMES,
@@ -63,7 +64,9 @@ def encode_jpeg(image: np.ndarray, quality: int = 90) -> bytes:
     simplejpeg (libjpeg-turbo) rather than Pillow: at 94x168 a call is dominated by overhead, and
     simplejpeg measured 150 us per decode against Pillow's 280 us on this project's 2-core machine.
     """
-    return simplejpeg.encode_jpeg(np.ascontiguousarray(image), quality=quality, colorsubsampling="444")
+    return simplejpeg.encode_jpeg(
+        np.ascontiguousarray(image), quality=quality, colorsubsampling="444"
+    )
 
 
 def decode_jpeg(data: bytes | np.ndarray) -> np.ndarray:
@@ -125,7 +128,9 @@ class RunWriter:
             raise ValueError(f"jpeg_quality must be in 1..100, not {jpeg_quality}")
         self.path = Path(path)
         if self.path.exists() and not overwrite:
-            raise FileExistsError(f"{self.path} exists; runs are never overwritten, pick a new name")
+            raise FileExistsError(
+                f"{self.path} exists; runs are never overwritten, pick a new name"
+            )
         self.height, self.width, self.encoding = height, width, encoding
         self.jpeg_quality = jpeg_quality
         self._n_modes = (len(behavioral_names), len(operation_names))
@@ -134,7 +139,9 @@ class RunWriter:
         self._pending: dict[str, list[Any]] = {k: [] for k in self._keys()}
         self.n = 0
         self._last_t = -np.inf
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial")
+        self._tmp = self.path.with_name(
+            f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.partial"
+        )
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # libver v110, not "latest": HDF5 2.x formats are unreadable by h5dump 1.10 (Debian)
         self._f = h5py.File(self._tmp, "w", libver=("v110", "v110"), track_order=False)
@@ -148,8 +155,15 @@ class RunWriter:
 
     @staticmethod
     def _keys() -> tuple[str, ...]:
-        return ("camera/left", "camera/right", "camera/timestamp", "control/steer",
-                "control/motor", "mode/behavioral", "mode/operation")
+        return (
+            "camera/left",
+            "camera/right",
+            "camera/timestamp",
+            "control/steer",
+            "control/motor",
+            "mode/behavioral",
+            "mode/operation",
+        )
 
     def _create_layout(
         self,
@@ -177,9 +191,12 @@ class RunWriter:
         for name in CAMERAS:
             if self.encoding == "raw":
                 ds = cam.create_dataset(
-                    name, shape=(0, self.height, self.width, 3), dtype=np.uint8,
+                    name,
+                    shape=(0, self.height, self.width, 3),
+                    dtype=np.uint8,
                     maxshape=(None, self.height, self.width, 3),
-                    chunks=(1, self.height, self.width, 3), compression="lzf",
+                    chunks=(1, self.height, self.width, 3),
+                    compression="lzf",
                 )
             else:
                 # one byte stream per camera, frame i at offsets[i]:offsets[i+1]; measured 15 us
@@ -190,13 +207,19 @@ class RunWriter:
                 off = cam.create_dataset(
                     f"{name}_offsets", shape=(1,), dtype=np.int64, maxshape=(None,), chunks=(4096,)
                 )
-                off.attrs["units"] = "byte offsets into the stream: frame i is [offsets[i], offsets[i+1])"
+                off.attrs["units"] = (
+                    "byte offsets into the stream: frame i is [offsets[i], offsets[i+1])"
+                )
             ds.attrs["units"] = f"RGB uint8 {self.height}x{self.width}, " + (
                 "raw" if self.encoding == "raw" else "JPEG byte stream, frames split by *_offsets"
             )
-        for key, dtype in (("camera/timestamp", np.float64), ("control/steer", np.float32),
-                           ("control/motor", np.float32), ("mode/behavioral", np.uint8),
-                           ("mode/operation", np.uint8)):
+        for key, dtype in (
+            ("camera/timestamp", np.float64),
+            ("control/steer", np.float32),
+            ("control/motor", np.float32),
+            ("mode/behavioral", np.uint8),
+            ("mode/operation", np.uint8),
+        ):
             ds = f.create_dataset(key, shape=(0,), dtype=dtype, maxshape=(None,), chunks=(4096,))
             ds.attrs["units"] = UNITS[key]
         f["mode/behavioral"].attrs["names"] = json.dumps(list(behavioral_names))
@@ -235,9 +258,13 @@ class RunWriter:
         else:
             p["camera/left"].append(left)
             p["camera/right"].append(right)
-        for key, v in (("camera/timestamp", timestamp), ("control/steer", steer),
-                       ("control/motor", motor), ("mode/behavioral", behavioral),
-                       ("mode/operation", operation)):
+        for key, v in (
+            ("camera/timestamp", timestamp),
+            ("control/steer", steer),
+            ("control/motor", motor),
+            ("mode/behavioral", behavioral),
+            ("mode/operation", operation),
+        ):
             p[key].append(v)
         if len(p["camera/timestamp"]) >= self._block:
             self._flush()
@@ -265,7 +292,9 @@ class RunWriter:
         offsets.resize(offsets.shape[0] + len(frames), axis=0)
         offsets[-len(frames) :] = end + np.cumsum(sizes)
 
-    def add_dataset(self, name: str, data: np.ndarray, attrs: Mapping[str, Any] | None = None) -> None:
+    def add_dataset(
+        self, name: str, data: np.ndarray, attrs: Mapping[str, Any] | None = None
+    ) -> None:
         """Store extra data with the run (world geometry, GPS, IMU), e.g. name='world/path'."""
         ds = self._f.create_dataset(name, data=np.asarray(data))
         for key, value in (attrs or {}).items():
@@ -292,7 +321,7 @@ class RunWriter:
         else:
             os.link(self._tmp, self.path)  # fails if the name was taken meanwhile: never clobber
             os.unlink(self._tmp)
-        _fsync_dir(self.path.parent)
+        fsync_dir(self.path.parent)
         return self.path
 
     def abort(self) -> None:
@@ -311,14 +340,6 @@ class RunWriter:
             self.abort()
 
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 @dataclass(frozen=True)
 class RunSummary:
     """What `multinet-view info` prints and the runs list shows."""
@@ -330,8 +351,12 @@ class RunSummary:
     autonomy: float | None = None
 
     @staticmethod
-    def of(timestamps: np.ndarray, behavioral: np.ndarray, operation: np.ndarray,
-           names: tuple[str, ...] = BEHAVIORAL_NAMES) -> RunSummary:
+    def of(
+        timestamps: np.ndarray,
+        behavioral: np.ndarray,
+        operation: np.ndarray,
+        names: tuple[str, ...] = BEHAVIORAL_NAMES,
+    ) -> RunSummary:
         dur = frame_durations(timestamps)
         return RunSummary(
             frames=int(len(timestamps)),
@@ -365,7 +390,9 @@ class Run:
 
     def _open_layout(self, f: h5py.File) -> None:
         if f.attrs.get("format") != FORMAT_NAME:
-            raise RunFormatError(f"{self.path}: not a multinet run (no format={FORMAT_NAME!r} attribute)")
+            raise RunFormatError(
+                f"{self.path}: not a multinet run (no format={FORMAT_NAME!r} attribute)"
+            )
         version = int(f.attrs.get("format_version", -1))
         if version != FORMAT_VERSION:
             raise RunFormatError(

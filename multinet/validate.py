@@ -51,7 +51,9 @@ def _check_file(f: h5py.File) -> list[str]:
             problems.append(f"/{key}: expected 1-D, found shape {ds.shape}")
             continue
         if ds.dtype.kind != kind:
-            problems.append(f"/{key}: expected {'float' if kind == 'f' else 'unsigned int'}, found {ds.dtype}")
+            problems.append(
+                f"/{key}: expected {'float' if kind == 'f' else 'unsigned int'}, found {ds.dtype}"
+            )
             continue
         lengths[key] = ds.shape[0]
         problems += _check_values(key, ds)
@@ -62,8 +64,10 @@ def _check_file(f: h5py.File) -> list[str]:
         problems.append("the run has no frames")
     stated, agreed = f.attrs.get("n_frames"), set(lengths.values())
     if stated is not None and len(agreed) == 1 and int(stated) not in agreed:
-        problems.append(f"root attribute n_frames is {stated}, the datasets hold "
-                        f"{next(iter(lengths.values()))} frames")
+        problems.append(
+            f"root attribute n_frames is {stated}, the datasets hold "
+            f"{next(iter(lengths.values()))} frames"
+        )
     return problems
 
 
@@ -108,12 +112,16 @@ def _check_cameras(f: h5py.File, lengths: dict[str, int]) -> list[str]:
         ds = f[key]
         if enc == "raw":
             if ds.dtype != np.uint8 or ds.shape[1:] != (h, w, 3):
-                problems.append(f"/{key}: expected uint8 (N, {h}, {w}, 3), found {ds.dtype} {ds.shape}")
+                problems.append(
+                    f"/{key}: expected uint8 (N, {h}, {w}, 3), found {ds.dtype} {ds.shape}"
+                )
                 continue
             lengths[key] = ds.shape[0]
             continue
         if ds.dtype != np.uint8 or ds.ndim != 1:
-            problems.append(f"/{key}: expected a 1-D uint8 JPEG byte stream, found {ds.dtype} {ds.shape}")
+            problems.append(
+                f"/{key}: expected a 1-D uint8 JPEG byte stream, found {ds.dtype} {ds.shape}"
+            )
             continue
         if f"{key}_offsets" not in f:
             problems.append(f"missing dataset /{key}_offsets")
@@ -133,13 +141,15 @@ def _check_offsets(key: str, offsets: np.ndarray, size: int) -> list[str]:
     if offsets[0] != 0 or (np.diff(offsets) <= 0).any():
         return [f"/{key}_offsets: offsets must start at 0 and increase"]
     if offsets[-1] != size:
-        return [f"/{key}: the byte stream holds {size} bytes, the offsets end at {offsets[-1]} "
-                "(truncated or padded)"]
+        return [
+            f"/{key}: the byte stream holds {size} bytes, the offsets end at {offsets[-1]} "
+            "(truncated or padded)"
+        ]
     return []
 
 
 def _check_jpeg_markers(key: str, ds: h5py.Dataset, offsets: np.ndarray) -> list[str]:
-    """Every frame must start with the JPEG SOI marker and end with EOI: cheap, catches cut bytes."""
+    """Every frame must start with JPEG's SOI marker and end with EOI: cheap, catches cut bytes."""
     starts, ends = offsets[:-1], offsets[1:]
     ok = np.empty(starts.size, bool)
     step = 1 << 25  # read the stream 32 MiB at a time: an hour of driving is gigabytes

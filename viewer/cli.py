@@ -46,7 +46,7 @@ def _available() -> dict[str, object]:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="multinet-view",
-        description="A workbench for MultiNet: runs, modes, training and evaluation, in the browser.",
+        description="A workbench for MultiNet: runs, modes, training, evaluation, in the browser.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, module in _available().items():

@@ -40,6 +40,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from multinet.atomic import fsync_dir
 from multinet.labels import effective_behavioral
 from multinet.modes import OperationMode, to_segments
 from multinet.runs import CAMERAS, Run
@@ -317,16 +318,8 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
             rec.disconnect()
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(out.parent)
+    fsync_dir(out.parent)
     return out
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 # ---------------------------------------------------------------------------- live service

@@ -12,6 +12,7 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
+
 from tests.integration.conftest import Server, start_server, stop_server, write_model, write_run
 
 LONG_TRAIN = {"epochs": 500, "batch_size": 8, "moments_per_epoch": 64, "name": "long", "threads": 1}

@@ -11,9 +11,10 @@ from collections.abc import Iterator
 
 import pytest
 import schemathesis
-from tests.integration.conftest import Server, make_workspace, start_server, stop_server
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import not_a_server_error, response_schema_conformance
+
+from tests.integration.conftest import Server, make_workspace, start_server, stop_server
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from tests.integration.conftest import start_server, stop_server, write_run
 
+from tests.integration.conftest import start_server, stop_server, write_run
 from viewer.workspace import default_workspace, sample_data_dir
 
 

@@ -7,6 +7,7 @@ import os
 
 import httpx
 import pytest
+
 from tests.integration.conftest import write_run
 
 ATTEMPTS = [

@@ -33,8 +33,10 @@ def run(args: argparse.Namespace) -> int:
         problems = validate(path)  # a broken file gets a sentence, never a traceback
         if problems:
             more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-            raise CommandError(f"{path}: not a valid run: {problems[0]}{more}; "
-                               f"`multinet-view validate {path}` lists them")
+            raise CommandError(
+                f"{path}: not a valid run: {problems[0]}{more}; "
+                f"`multinet-view validate {path}` lists them"
+            )
         try:
             with Run(path) as r:
                 print(format_summary(path, r, effective_behavioral(r)))
@@ -49,11 +51,14 @@ def format_summary(path: Path, run: Run, behavioral: np.ndarray) -> str:
     corr = ", ".join(f"{c.start}-{c.stop - 1}" for c in s.corrections[:8])
     more = f" (+{len(s.corrections) - 8} more)" if len(s.corrections) > 8 else ""
     autonomy = "n/a (expert driving only)" if s.autonomy is None else f"{s.autonomy:.1f} %"
-    return "\n".join([
-        f"{path}",
-        f"  frames      {s.frames} ({run.width}x{run.height}, {run.encoding}, {run.frame_rate:g} Hz)",
-        f"  duration    {s.duration_s:.1f} s",
-        f"  modes       {modes}",
-        f"  corrections {len(s.corrections)}" + (f": frames {corr}{more}" if corr else ""),
-        f"  autonomy    {autonomy}",
-    ])
+    return "\n".join(
+        [
+            f"{path}",
+            f"  frames      {s.frames} ({run.width}x{run.height}, {run.encoding}, "
+            f"{run.frame_rate:g} Hz)",
+            f"  duration    {s.duration_s:.1f} s",
+            f"  modes       {modes}",
+            f"  corrections {len(s.corrections)}" + (f": frames {corr}{more}" if corr else ""),
+            f"  autonomy    {autonomy}",
+        ]
+    )

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.conftest import known_frame
 
 from multinet.ingest import (
     FrameStream,
@@ -19,6 +18,7 @@ from multinet.ingest import (
 )
 from multinet.runs import Run
 from multinet.validate import validate
+from tests.conftest import known_frame
 
 
 def _frames(t: list[float] | np.ndarray, camera: int = 0, first: int = 0) -> FrameStream:

@@ -11,7 +11,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from tests.conftest import known_frame
 
 from multinet.runs import (
     FORMAT_NAME,
@@ -23,6 +22,7 @@ from multinet.runs import (
     encode_jpeg,
     list_runs,
 )
+from tests.conftest import known_frame
 
 
 def _write(path: Path, n: int, **kwargs: object) -> Path:
