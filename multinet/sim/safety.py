@@ -5,7 +5,8 @@ corrects it when it goes wrong. Here the person takes over (operation mode corre
 the car leaves the path or turns the wrong way, is about to hit a shrub, an obstacle or the
 lead car, or (follow mode) loses the lead car, or stands still for `stall_s` (stalled); drives
 as the mode's expert until the car is back near the path centre, heading along it, clear of
-obstacles and (follow) at a sensible gap, for at least `min_correction_s`; then hands back. Each takeover is logged with its reason.
+obstacles and (follow) at a sensible gap, for at least `min_correction_s`; then hands back.
+Each takeover is logged with its reason.
 """
 
 from __future__ import annotations
