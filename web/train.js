@@ -35,6 +35,14 @@ function readForm(form) {
   if (Number.isFinite(batch) && batch > 0) params.batch_size = batch;
   const segment = Number.parseInt(data.get('segment_frames'), 10);
   if (Number.isFinite(segment) && segment > 0) params.segment_frames = segment;
+  const lr = Number.parseFloat(data.get('lr'));
+  if (!(lr > 0 && lr <= 10)) throw new TrainFormError(`learning rate must be a number above 0 and at most 10, not “${data.get('lr')}”`);
+  params.lr = lr; // the paper's Adadelta default is 1.0; short trainings need a smaller step
+  params.output_init = String(data.get('output_init') || 'mean');
+  const runs = data.getAll('runs');
+  const offered = form.querySelectorAll('input[name="runs"]').length;
+  if (offered && !runs.length) throw new TrainFormError('tick at least one run to train on');
+  if (runs.length && runs.length < offered) params.runs = runs;
   const modes = data.getAll('modes');
   if (!modes.length) throw new TrainFormError('tick at least one behavioral mode to train on');
   params.modes = modes.join(',');
@@ -112,7 +120,17 @@ export function initTrain(el) {
   subscribe('runs', () => {
     const usable = state.runs.filter((r) => !r.error);
     root.querySelector('[data-train-runs]').textContent = usable.length
-      ? `on all ${usable.length} runs of the workspace (${usable.map((r) => r.name).join(', ')})`
+      ? `${usable.length} readable runs in the workspace; untick those to leave out`
       : 'the workspace has no readable runs to train on';
+    const box = root.querySelector('[data-train-run-choice]');
+    box.querySelectorAll('label').forEach((l) => l.remove());
+    for (const r of usable) {
+      const label = document.createElement('label');
+      label.className = 'inline';
+      const input = document.createElement('input');
+      Object.assign(input, { type: 'checkbox', name: 'runs', value: r.name, checked: true });
+      label.append(input, ` ${r.name}`);
+      box.append(label);
+    }
   });
 }

@@ -218,6 +218,7 @@ def test_train_shows_progress_and_the_model_appears(page, server: Server) -> Non
     page.fill("input[name=moments_per_epoch]", "64")
     page.fill("input[name=batch_size]", "32")
     page.fill("input[name=segment_frames]", "60")
+    page.uncheck("input[name=runs][value='sidewalk_000']")  # train on the expert run only
     page.click("button[data-start-train]")
     card = page.locator(".job-card").first
     expect(card).to_have_attribute("data-state", re.compile("queued|running"))
@@ -229,6 +230,12 @@ def test_train_shows_progress_and_the_model_appears(page, server: Server) -> Non
     page.wait_for_selector(".job-card[data-state='succeeded']", timeout=150_000)
     page.wait_for_selector("[data-loss-curves][data-epochs='2']")
     screenshot(page, "07-trained")
+    with server.api() as api:
+        job = next(j for j in api.get("/jobs").json() if j["params"].get("name") == "ui_trained")
+        model = next(m for m in api.get("/models").json() if m["name"] == "ui_trained")
+    assert job["params"]["runs"] == ["sidewalk_001"]
+    assert job["params"]["lr"] == 0.1 and job["params"]["output_init"] == "mean"
+    assert model["meta"]["train_config"]["lr"] == 0.1
     page.click("[role=tab][data-tab='compare']")
     expect(page.locator(".model-choice[data-model='ui_trained']")).to_be_visible()
     expect(page.locator(".model-choice[data-model='ui_trained'] input")).to_be_checked()
