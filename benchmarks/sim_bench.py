@@ -50,17 +50,21 @@ def frames_per_second(
     return frames / (timer() - start)
 
 
-def render_only(frames: int, seed: int = 0) -> float:
-    """Frames/s of the renderer alone, on poses recorded beforehand."""
+def render_only(frames: int, seed: int = 0, clock: str = "perf_counter", repeats: int = 1) -> float:
+    """Frames/s of the renderer alone, on poses recorded beforehand (best of `repeats`)."""
+    timer = getattr(time, clock)
     ep, renderer = _episode(seed)
     poses = []
     for _ in range(frames):
         poses.append((ep.vehicle.pose, ep.lead.pose))
         ep.advance(*ep.expert.command(ep.vehicle, ep.lead))
-    start = time.perf_counter()
-    for pose, lead in poses:
-        renderer.render(pose, lead)
-    return frames / (time.perf_counter() - start)
+    best = float("inf")
+    for _ in range(repeats):
+        start = timer()
+        for pose, lead in poses:
+            renderer.render(pose, lead)
+        best = min(best, timer() - start)
+    return frames / best
 
 
 def parallel(frames: int, workers: int) -> float:
@@ -85,6 +89,7 @@ def main() -> None:
     with_jpeg = frames_per_second(n, jpeg=True)
     many = parallel(n, args.workers)
     cpu = frames_per_second(n, clock="process_time")
+    render_cpu = render_only(min(n, 1000), clock="process_time", repeats=3)
     print(f"expert step only (baseline)  {step:8.0f} frames/s")
     print(f"stereo render only           {rend:8.0f} frames/s")
     print(f"render + step, 1 process     {one:8.0f} frames/s  {one / 30:6.1f}x real time")
@@ -99,6 +104,10 @@ def main() -> None:
     print(
         f"render + step per CPU second {cpu:8.0f} frames/s  (x{args.workers} cores: "
         f"{cpu * args.workers:.0f} frames/s if uncontended)"
+    )
+    print(
+        f"stereo render CPU time       {1e6 / render_cpu:8.0f} us  (x{args.workers} cores: "
+        f"{render_cpu * args.workers:.0f} renders/s; best of 3, process_time)"
     )
     print(f"an hour of driving (108,000 frames) on {args.workers} processes: {108000 / many:.0f} s")
     print(

@@ -15,17 +15,17 @@ import numpy as np
 
 from multinet.sim.world import Condition
 
-# ground table dimensions: path blend x texture detail x patch x light level
+# ground table dimensions: light level x path blend x texture detail x patch
 N_BLEND, N_DETAIL, N_PATCH, N_LIGHT = 12, 12, 8, 16
 N_GROUND = N_BLEND * N_DETAIL * N_PATCH * N_LIGHT
 # object table: material x shade x light level
 N_MATERIAL, N_SHADE = 16, 8
 N_OBJECT = N_MATERIAL * N_SHADE * N_LIGHT
 N_SKY = 32  # sky gradient levels, horizon (0) to zenith
-OBJECT_BASE = N_GROUND
-SKY_BASE = N_GROUND + N_OBJECT
+SKY_BASE = N_GROUND
 TREELINE = SKY_BASE + N_SKY  # one entry: the distant treeline silhouette
-N_TABLE = TREELINE + 1
+OBJECT_BASE = TREELINE + 1  # objects last: their indices exceed all others (see render.py)
+N_TABLE = OBJECT_BASE + N_OBJECT
 
 # materials of objects (rows of the object table); -1 in an atlas means transparent
 LEAF_DARK, LEAF, LEAF_LIGHT, CONE_ORANGE, CONE_WHITE, CARDBOARD, TAPE = range(7)
@@ -121,16 +121,17 @@ def _light(colour: np.ndarray, level: np.ndarray, look: Look) -> np.ndarray:
 
 
 def build_table(look: Look) -> np.ndarray:
-    """The whole lookup table, (N_TABLE, 3) uint8: ground, then objects, then sky."""
-    return np.concatenate([_ground(look), _objects(look), _sky(look)]).clip(0, 255).astype(np.uint8)
+    """The whole lookup table, (N_TABLE, 3) uint8: ground, then sky, then objects."""
+    return np.concatenate([_ground(look), _sky(look), _objects(look)]).clip(0, 255).astype(np.uint8)
 
 
 def _ground(look: Look) -> np.ndarray:
-    b, d, p, li = np.meshgrid(
+    """Ground colours, indexed ((light x N_BLEND + blend) x N_DETAIL + detail) x N_PATCH + patch."""
+    li, b, d, p = np.meshgrid(
+        np.arange(N_LIGHT),
         np.arange(N_BLEND),
         np.arange(N_DETAIL),
         np.arange(N_PATCH),
-        np.arange(N_LIGHT),
         indexing="ij",
     )
     b, d, p, li = (a.reshape(-1, 1).astype(np.float64) for a in (b, d, p, li))
@@ -163,3 +164,10 @@ def _sky(look: Look) -> np.ndarray:
     f = (np.arange(N_SKY) / (N_SKY - 1))[:, None] ** 0.6
     sky = np.asarray(look.sky_horizon) * (1 - f) + np.asarray(look.sky_zenith) * f
     return np.concatenate([sky, np.asarray(look.treeline, dtype=np.float64)[None]])
+
+
+def packed_table(table: np.ndarray) -> np.ndarray:
+    """The table (N, 3) uint8 as (N,) uint32 whose bytes are r, g, b, 0 (one 4-byte gather)."""
+    packed = np.zeros((len(table), 4), dtype=np.uint8)
+    packed[:, :3] = table
+    return packed.view(np.uint32).reshape(-1)
