@@ -169,7 +169,7 @@ def validation_of(infos: list, runs: list[Path], batch_size: int, device: str) -
 
 def run_drive(args: argparse.Namespace) -> int:
     """`evaluate --drive`: drive, summarize, write, print."""
-    from multinet.checkpoints import CheckpointError, list_models, write_atomic
+    from multinet.checkpoints import CheckpointError, write_atomic
     from multinet.closed_loop import (
         ClosedLoopError,
         Driver,
@@ -180,21 +180,16 @@ def run_drive(args: argparse.Namespace) -> int:
         realtime_factor,
         summarize,
     )
+    from viewer.commands.evaluate import pick_models
     from viewer.progress import report
 
     config = drive_config_from(args)
-    models = {m.name: m for m in list_models(args.workspace / "models")}
-    if not models:
-        raise CommandError(f"no models in {args.workspace / 'models'}; train one first")
-    names = args.models or sorted(models)
-    missing = [n for n in names if n not in models]
-    if missing:
-        raise CommandError(f"no model named {missing[0]!r}; models: {', '.join(sorted(models))}")
+    chosen = pick_models(args.workspace, args.models)
     name = args.name or time.strftime("drive-%Y%m%d-%H%M%S")
     out_dir = args.workspace / "runs" / "drives" / name
     if out_dir.exists() and any(out_dir.iterdir()) and not args.force:
         raise CommandError(f"{out_dir} holds drives already; pass --force or another --name")
-    infos = [models[n] for n in names]
+    infos = list(chosen.values())
     progress = DriveProgress("drives")
     try:
         drivers = [Driver(i.name, i.kind, i.modes, model_policy(i, args.device)) for i in infos]

@@ -34,23 +34,17 @@ def run(args: argparse.Namespace) -> int:
         from viewer.commands.drive_eval import run_drive
 
         return run_drive(args)
-    from multinet.checkpoints import CheckpointError, list_models, write_atomic
+    from multinet.checkpoints import CheckpointError, write_atomic
     from multinet.evaluate import evaluate_model
     from multinet.moments import MomentError
     from viewer.commands.train import workspace_runs
 
     runs = workspace_runs(args.workspace)
-    models = {m.name: m for m in list_models(args.workspace / "models")}
-    if not models:
-        raise CommandError(f"no models in {args.workspace / 'models'}; train one first")
-    names = args.models or sorted(models)
-    missing = [n for n in names if n not in models]
-    if missing:
-        raise CommandError(f"no model named {missing[0]!r}; models: {', '.join(sorted(models))}")
+    chosen = pick_models(args.workspace, args.models)
     results = []
-    for name in names:
+    for name in chosen:
         try:
-            results.append(evaluate_model(models[name], runs, batch_size=args.batch_size,
+            results.append(evaluate_model(chosen[name], runs, batch_size=args.batch_size,
                                           device=args.device))
         except (CheckpointError, MomentError, ValueError) as e:
             raise CommandError(f"{name}: {e}") from None
@@ -90,3 +84,20 @@ def to_csv(results: list[dict]) -> str:
         w.writerow([r["name"], r["kind"], r["epoch"], r["split_fingerprint"],
                     *[r["val_loss_per_mode"].get(m) for m in modes], r["val_loss"]])
     return buf.getvalue()
+
+
+def pick_models(workspace: Path, names: list[str] | None) -> dict:
+    """The workspace's models named on the command line (all when none), in that order.
+
+    Shared by the offline and the closed-loop evaluation, so both refuse an unknown name alike.
+    """
+    from multinet.checkpoints import list_models
+
+    models = {m.name: m for m in list_models(workspace / "models")}
+    if not models:
+        raise CommandError(f"no models in {workspace / 'models'}; train one first")
+    names = names or sorted(models)
+    missing = [n for n in names if n not in models]
+    if missing:
+        raise CommandError(f"no model named {missing[0]!r}; models: {', '.join(sorted(models))}")
+    return {n: models[n] for n in names}
