@@ -108,28 +108,12 @@ def run(args: argparse.Namespace) -> int:
         mode = parse_behavioral(r.mode)
         out = folder / f"{r.name}.h5"
         seed = args.seed * 100 + i
-        if r.autonomous:
-            policy = NoisyExpertPolicy(drift=0.1, seed=seed)
-            drive_autonomous(
-                world,
-                policy,
-                mode,
-                seconds=r.seconds,
-                out_path=out,
-                seed=seed,
-                jpeg_quality=args.quality,
-                overwrite=args.force,
-            )
+        common = dict(seconds=r.seconds, out_path=out, seed=seed, jpeg_quality=args.quality,
+                      overwrite=args.force)
+        if r.autonomous:  # the weak policy whose corrections the sample shows
+            drive_autonomous(world, NoisyExpertPolicy(drift=0.1, seed=seed), mode, **common)
         else:
-            drive_expert(
-                world,
-                mode,
-                seconds=r.seconds,
-                out_path=out,
-                seed=seed,
-                jpeg_quality=args.quality,
-                overwrite=args.force,
-            )
+            drive_expert(world, mode, **common)
     size = sum((folder / f"{r.name}.h5").stat().st_size for r in runs)
     print(f"{len(runs)} runs, {args.minutes:g} minutes of driving, {size / 1e6:.1f} MB in {folder}")
     return 0
