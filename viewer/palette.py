@@ -1,0 +1,74 @@
+"""The one palette: ground truth, each model, each behavioral and operation mode.
+
+The page (through `GET /api/v1/palette` and each model's `color`), the Rerun view and the viser
+scene all take their colours from here, so a series has one colour everywhere. Colours are
+chosen to read on the camera frames (grey path, green shrubs), on the page's white charts and on
+Rerun's dark background alike.
+
+A model's colour follows its place in the workspace's sorted model names, not the order a user
+ticked models in: the same model keeps its colour in every view and every session.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+GROUND_TRUTH = "#0ca678"
+MODELS = ("#d6336c", "#7048e8", "#f08c00", "#1c7ed6", "#862e9c", "#c92a2a")
+BEHAVIORAL = {"direct": "#3f7fe0", "follow": "#2fa36b", "furtive": "#e0932b"}
+OPERATION = {"expert": "#c9ced6", "autonomous": "#8fb3e8", "correctional": "#e5484d"}
+FALLBACK = "#888888"
+
+RGB = tuple[int, int, int]
+
+
+def rgb(hex_color: str) -> RGB:
+    """'#rrggbb' -> (r, g, b), the form Rerun and viser take."""
+    h = hex_color.lstrip("#")
+    return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
+
+
+def rgba32(hex_color: str, alpha: int = 0xFF) -> int:
+    """'#rrggbb' -> 0xRRGGBBAA, the packed form of Rerun's colour components."""
+    r, g, b = rgb(hex_color)
+    return (r << 24) | (g << 16) | (b << 8) | alpha
+
+
+def model_colors(names: Iterable[str]) -> dict[str, str]:
+    """Each model's colour, by its place among the sorted names (stable across views)."""
+    ordered = sorted(set(names))
+    return {name: MODELS[i % len(MODELS)] for i, name in enumerate(ordered)}
+
+
+def behavioral_color(name: str) -> str:
+    return BEHAVIORAL.get(name, FALLBACK)
+
+
+def operation_color(name: str) -> str:
+    return OPERATION.get(name, FALLBACK)
+
+
+def public() -> dict[str, object]:
+    """The palette as the API serves it."""
+    return {
+        "ground_truth": GROUND_TRUTH,
+        "models": list(MODELS),
+        "behavioral": dict(BEHAVIORAL),
+        "operation": dict(OPERATION),
+        "fallback": FALLBACK,
+    }
+
+
+__all__ = [
+    "BEHAVIORAL",
+    "FALLBACK",
+    "GROUND_TRUTH",
+    "MODELS",
+    "OPERATION",
+    "behavioral_color",
+    "model_colors",
+    "operation_color",
+    "public",
+    "rgb",
+    "rgba32",
+]
