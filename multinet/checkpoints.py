@@ -37,6 +37,8 @@ class CheckpointError(ValueError):
     """A checkpoint file that is missing, not safetensors, or lacks multinet metadata."""
 
 
+class NotOurs(CheckpointError):
+    """A file that is no multinet checkpoint at all (not safetensors, or no multinet metadata)."""
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -86,8 +88,17 @@ def save_checkpoint(
     write_atomic(Path(path), safetensors.torch.save(tensors, metadata=header))
 
 
+MAX_META_BYTES = 1 << 20  # a checkpoint's metadata is a few kB; more is not ours
+MAX_META_DEPTH = 32  # nesting of JSON objects and lists in it
+
+
 def read_meta(path: Path) -> dict:
-    """The metadata of a checkpoint, reading only its header (fast: no weights are loaded)."""
+    """The metadata of a checkpoint, reading only its header (fast: no weights are loaded).
+
+    Every checkpoint is untrusted: the JSON is parsed within size and depth limits and must be
+    an object whose `kind`, `modes`, `mode` and `config` make sense, or CheckpointError says
+    which field is wrong.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
@@ -95,10 +106,59 @@ def read_meta(path: Path) -> dict:
         with safetensors.safe_open(str(path), framework="pt") as f:
             header = f.metadata() or {}
     except Exception as e:  # safetensors raises its own error types for a bad header
-        raise CheckpointError(f"{path} is not a safetensors checkpoint: {e}") from None
+        raise NotOurs(f"{path} is not a safetensors checkpoint: {e}") from None
     if META_KEY not in header:
-        raise CheckpointError(f"{path} has no multinet metadata; was it saved by multinet-view?")
-    return json.loads(header[META_KEY])
+        raise NotOurs(f"{path} has no multinet metadata; was it saved by multinet-view?")
+    return check_meta(_parse_json(header[META_KEY], path), path)
+
+
+def _parse_json(text: str, path: Path) -> object:
+    if len(text) > MAX_META_BYTES:
+        raise CheckpointError(f"{path.name}: metadata of {len(text)} bytes, over the limit of "
+                              f"{MAX_META_BYTES}")
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:  # depth before parsing: json.loads recurses once per level
+        if in_string:
+            escaped, in_string = (False, True) if escaped else (ch == "\\", ch != '"')
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    if deepest > MAX_META_DEPTH:
+        raise CheckpointError(f"{path.name}: metadata nested {deepest} deep, over the limit of "
+                              f"{MAX_META_DEPTH}")
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError) as e:
+        raise CheckpointError(f"{path.name}: metadata is not valid JSON ({e})") from None
+
+
+def check_meta(meta: object, path: Path) -> dict:
+    """The fields list_models and load_checkpoint rely on, checked; CheckpointError names one."""
+    from multinet.modes import BEHAVIORAL_NAMES
+
+    name = Path(path).name
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{name}: metadata must be a JSON object, not {type(meta).__name__}")
+    kind = meta.get("kind", "multinet")
+    if kind not in ("multinet", "mtl", "branched"):
+        raise CheckpointError(f"{name}: kind {kind!r} is not multinet, mtl or branched")
+    config = meta.get("config")
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{name}: metadata has no 'config' object (the network's shape)")
+    modes = meta.get("modes") or config.get("mode_names")
+    if (not isinstance(modes, list) or not modes
+            or not all(isinstance(m, str) and m in BEHAVIORAL_NAMES for m in modes)):
+        raise CheckpointError(f"{name}: 'modes' must be a list of {', '.join(BEHAVIORAL_NAMES)}, "
+                              f"got {str(modes)[:80]}")
+    if kind == "mtl" and meta.get("mode") not in modes:
+        raise CheckpointError(f"{name}: an MTL network must name its 'mode', one of {modes}; "
+                              f"got {str(meta.get('mode'))[:40]}")
+    return meta
 
 
 def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> tuple[nn.Module, dict]:
@@ -120,19 +180,25 @@ def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> tuple[nn.
 
 @dataclass
 class ModelInfo:
-    """One trained model as a user sees it: MultiNet, branched, or an MTL group of networks."""
+    """One trained model as a user sees it: MultiNet, branched, or an MTL group of networks.
+
+    A checkpoint that cannot be read is listed too, with `error` saying why (kind "unknown"),
+    so one bad file never hides the good ones.
+    """
 
     name: str
-    kind: Literal["multinet", "mtl", "branched"]
+    kind: Literal["multinet", "mtl", "branched", "unknown"]
     paths: list[Path]
     modes: list[str]
     meta: dict = field(default_factory=dict)
+    error: str | None = None
 
 
 def list_models(folder: Path) -> list[ModelInfo]:
     """Every model in folder; the per-mode MTL files of one training become ONE entry.
 
-    Files that are not multinet checkpoints are skipped. MTL groups list their paths in mode
+    Files that are not safetensors, or have no multinet metadata, are skipped (not ours); a multinet checkpoint
+    whose metadata is broken is listed with its error. MTL groups list their paths in mode
     order; a group missing some mode's file is still listed (it predicts for the modes it has).
     """
     folder = Path(folder)
@@ -141,18 +207,21 @@ def list_models(folder: Path) -> list[ModelInfo]:
     for path in sorted(folder.glob("*.safetensors")):
         try:
             meta = read_meta(path)
-        except (CheckpointError, json.JSONDecodeError):
+        except CheckpointError as e:
+            if not isinstance(e, NotOurs):
+                singles.append(ModelInfo(path.stem, "unknown", [path], [], {}, str(e)))
             continue
+        modes = list(meta.get("modes") or meta["config"]["mode_names"])
         if meta.get("kind") == "mtl":
-            groups.setdefault(str(meta.get("group", path.stem)), []).append((path, meta))
+            groups.setdefault(str(meta.get("group", path.stem))[:128], []).append((path, meta))
         else:
-            modes = list(meta.get("modes") or meta["config"]["mode_names"])
             singles.append(ModelInfo(path.stem, meta.get("kind", "multinet"), [path], modes, meta))
     for group, members in groups.items():
-        modes = list(members[0][1].get("modes") or members[0][1]["config"]["mode_names"])
-        members.sort(key=lambda pm: modes.index(pm[1]["mode"]) if pm[1].get("mode") in modes
+        first = members[0][1]
+        modes = list(first.get("modes") or first["config"]["mode_names"])
+        members.sort(key=lambda pm: modes.index(pm[1]["mode"]) if pm[1]["mode"] in modes
                      else len(modes))
-        meta = {**members[0][1], "members": {m.get("mode"): p.name for p, m in members}}
+        meta = {**first, "members": {m["mode"]: p.name for p, m in members}}
         singles.append(ModelInfo(group, "mtl", [p for p, _ in members], modes, meta))
     return sorted(singles, key=lambda info: info.name)
 
@@ -201,6 +270,8 @@ class Predictor:
 
 def load_predictor(info: ModelInfo, device: str | torch.device = "cpu") -> Predictor:
     """Load every network of a listed model into one Predictor."""
+    if info.error is not None:
+        raise CheckpointError(f"{info.name} cannot be loaded: {info.error}")
     if info.kind == "mtl":
         nets: dict[int, nn.Module] = {}
         for path in info.paths:

@@ -34,6 +34,7 @@ from multinet.modes import (
     frame_durations,
     parse_behavioral,
 )
+from multinet.predict import ModeMap, ModeMapError
 from multinet.runs import Run, list_runs
 
 DRIVE_FOLDERS = ("drives", "dagger")  # under runs/: closed-loop drives, not recorded data
@@ -138,13 +139,14 @@ def autonomy_of_run(path: Path) -> dict:
 def model_policy(info: ModelInfo, device: str = "cpu") -> Policy:
     """A drive policy from a saved model; it takes the BehavioralMode index the sim passes."""
     base = load_predictor(info, device).as_policy()
-    to_own = {BEHAVIORAL_NAMES.index(m): i for i, m in enumerate(info.modes)
-              if m in BEHAVIORAL_NAMES}
+    mode_map = ModeMap(info.modes, info.name)
 
     def policy(images: object, mode: int) -> Sequence[float]:
-        if mode not in to_own:
-            raise ClosedLoopError(f"{info.name} was not trained on mode {BEHAVIORAL_NAMES[mode]}")
-        return base(images, to_own[mode])
+        try:
+            (own,) = mode_map.require(np.array([mode]), "this drive")
+        except ModeMapError as e:
+            raise ClosedLoopError(str(e)) from None
+        return base(images, int(own))
 
     return policy
 

@@ -18,11 +18,16 @@ import torch
 from scipy import stats
 
 from multinet.checkpoints import ModelInfo, load_predictor
-from multinet.modes import BEHAVIORAL_NAMES
-from multinet.moments import N_STEPS, MomentConfig, MomentDataset
-
-STEER_10 = N_STEPS - 1  # output index of the 10th steer value
-MOTOR_10 = 2 * N_STEPS - 1  # output index of the 10th motor value
+from multinet.moments import MomentConfig, MomentDataset
+from multinet.predict import (  # noqa: F401 - delta_loss_percent is evaluate's too
+    MOTOR_10,
+    STEER_10,
+    ModeLosses,
+    ModeMap,
+    delta_loss_percent,
+    moment_config,
+    squared_errors,
+)
 
 
 def train_loss(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
@@ -115,13 +120,6 @@ def curve_ci(curves: Sequence[Sequence[float]], confidence: float = 0.95) -> dic
     }
 
 
-def delta_loss_percent(mtl: float, multinet: float) -> float:
-    """ΔLoss% = (MTL - MultiNet) / MultiNet x 100; positive when MultiNet's loss is lower."""
-    if multinet == 0:
-        return math.nan
-    return (mtl - multinet) / multinet * 100.0
-
-
 def intervals_overlap(a: tuple[float, float, float], b: tuple[float, float, float]) -> bool | None:
     """Whether two (mean, low, high) intervals overlap; None when either is undefined."""
     if any(math.isnan(v) for v in (a[1], a[2], b[1], b[2])):
@@ -135,20 +133,24 @@ def evaluate_model(info: ModelInfo, runs: Sequence[Path], *, moments: MomentConf
 
     The split is the one the model was trained with (its checkpoint's moment settings) unless
     `moments` is given; the result names the split's fingerprint, so comparisons can be checked.
+    Moments of modes the model was not trained on are left out. The errors and their sums are
+    `multinet.predict`'s, the same code that scores a run for the viewer's Compare tab.
     """
-    if moments is None:
-        saved = info.meta.get("train_config", {}).get("moments")
-        moments = MomentConfig(**saved) if saved else MomentConfig()
+    moments = moments or moment_config(info.meta)
     dataset = MomentDataset(list(runs), moments, split="val")
     predictor = load_predictor(info, device)
-    lookup = torch.full((len(BEHAVIORAL_NAMES),), -1, dtype=torch.int64)
-    for i, name in enumerate(info.modes):
-        if name in BEHAVIORAL_NAMES:
-            lookup[BEHAVIORAL_NAMES.index(name)] = i
-    used = torch.nonzero(lookup[torch.as_tensor(dataset.behavioral)] >= 0).flatten().tolist()
-    batches = ({**b, "mode_index": lookup[b["mode_index"]]}
-               for b in (dataset.batch(used[i:i + batch_size])
-                         for i in range(0, len(used), batch_size)))
-    result = validation_loss(predictor, batches, info.modes)
+    mode_map = ModeMap(info.modes, info.name)
+    used = np.flatnonzero(mode_map.known(dataset.behavioral))
+    losses = ModeLosses(tuple(info.modes))
+    for i in range(0, len(used), batch_size):
+        batch = dataset.batch(used[i:i + batch_size])
+        own = mode_map(batch["mode_index"])  # (B,) the model's own mode order
+        losses.add(squared_errors(predictor(batch["images"], own), batch["targets"]), own.numpy())
+    per_mode = losses.result()
+    overall = per_mode.pop("all")
     return {"name": info.name, "kind": info.kind, "epoch": info.meta.get("epoch"),
-            "split_fingerprint": dataset.fingerprint(), **result}
+            "split_fingerprint": dataset.fingerprint(), "val_loss": overall["loss"],
+            "val_loss_per_mode": {m: r["loss"] for m, r in per_mode.items()},
+            "val_count": {m: r["n"] for m, r in per_mode.items()},
+            "val_steer_per_mode": {m: r["steer"] for m, r in per_mode.items()},
+            "val_motor_per_mode": {m: r["motor"] for m, r in per_mode.items()}}

@@ -35,8 +35,8 @@ import torch
 from torch import nn
 
 from multinet.checkpoints import ModelInfo, Predictor, load_checkpoint, load_predictor, write_atomic
-from multinet.modes import BEHAVIORAL_NAMES
 from multinet.moments import INPUT_SHAPE, MODE_SHAPE, MomentConfig, MomentDataset
+from multinet.predict import ModeMap
 
 ExportFormat = Literal["onnx", "torchscript"]
 FORMATS: tuple[str, ...] = get_args(ExportFormat)
@@ -215,16 +215,13 @@ def real_moments(info: ModelInfo, runs: Sequence[Path],
     """
     dataset = MomentDataset(list(runs), MomentConfig(operation_modes=("expert", "autonomous",
                                                                       "correctional")))
-    lookup = np.full(len(BEHAVIORAL_NAMES), -1, dtype=np.int64)
-    for i, name in enumerate(info.modes):
-        if name in BEHAVIORAL_NAMES:
-            lookup[BEHAVIORAL_NAMES.index(name)] = i
-    usable = np.flatnonzero(lookup[dataset.behavioral] >= 0)
+    mode_map = ModeMap(info.modes, info.name)
+    usable = np.flatnonzero(mode_map.known(dataset.behavioral))
     if usable.size == 0:
         raise ExportError(f"the runs hold no moments of the model's modes {info.modes}")
     chosen = usable[np.linspace(0, usable.size - 1, min(n, usable.size)).round().astype(int)]
     batch = dataset.batch(chosen)
-    return batch["images"], torch.from_numpy(lookup[batch["mode_index"].numpy()])
+    return batch["images"], mode_map(batch["mode_index"])
 
 
 def _median_ms(fn: Callable[[], object], repeats: int) -> float:

@@ -46,6 +46,7 @@ from multinet.evaluate import LossAccumulator, train_loss, validation_errors
 from multinet.modes import BEHAVIORAL_NAMES
 from multinet.moments import MomentConfig, MomentDataset
 from multinet.nets import Head, Kind, NetConfig, build_net, count_parameters, mode_tensor
+from multinet.predict import ModeMap, ModeMapError
 from multinet.sampling import ModeBalancedBatchSampler
 
 Event = dict
@@ -273,27 +274,6 @@ def _loader(dataset: MomentDataset, batches: Sequence[list[int]], config: TrainC
         pin_memory=device.type == "cuda")
 
 
-class ModeMap:
-    """The dataset's behavioral mode indices -> positions in config.mode_names (-1: not used).
-
-    Lets a training use a subset of the recorded modes (say direct and follow only); the
-    network's one-hot tensor then has len(mode_names) channels.
-    """
-
-    def __init__(self, mode_names: Sequence[str]) -> None:
-        unknown = [m for m in mode_names if m not in BEHAVIORAL_NAMES]
-        if unknown:
-            raise TrainError(f"unknown behavioral modes {unknown}; runs label "
-                             f"{', '.join(BEHAVIORAL_NAMES)}")
-        self.lookup = torch.full((len(BEHAVIORAL_NAMES),), -1, dtype=torch.int64)
-        for i, name in enumerate(mode_names):
-            self.lookup[BEHAVIORAL_NAMES.index(name)] = i
-        self.n = len(mode_names)
-
-    def __call__(self, dataset_modes: torch.Tensor) -> torch.Tensor:
-        return self.lookup[torch.as_tensor(dataset_modes, dtype=torch.int64)]
-
-
 def train_step(member: Member, batch: dict, device: torch.device, config: TrainConfig,
                mode_map: ModeMap) -> float:
     """One Adadelta step on one batch; returns the batch's training loss (MSE over 20 outputs)."""
@@ -454,7 +434,10 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
         raise TrainError(f"{len(train_ds)} training moments, fewer than batch size "
                          f"{config.batch_size}; lower --batch-size or add runs")
     fingerprint = train_ds.fingerprint()
-    mode_map = ModeMap(config.mode_names)
+    try:  # the dataset's BehavioralMode -> positions in config.mode_names (-1: not trained)
+        mode_map = ModeMap(config.mode_names, config.run_name)
+    except ModeMapError as e:
+        raise TrainError(str(e)) from None
     all_modes = mode_map(torch.as_tensor(train_ds.behavioral))  # (N,) -1: mode not trained
     members = _build_members(config, all_modes, device, dist, train_ds)
     used = sum(len(m.indices) for m in members)

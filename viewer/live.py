@@ -6,6 +6,12 @@ cache key is (model, the checkpoint files' stamps, run_id, a digest of the effec
 modes), since the mode is an input: relabelling a run makes new predictions, undoing finds the
 old ones again. Results also go to `WORKSPACE/.cache/predictions/` (atomic), so a restarted
 server does not recompute. A single moment is cheap (about 10 ms) and is computed on the spot.
+
+What a prediction means is `multinet.predict`'s: the run's labels reach the model through its
+mode map, prediction k of moment t belongs to frame t + (k+1) * stride, and the per-frame
+errors and split are the ones `multinet-view evaluate` scores. A failed computation is kept
+(with its reason) under the same key, so polling does not redo the failing work; a new
+checkpoint file or a label edit makes a new key and a new try.
 """
 
 from __future__ import annotations
@@ -15,7 +21,6 @@ import os
 import tempfile
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,11 +28,12 @@ from typing import Any
 
 import numpy as np
 
+from multinet.predict import RunPrediction
 from viewer.store import OpenRun, RunStore
 from viewer.workspace import Workspace
 
-OUTPUTS = 20  # 10 steer then 10 motor
 MEMORY_CACHE = 16  # whole-run prediction arrays kept in memory (a 10,000-frame run: 800 kB)
+FAILURES = 256  # failed (model, run) keys remembered
 
 
 class ModelNotFound(KeyError):
@@ -42,12 +48,18 @@ class ModelError(ValueError):
 @dataclass
 class Pending:
     progress: float = 0.0
-    error: str | None = None
 
 
 @dataclass(frozen=True)
-class Ready:
-    values: np.ndarray  # (N, 20) float32
+class Failed:
+    """A whole-run prediction that failed: 422 when the model cannot predict this run (its modes,
+    its file), 500 for anything else; reported as is until the model or the labels change."""
+
+    reason: str
+    status: int = 422
+
+
+Ready = RunPrediction  # a model's predictions of a run, aligned and scored (multinet.predict)
 
 
 def _stamp(paths: list[Path]) -> str:
@@ -71,6 +83,7 @@ class LiveModels:
         self._load_locks: dict[str, threading.Lock] = {}
         self._ready: OrderedDict[tuple[str, ...], Ready] = OrderedDict()
         self._pending: dict[tuple[str, ...], Pending] = {}
+        self._failed: OrderedDict[tuple[str, ...], Failed] = OrderedDict()
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="predict")
 
     # ---- models ---------------------------------------------------------------------------
@@ -82,10 +95,26 @@ class LiveModels:
         return list_models(self.workspace.models)
 
     def info(self, name: str) -> Any:
+        """The listed model; ModelError when its checkpoint could not be read (the reason)."""
         for info in self.models():
             if info.name == name:
+                if info.error is not None:
+                    raise ModelError(f"model {name!r} cannot be used: {info.error}")
                 return info
         raise ModelNotFound(name)
+
+    def stride(self, name: str) -> int:
+        """Frames between a model's predicted steps (the stride it was trained with)."""
+        return self._moment_config(self.info(name)).stride
+
+    @staticmethod
+    def _moment_config(info: Any) -> Any:
+        from multinet.predict import PredictionError, moment_config
+
+        try:
+            return moment_config(info.meta)
+        except PredictionError as e:
+            raise ModelError(f"model {info.name!r}: {e}") from None
 
     def predictor(self, name: str) -> tuple[Any, str]:
         """The loaded Predictor and its checkpoint stamp; loaded once per stamp."""
@@ -103,7 +132,8 @@ class LiveModels:
             if cached is None:
                 try:
                     cached = load_predictor(info, _device(self.device))
-                except (CheckpointError, ValueError, KeyError, RuntimeError, OSError) as e:
+                except (CheckpointError, ValueError, TypeError, KeyError, RuntimeError,
+                        OSError) as e:
                     raise ModelError(f"model {name!r} cannot be loaded: {e}") from None
                 with self._lock:
                     for key in [k for k in self._predictors if k[0] == name]:
@@ -111,12 +141,23 @@ class LiveModels:
                     self._predictors[(name, stamp)] = cached
         return cached, stamp
 
+    def model_modes(self, name: str, entry: OpenRun, behavioral: np.ndarray) -> np.ndarray:
+        """(N,) the run's effective labels in the model's own mode order (`multinet.predict`)."""
+        from multinet.predict import PredictionError, run_model_modes
+
+        info = self.info(name)
+        try:
+            return run_model_modes(info.modes, entry.run.behavioral_names, behavioral,
+                                   model=f"model {name!r}", where=f"run {entry.name!r}")
+        except PredictionError as e:
+            raise ModelError(str(e)) from None
+
     # ---- whole runs ---------------------------------------------------------------------
 
-    def run_predictions(self, model: str, entry: OpenRun) -> Ready | Pending:
-        """Ready (N, 20) predictions, or Pending with progress (the work is queued or running).
+    def run_predictions(self, model: str, entry: OpenRun) -> Ready | Pending | Failed:
+        """Ready predictions, Pending with progress (queued or running), or Failed (why).
 
-        A Pending with `error` set means the computation failed; asking again retries.
+        A failure stays the answer for this (model files, run, labels) until one changes.
         """
         predictor, stamp = self.predictor(model)
         state = entry.label_state()
@@ -126,12 +167,27 @@ class LiveModels:
             if ready is not None:
                 self._ready.move_to_end(key)
                 return ready
-            pending = self._pending.get(key)
-            if pending is not None and pending.error is None:
-                return pending
-            pending = self._pending[key] = Pending()
-        self._pool.submit(self._compute, key, predictor, entry, state.behavioral, pending)
+            known = self._pending.get(key) or self._failed.get(key)
+            if known is not None:
+                return known
+        try:
+            modes = self.model_modes(model, entry, state.behavioral)
+            config = self._moment_config(self.info(model))
+        except ModelError as e:
+            return self._fail(key, Failed(str(e), 422))
+        with self._lock:
+            pending = self._pending.setdefault(key, Pending())
+        self._pool.submit(self._compute, key, predictor, entry, modes, state.behavioral, config,
+                          pending)
         return pending
+
+    def _fail(self, key: tuple[str, ...], failed: Failed) -> Failed:
+        with self._lock:
+            self._pending.pop(key, None)
+            self._failed[key] = failed
+            while len(self._failed) > FAILURES:
+                self._failed.popitem(last=False)
+        return failed
 
     def wait(self, model: str, entry: OpenRun, timeout: float = 120.0) -> Ready:
         """Block until the run's predictions are ready (benchmarks, export); raises ModelError."""
@@ -142,8 +198,8 @@ class LiveModels:
             result = self.run_predictions(model, entry)
             if isinstance(result, Ready):
                 return result
-            if result.error is not None:
-                raise ModelError(result.error)
+            if isinstance(result, Failed):
+                raise ModelError(result.reason)
             if time.monotonic() > deadline:
                 raise TimeoutError(
                     f"predictions of {model} for {entry.name} not ready in {timeout} s"
@@ -159,26 +215,33 @@ class LiveModels:
         key: tuple[str, ...],
         predictor: Any,
         entry: OpenRun,
+        modes: np.ndarray,
         behavioral: np.ndarray,
+        config: Any,
         pending: Pending,
     ) -> None:
+        from multinet.moments import MomentError
+        from multinet.predict import PredictionError, predict_run
+
         try:
             path = self._cache_file(key)
             values = _load_npy(path, len(entry.run))
             if values is None:
                 values = predict_run(
-                    predictor,
-                    entry.path,
-                    behavioral,
-                    self.batch,
+                    predictor, entry.path, modes, self.batch,
                     progress=lambda f: setattr(pending, "progress", f),
                 )
                 _save_npy(path, values)
-        except Exception as e:  # noqa: BLE001 - any failure becomes the job's reason, never a 500
-            pending.error = f"predicting {entry.name} with {key[0]} failed: {type(e).__name__}: {e}"
+            ready = RunPrediction.of(values, entry.path, behavioral, config)
+        except (PredictionError, MomentError, ValueError) as e:  # the model cannot do this run
+            self._fail(key, Failed(f"predicting {entry.name} with {key[0]}: {e}", 422))
+            return
+        except Exception as e:  # noqa: BLE001 - any failure is reported once, never a bare 500
+            reason = f"predicting {entry.name} with {key[0]} failed: {type(e).__name__}: {e}"
+            self._fail(key, Failed(reason, 500))
             return
         with self._lock:
-            self._ready[key] = Ready(values)
+            self._ready[key] = ready
             while len(self._ready) > MEMORY_CACHE:
                 self._ready.popitem(last=False)
             self._pending.pop(key, None)
@@ -196,12 +259,13 @@ class LiveModels:
         import torch
 
         from multinet.moment_images import MomentImages
+        from multinet.moments import INPUT_SHAPE
 
-        x = torch.empty((1, 12, 94, 168))  # (1, 12, 94, 168)
+        own = self.model_modes(model, entry, state.behavioral[frame : frame + 1])
+        x = torch.empty((1, *INPUT_SHAPE))  # (1, 12, 94, 168)
         MomentImages(entry.run).write(frame, x[0])
-        modes = torch.tensor([int(state.behavioral[frame])])
         try:
-            return predictor(x, modes)[0].numpy()  # (20,)
+            return predictor(x, torch.from_numpy(own))[0].numpy()  # (20,)
         except ValueError as e:
             raise ModelError(f"model {model!r}: {e}") from None
 
@@ -218,45 +282,12 @@ def _device(name: str) -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
-def predict_run(
-    predictor: Any,
-    run_path: Path,
-    behavioral: np.ndarray,
-    batch: int,
-    progress: Callable[[float], None] | None = None,
-) -> np.ndarray:
-    """(N, 20) float32 predictions for every frame of a run, `batch` moments per forward pass.
-
-    The run is opened afresh (its own HDF5 handle), and moments are built in order so each
-    decodes only its two new frames.
-    """
-    import torch
-
-    from multinet.moment_images import MomentImages
-    from multinet.runs import Run
-
-    with Run(run_path) as run:
-        n = len(run)
-        images = MomentImages(run)
-        out = np.empty((n, OUTPUTS), np.float32)
-        x = torch.empty((batch, 12, 94, 168))  # (B, 12, 94, 168), reused
-        modes = torch.as_tensor(behavioral.astype(np.int64))  # (N,)
-        for start in range(0, n, batch):
-            stop = min(start + batch, n)
-            for j, t in enumerate(range(start, stop)):
-                images.write(t, x[j])
-            out[start:stop] = predictor(x[: stop - start], modes[start:stop]).numpy()  # (b, 20)
-            if progress is not None:
-                progress(stop / n)
-    return out
-
-
 def _load_npy(path: Path, n: int) -> np.ndarray | None:
     try:
         values = np.load(path, allow_pickle=False)
     except (OSError, ValueError):
         return None
-    return values if values.shape == (n, OUTPUTS) else None
+    return values if values.shape == (n, 20) else None
 
 
 def _save_npy(path: Path, values: np.ndarray) -> None:

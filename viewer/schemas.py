@@ -113,6 +113,7 @@ class ModelPublic(BaseModel):
     metrics: dict[str, Any] = {}
     meta: dict[str, Any] = {}
     error: str | None = None
+    color: str | None = None  # viewer.palette.model_colors over the workspace's model names
 
 
 class PredictionsComputing(BaseModel):
@@ -129,6 +130,10 @@ class PredictionsPublic(BaseModel):
     labels_version: int
     frames: int
     values: list[list[float] | None]  # one row of 10 steer then 10 motor per frame
+    stride: int  # frames between a moment's predicted steps
+    offsets: list[int]  # prediction k of moment t belongs to frame t + offsets[k]
+    error: list[float | None]  # per moment: mean squared error of the 10th steer and motor
+    split: list[Literal["train", "val"] | None]  # the model's split; None: no usable moment
 
 
 class MomentPredictionPublic(BaseModel):
@@ -137,6 +142,64 @@ class MomentPredictionPublic(BaseModel):
     mode: str
     steer: list[float]
     motor: list[float]
+    frames: list[int]  # the 10 frames the values belong to
+
+
+class LossPublic(BaseModel):
+    loss: float | None  # (steer + motor) / 2; None when n is 0
+    steer: float | None  # MSE of the 10th steer value
+    motor: float | None  # MSE of the 10th motor value
+    n: int  # moments scored
+
+
+class WorstMomentPublic(BaseModel):
+    frame: int
+    error: float
+    model: str
+
+
+class ModelScorePublic(BaseModel):
+    kind: str
+    color: str
+    losses: dict[str, LossPublic]  # per behavioral mode of the run, and "all"
+    worst: list[WorstMomentPublic]
+    note: str | None = None
+
+
+class DisagreementMomentPublic(BaseModel):
+    frame: int
+    score: float
+
+
+class DisagreementPublic(BaseModel):
+    models: list[str]
+    top: list[DisagreementMomentPublic]
+
+
+class ScoresComputing(BaseModel):
+    status: Literal["computing"]
+    progress: dict[str, float]
+    run: str
+
+
+class ScoresPublic(BaseModel):
+    status: Literal["ready"]
+    run: str
+    split: Literal["train", "val", "all"]
+    labels_version: int
+    modes: list[str]
+    models: dict[str, ModelScorePublic]
+    delta_loss_percent: dict[str, float | None] | None
+    disagreement: DisagreementPublic | None
+    note: str | None = None
+
+
+class PalettePublic(BaseModel):
+    ground_truth: str
+    models: list[str]
+    behavioral: dict[str, str]
+    operation: dict[str, str]
+    fallback: str
 
 
 class PathPublic(BaseModel):

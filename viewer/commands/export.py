@@ -88,11 +88,11 @@ def _predictions(run_file: Path, models: list[str], models_dir: Path | None,
 
     from multinet.checkpoints import CheckpointError, load_predictor
     from multinet.labels import effective_behavioral
+    from multinet.predict import PredictionError, predict_run, run_model_modes
     from multinet.runs import Run
-    from viewer.live import predict_run
 
     with Run(run_file) as run:
-        behavioral, n = effective_behavioral(run), len(run)
+        behavioral, n, names = effective_behavioral(run), len(run), run.behavioral_names
     out = {}
     for name in models:
         info = _find_model(name, models_dir)
@@ -100,11 +100,16 @@ def _predictions(run_file: Path, models: list[str], models_dir: Path | None,
             predictor = load_predictor(info)
         except (CheckpointError, OSError, ValueError) as e:
             raise CommandError(f"model {name!r} could not be loaded: {e}") from None
+        try:
+            modes = run_model_modes(info.modes, names, behavioral, model=f"model {name!r}",
+                                    where=run_file.name)
+        except PredictionError as e:
+            raise CommandError(str(e)) from None
         with tqdm(total=n, desc=f"predict {info.name}", unit="moment") as bar:
             def step(fraction: float, bar: tqdm = bar) -> None:
                 bar.update(round(fraction * n) - bar.n)
 
-            out[info.name] = predict_run(predictor, run_file, behavioral, batch, step)
+            out[info.name] = predict_run(predictor, run_file, modes, batch, step)
     return out
 
 

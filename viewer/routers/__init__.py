@@ -18,6 +18,7 @@ ROUTERS = (
     runs.router,
     labels.router,
     models.router,
+    models.palette_router,
     predictions.router,
     jobs.router,
     recordings.router,

@@ -8,13 +8,16 @@ from fastapi import APIRouter, HTTPException, Path
 
 from viewer.deps import LiveDep
 from viewer.live import ModelNotFound
-from viewer.schemas import ErrorPublic, ModelPublic
+from viewer.palette import model_colors, public
+from viewer.schemas import ErrorPublic, ModelPublic, PalettePublic
 
 router = APIRouter(prefix="/models", tags=["models"])
+palette_router = APIRouter(prefix="/palette", tags=["palette"])
 MODEL_NOT_FOUND = {404: {"model": ErrorPublic, "description": "unknown model"}}
 
 
-def model_public(info: Any) -> ModelPublic:
+def model_public(info: Any, color: str | None = None) -> ModelPublic:
+    """A model as the API shows it; an unreadable checkpoint keeps its name and its error."""
     meta = dict(info.meta)
     epoch = meta.get("epoch")
     metrics = meta.get("metrics")
@@ -25,19 +28,31 @@ def model_public(info: Any) -> ModelPublic:
         epoch=int(epoch) if isinstance(epoch, (int, float)) else None,
         metrics=metrics if isinstance(metrics, dict) else {},
         meta={k: v for k, v in meta.items() if k not in ("metrics",)},
+        error=info.error,
+        color=color,
     )
 
 
 @router.get("", response_model=list[ModelPublic])
 def read_models(live: LiveDep) -> list[ModelPublic]:
-    """Every model in models/ (an MTL group of per-mode networks is one model)."""
-    return [model_public(info) for info in live.models()]
+    """Every model in models/ (an MTL group of per-mode networks is one model), each with its
+    colour; a checkpoint that cannot be read is listed with its `error`."""
+    infos = live.models()
+    colors = model_colors(info.name for info in infos)
+    return [model_public(info, colors[info.name]) for info in infos]
 
 
 @router.get("/{model}", response_model=ModelPublic, responses=MODEL_NOT_FOUND)
 def read_model(model: Annotated[str, Path(max_length=128)], live: LiveDep) -> ModelPublic:
     """One model's kind, modes, epoch, metrics and metadata."""
-    try:
-        return model_public(live.info(model))
-    except ModelNotFound as e:
-        raise HTTPException(404, str(e)) from None
+    infos = {info.name: info for info in live.models()}
+    if model not in infos:
+        raise HTTPException(404, str(ModelNotFound(model)))
+    return model_public(infos[model], model_colors(infos)[model])
+
+
+@palette_router.get("", response_model=PalettePublic)
+def read_palette() -> PalettePublic:
+    """The one palette: ground truth, model colours (by sorted name), behavioral and operation
+    modes; Rerun and viser draw with the same colours."""
+    return PalettePublic(**public())

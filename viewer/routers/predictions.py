@@ -4,13 +4,15 @@ they trace (ground truth beside each model) for the page to draw over the camera
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Response
 
+from multinet.predict import aligned_frames, frame_split, offsets, run_scores
 from viewer.deps import LiveDep, RunDep
-from viewer.live import LiveModels, ModelError, ModelNotFound, Ready
+from viewer.live import Failed, LiveModels, ModelError, ModelNotFound, Pending, Ready
+from viewer.palette import FALLBACK, model_colors
 from viewer.routers.runs import NOT_FOUND
 from viewer.schemas import (
     MAX_FRAME,
@@ -19,6 +21,8 @@ from viewer.schemas import (
     PathPublic,
     PredictionsComputing,
     PredictionsPublic,
+    ScoresComputing,
+    ScoresPublic,
     TrajectoriesPublic,
 )
 from viewer.store import OpenRun
@@ -50,32 +54,54 @@ def _check_frame(entry: OpenRun, frame: int) -> int:
     return frame
 
 
+def _numbers(values: np.ndarray) -> list[float | None]:
+    """Floats rounded to 6 digits (float32 noise), NaN as null."""
+    rounded = np.round(np.asarray(values, dtype=np.float64), 6)
+    return [None if v != v else v for v in rounded.tolist()]
+
+
+def _json(body: dict, status: int = 200) -> Response:
+    """Built by hand: validating 200,000 floats through pydantic costs more than computing them."""
+    return Response(json.dumps(body, separators=(",", ":")), status_code=status,
+                    media_type="application/json")
+
+
 @router.get(
     "/predictions",
     response_model=PredictionsPublic,
-    responses={202: {"model": PredictionsComputing, "description": "still computing"}, **ERRORS},
+    responses={
+        202: {"model": PredictionsComputing, "description": "still computing"},
+        500: {"model": ErrorPublic, "description": "the prediction failed (the reason)"},
+        **ERRORS,
+    },
 )
 def read_predictions(entry: RunDep, model: ModelName, live: LiveDep) -> Response:
-    """The model's predictions for every frame: 202 with progress until ready, then 200."""
+    """The model's predictions for every frame, aligned and scored: 202 with progress, then 200.
+
+    `offsets[k]` says which frame prediction k of a moment belongs to; `error` and `split` are
+    the per-moment validation error and split that `multinet-view evaluate` uses.
+    """
     result = _model_errors(live.run_predictions, model, entry)
-    if not isinstance(result, Ready):
-        if result.error is not None:
-            raise HTTPException(422, result.error)
+    if isinstance(result, Failed):
+        raise HTTPException(result.status, result.reason)
+    if isinstance(result, Pending):
         body = PredictionsComputing(
             status="computing", progress=result.progress, model=model, run=entry.name
         )
         return Response(body.model_dump_json(), status_code=202, media_type="application/json")
-    values = np.round(result.values.astype(np.float64), 6)  # (N, 20); 6 digits: float32 noise
-    body = {
+    values = np.round(result.values.astype(np.float64), 6)  # (N, 20)
+    return _json({
         "status": "ready",
         "model": model,
         "run": entry.name,
         "labels_version": entry.label_state().labels.version,
         "frames": len(values),
         "values": values.tolist(),
-    }
-    # built by hand: validating 200,000 floats through pydantic costs more than computing them
-    return Response(json.dumps(body, separators=(",", ":")), media_type="application/json")
+        "stride": result.stride,
+        "offsets": offsets(result.stride).tolist(),
+        "error": _numbers(result.error),
+        "split": frame_split(len(values), result.moments),
+    })
 
 
 @router.get("/predictions/{frame}", response_model=MomentPredictionPublic, responses=ERRORS)
@@ -85,6 +111,7 @@ def read_moment_prediction(
     """One moment's 10 steer and 10 motor values (from the cache, or computed now)."""
     _check_frame(entry, frame)
     pred = _model_errors(live.moment, model, entry, frame)
+    stride = _model_errors(live.stride, model)
     names = entry.run.behavioral_names
     mode = int(entry.label_state().behavioral[frame])
     return MomentPredictionPublic(
@@ -93,7 +120,44 @@ def read_moment_prediction(
         mode=names[mode] if mode < len(names) else str(mode),
         steer=[float(v) for v in pred[:10]],
         motor=[float(v) for v in pred[10:]],
+        frames=aligned_frames(frame, stride).tolist(),
     )
+
+
+@router.get(
+    "/scores",
+    response_model=ScoresPublic,
+    responses={202: {"model": ScoresComputing, "description": "still computing"}, **ERRORS},
+)
+def read_scores(
+    entry: RunDep,
+    live: LiveDep,
+    models: Annotated[str, Query(max_length=1024, description="comma-separated model names")],
+    split: Annotated[Literal["train", "val", "all"], Query(description="moments scored")] = "val",
+) -> Response:
+    """Per-mode losses of each model on the run's split, exactly as `multinet-view evaluate`.
+
+    202 with each model's progress until all are ready; then the losses, each model's worst
+    moments, ΔLoss% (one MultiNet and one MTL model) and where the first two disagree most.
+    """
+    names = _model_list(models)
+    if not names:
+        raise HTTPException(422, "models: name at least one model")
+    results = {m: _model_errors(live.run_predictions, m, entry) for m in names}
+    for m, r in results.items():
+        if isinstance(r, Failed):
+            raise HTTPException(r.status, f"{m}: {r.reason}")
+    if any(isinstance(r, Pending) for r in results.values()):
+        progress = {m: 1.0 if isinstance(r, Ready) else r.progress for m, r in results.items()}
+        body = ScoresComputing(status="computing", progress=progress, run=entry.name)
+        return Response(body.model_dump_json(), status_code=202, media_type="application/json")
+    kinds = {m: _model_errors(live.info, m).kind for m in names}
+    colors = model_colors(info.name for info in live.models())
+    body = run_scores(results, kinds, entry.run.behavioral_names, split)
+    for name, score in body["models"].items():
+        score["color"] = colors.get(name, FALLBACK)
+    return _json({"status": "ready", "run": entry.name, "split": split,
+                  "labels_version": entry.label_state().labels.version, **body})
 
 
 def _path(steer: np.ndarray, motor: np.ndarray, geometry) -> PathPublic:
