@@ -197,9 +197,10 @@ class ModelInfo:
 def list_models(folder: Path) -> list[ModelInfo]:
     """Every model in folder; the per-mode MTL files of one training become ONE entry.
 
-    Files that are not safetensors, or have no multinet metadata, are skipped (not ours); a multinet checkpoint
-    whose metadata is broken is listed with its error. MTL groups list their paths in mode
-    order; a group missing some mode's file is still listed (it predicts for the modes it has).
+    Files that are not safetensors, or have no multinet metadata, are skipped (not ours); a
+    multinet checkpoint whose metadata is broken is listed with its error. MTL groups list their
+    paths in mode order; a group missing some mode's file is still listed (it predicts for the
+    modes it has).
     """
     folder = Path(folder)
     singles: list[ModelInfo] = []

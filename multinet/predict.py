@@ -150,6 +150,14 @@ def aligned_frames(t: int | np.ndarray, stride: int) -> np.ndarray:
     return target_frames(t, stride)
 
 
+def split_prediction(pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 20) outputs -> steer (..., 10) and motor (..., 10), the order the networks emit."""
+    pred = np.asarray(pred)
+    if pred.shape[-1] != OUTPUTS:
+        raise ValueError(f"predictions must have {OUTPUTS} values per moment, got {pred.shape}")
+    return pred[..., :N_STEPS], pred[..., N_STEPS:]
+
+
 # ---- whole-run prediction -------------------------------------------------------------------
 
 Predict = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -439,5 +447,6 @@ __all__ = [
     "run_model_modes",
     "spread_top",
     "split_moments",
+    "split_prediction",
     "squared_errors",
 ]

@@ -1,8 +1,12 @@
 """From 10 steer and 10 motor values to a path on the ground, and from the ground to the image.
 
 One kinematic model serves everything: the simulator's vehicle steps with `bicycle_step`, and
-the viewer draws a moment's predicted and ground-truth trajectories with `predict_path` and
-`project_to_image`. So what the viewer shows is what the simulated car would have done.
+the viewer draws a moment's predicted and ground-truth trajectories with `predict_paths` (the
+same bicycle over many moments at once; `predict_path` is one moment) and `image_strips` /
+`project_to_image`. So what the viewer shows is what the simulated car would have done. The
+recorded future controls of every frame (`future_controls`), the car and camera of a run
+(`run_geometry`), car-frame -> world (`to_world`) and whole-run dead reckoning (`dead_reckon`)
+are here too, so Rerun, viser and the live drive draw with one model.
 
 Frames: the car frame has x forward, y left, z up, in metres, origin on the ground under the
 middle of the stereo pair. Image coordinates are pixels, u to the right, v down, with pixel
@@ -14,11 +18,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from multinet.moments import target_frames
+
 Side = Literal["left", "right"]
+FRAME_DT = 1 / 30  # seconds between frames: the paper's (and the simulator's) 30 Hz
 
 
 class ParamsError(ValueError):
@@ -229,6 +236,148 @@ def project_to_image(
     return uv, ok
 
 
+def predict_paths(
+    steer: np.ndarray, motor: np.ndarray, *, car: CarParams, dt: float
+) -> np.ndarray:
+    """`predict_path` for B moments at once: (B, K) x 2 -> (B, K + 1, 2) car-frame metres.
+
+    The same kinematic bicycle as `bicycle_step`, step for step (tests check it against
+    `predict_path`), over arrays: a 10,000-frame export needs tens of thousands of paths and
+    the scalar version costs about 250 us each. speed0 is the first motor value's target speed.
+    """
+    steer = np.asarray(steer, dtype=np.float64)
+    motor = np.asarray(motor, dtype=np.float64)
+    if steer.shape != motor.shape or steer.ndim != 2:
+        raise ValueError(f"steer and motor must be (B, K) alike, got {steer.shape}, {motor.shape}")
+    b, k = steer.shape
+    x, y, yaw = np.zeros(b), np.zeros(b), np.zeros(b)
+    v = motor_to_speed(motor[:, 0], car)  # (B,) m/s
+    alpha = 1.0 if car.speed_lag_s == 0 else 1.0 - math.exp(-dt / car.speed_lag_s)
+    out = np.zeros((b, k + 1, 2))
+    for i in range(k):
+        target = motor_to_speed(motor[:, i], car)  # (B,)
+        v_new = v + (target - v) * alpha
+        v_mean = 0.5 * (v + v_new)
+        yaw_rate = v_mean / car.wheelbase_m * np.tan(steer_to_wheel_angle(steer[:, i], car))
+        mid = yaw + 0.5 * yaw_rate * dt
+        x = x + v_mean * np.cos(mid) * dt
+        y = y + v_mean * np.sin(mid) * dt
+        yaw = yaw + yaw_rate * dt
+        v = v_new
+        out[:, i + 1, 0], out[:, i + 1, 1] = x, y
+    return out  # (B, K + 1, 2) car frame, metres
+
+
+def predicted_path(prediction: np.ndarray | None, speed: float, car: CarParams,
+                   dt: float = FRAME_DT) -> np.ndarray | None:
+    """A model's 20 outputs (10 steer, 10 motor) -> (11, 2) car-frame metres from this speed.
+
+    The live drive's path: the car's actual speed now, not the first motor value's target.
+    """
+    if prediction is None:
+        return None
+    return predict_path(prediction[:10], prediction[10:], car=car, dt=dt, speed0=speed)
+
+
+def future_controls(
+    steer: np.ndarray, motor: np.ndarray, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """The recorded next 10 steer and motor values of every frame: (N, 10) each.
+
+    Frame t gets the values at its moment's target frames, t + k * stride for k = 1..10
+    (`multinet.moments.target_frames`). Near the end of a run, where the recording stops, the
+    last value is held, so every frame still has a path.
+    """
+    n = len(steer)
+    idx = np.minimum(target_frames(np.arange(n), stride), n - 1)  # (N, 10)
+    return np.asarray(steer)[idx], np.asarray(motor)[idx]  # (N, 10), (N, 10)
+
+
+def to_world(paths: np.ndarray, pose: np.ndarray | tuple[float, float, float]) -> np.ndarray:
+    """Car-frame points (..., 2) -> world (..., 2) for the car at pose (x, y, yaw)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    x, y = np.asarray(paths)[..., 0], np.asarray(paths)[..., 1]
+    return np.stack([pose[0] + c * x - s * y, pose[1] + s * x + c * y], axis=-1)
+
+
+class _RunLike(Protocol):
+    attrs: Mapping[str, Any]
+    width: int
+    height: int
+    frame_rate: float
+    path: Any
+
+
+@dataclass(frozen=True)
+class RunGeometry:
+    """The car and camera a run was recorded with, and the time between a moment's values."""
+
+    car: CarParams
+    camera: CameraParams
+    dt: float  # seconds between successive steer/motor values of a moment (stride frames)
+    stride: int = 1
+
+    @property
+    def frame_dt(self) -> float:
+        """Seconds between two frames of the run."""
+        return self.dt / self.stride
+
+
+def run_geometry(run: _RunLike, stride: int = 1) -> RunGeometry:
+    """Car and camera from the run attributes `car` / `camera`; defaults where a run has none.
+
+    A run without camera parameters (recorded elsewhere, or a test run) gets the default
+    camera resized to the run's frames, so projected paths still land on its images.
+    """
+    attrs = run.attrs
+    try:
+        car = CarParams.from_attrs(attrs["car"]) if isinstance(attrs.get("car"), dict) else None
+        if isinstance(attrs.get("camera"), dict):
+            camera = CameraParams.from_attrs(attrs["camera"])
+        else:
+            camera = CameraParams(width=run.width, height=run.height)
+    except (ParamsError, TypeError, ValueError) as e:
+        raise ParamsError(f"{getattr(run.path, 'name', run.path)}: bad car/camera attributes "
+                          f"({e})") from None
+    return RunGeometry(car or CarParams(), camera, stride / run.frame_rate, stride)
+
+
+def dead_reckon(steer: np.ndarray, motor: np.ndarray, geometry: RunGeometry) -> np.ndarray:
+    """Poses (N, 3) x, y, yaw from recorded controls alone, for runs without `sim/pose`.
+
+    The bicycle is integrated over the whole run as one long path, one frame per step, so a
+    recorded run still gets a car that moves; drift does not matter for looking at one
+    moment's paths. The heading is held through stops.
+    """
+    n = len(steer)
+    xy = predict_paths(np.asarray(steer)[None, :], np.asarray(motor)[None, :],
+                       car=geometry.car, dt=geometry.frame_dt)[0]  # (N + 1, 2)
+    d = np.diff(xy, axis=0)  # (N, 2)
+    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    moving = np.hypot(d[:, 0], d[:, 1]) > 1e-9
+    if not moving.any():
+        yaw = np.zeros(n)
+    else:
+        idx = np.where(moving, np.arange(n), -1)
+        idx = np.maximum.accumulate(idx)
+        idx[idx < 0] = int(np.flatnonzero(moving)[0])
+        yaw = yaw[idx]
+    return np.column_stack([xy[:-1], yaw])
+
+
+def image_strips(
+    paths: np.ndarray, camera: CameraParams, side: Side = "left"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ground paths (B, P, 2) -> pixel strips: points (B, P, 2) and a visibility mask (B, P).
+
+    Points behind the camera are masked out (their pixels are NaN); the rest may fall outside
+    the image, where the viewer clips them.
+    """
+    b, p, _ = paths.shape
+    uv, ok = project_to_image(paths.reshape(b * p, 2), camera, side)  # (B*P, 2), (B*P,)
+    return uv.reshape(b, p, 2), ok.reshape(b, p)
+
+
 def pixel_rays(camera: CameraParams | None = None, side: Side = "left") -> np.ndarray:
     """Unit ray directions in the car frame through every pixel centre: (height, width, 3)."""
     camera = camera or CameraParams()
@@ -242,15 +391,24 @@ def pixel_rays(camera: CameraParams | None = None, side: Side = "left") -> np.nd
 
 
 __all__ = [
+    "FRAME_DT",
     "CameraParams",
     "CarParams",
     "ParamsError",
+    "RunGeometry",
     "bicycle_step",
+    "dead_reckon",
+    "future_controls",
+    "image_strips",
     "motor_to_speed",
     "pixel_rays",
     "predict_path",
+    "predict_paths",
+    "predicted_path",
     "project_to_image",
+    "run_geometry",
     "speed_to_motor",
     "steer_to_wheel_angle",
+    "to_world",
     "wheel_angle_to_steer",
 ]

@@ -32,8 +32,7 @@ import rerun.blueprint as rrb
 
 from multinet.modes import BEHAVIORAL_NAMES, OPERATION_NAMES, OperationMode
 from multinet.runs import encode_jpeg
-from multinet.sim import DT
-from multinet.trajectory import CarParams, predict_path, project_to_image
+from multinet.trajectory import CarParams, predicted_path, project_to_image, to_world
 from viewer.live_drive import LiveFrame, LiveSession
 from viewer.paths import series_color
 from viewer.rerun_view import (
@@ -55,22 +54,6 @@ TRACE_STEP, TRACE_POINTS = 5, 600  # the driven path keeps every 5th frame, the 
 CAR_COLOR, TRACE_COLOR, EDGE_COLOR = (200, 40, 40), (255, 255, 255), (90, 90, 90)
 SHRUB_COLOR, OBSTACLE_COLOR = (50, 120, 50), (255, 120, 0)
 CAR_HEIGHT = 0.15  # metres
-
-
-def predicted_path(
-    prediction: np.ndarray | None, speed: float, car: CarParams
-) -> np.ndarray | None:
-    """The model's 10 steer and 10 motor values -> (11, 2) car-frame metres, from this speed."""
-    if prediction is None:
-        return None
-    return predict_path(prediction[:10], prediction[10:], car=car, dt=DT, speed0=speed)
-
-
-def to_world(xy: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
-    """Car-frame points (K, 2) -> world (K, 2) for the car at (x, y, yaw)."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.column_stack([pose[0] + c * xy[:, 0] - s * xy[:, 1],
-                            pose[1] + s * xy[:, 0] + c * xy[:, 1]])
 
 
 def web_message(frame: LiveFrame, session: LiveSession, pixels: list | None) -> dict[str, Any]:

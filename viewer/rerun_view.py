@@ -43,18 +43,11 @@ import rerun.blueprint as rrb
 from multinet.atomic import fsync_dir
 from multinet.labels import effective_behavioral
 from multinet.modes import OperationMode, to_segments
+from multinet.moments import N_STEPS
+from multinet.predict import split_prediction
 from multinet.runs import CAMERAS, Run
-from viewer.paths import (
-    GT_COLOR,
-    N_STEPS,
-    STRIDE,
-    future_controls,
-    image_strips,
-    predict_paths,
-    run_geometry,
-    series_color,
-    split_prediction,
-)
+from multinet.trajectory import future_controls, image_strips, predict_paths, run_geometry
+from viewer.paths import GT_COLOR, STRIDE, series_color
 
 APP_ID = "multinet-view"
 FRAME = "frame"  # timeline: frame index, what the web page's timeline shows

@@ -24,17 +24,17 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from multinet.predict import split_prediction
 from multinet.runs import Run
-from viewer.paths import (
-    GT_COLOR,
-    STRIDE,
+from multinet.trajectory import (
     RunGeometry,
+    dead_reckon,
     future_controls,
     predict_paths,
     run_geometry,
-    series_color,
-    split_prediction,
+    to_world,
 )
+from viewer.paths import GT_COLOR, STRIDE, series_color
 from viewer.rerun_view import PortInUseError, pick_port
 
 GROUND_COLOR = (120, 150, 95)
@@ -63,36 +63,6 @@ class _RunState:
     motor: np.ndarray  # (N, 10)
     geometry: RunGeometry
     predictions: dict[str, np.ndarray]
-
-
-def dead_reckon(steer: np.ndarray, motor: np.ndarray, geometry: RunGeometry) -> np.ndarray:
-    """Poses (N, 3) from recorded controls alone, for runs without `sim/pose`.
-
-    The bicycle is integrated over the whole run as one long path, so a recorded run still
-    gets a car that moves; drift does not matter for looking at one moment's paths.
-    """
-    n = len(steer)
-    xy = predict_paths(np.asarray(steer)[None, :], np.asarray(motor)[None, :],
-                       car=geometry.car, dt=geometry.dt / STRIDE)[0]  # (N + 1, 2)
-    d = np.diff(xy, axis=0)  # (N, 2)
-    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    moving = np.hypot(d[:, 0], d[:, 1]) > 1e-9
-    yaw = np.where(moving, yaw, np.nan)
-    if not moving.any():
-        yaw = np.zeros(n)
-    else:  # hold the heading through stops
-        idx = np.where(moving, np.arange(n), -1)
-        idx = np.maximum.accumulate(idx)
-        idx[idx < 0] = int(np.flatnonzero(moving)[0])
-        yaw = yaw[idx]
-    return np.column_stack([xy[:-1], yaw])
-
-
-def to_world(paths: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Car-frame points (..., 2) -> world (..., 2) for the car at pose (x, y, yaw)."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    x, y = paths[..., 0], paths[..., 1]
-    return np.stack([pose[0] + c * x - s * y, pose[1] + s * x + c * y], axis=-1)
 
 
 def _segments(xy: np.ndarray, z: float = LINE_Z, closed: bool = False) -> np.ndarray:

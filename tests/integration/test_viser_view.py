@@ -11,9 +11,15 @@ import numpy as np
 import pytest
 
 from multinet.runs import RunWriter
-from multinet.trajectory import CarParams, predict_path
+from multinet.trajectory import (
+    CameraParams,
+    CarParams,
+    RunGeometry,
+    future_controls,
+    predict_path,
+    predict_paths,
+)
 from tests.conftest import known_frame
-from viewer.paths import future_controls, predict_paths
 from viewer.viser_view import (
     PortInUseError,
     ViserScene,
@@ -113,5 +119,5 @@ def test_geometry_helpers():
     assert v.shape == (6, 3) and f.shape == (4, 3)
     np.testing.assert_allclose(v[0, :2], [0, 0.5])  # left edge is +y for a path along +x
     poses = dead_reckon(np.full(5, 0.5), np.full(5, 0.75),
-                        type("G", (), {"car": CarParams(), "dt": 1 / 30})())
+                        RunGeometry(CarParams(), CameraParams(), dt=1 / 30))
     assert poses.shape == (5, 3) and np.all(np.diff(poses[:, 0]) > 0)

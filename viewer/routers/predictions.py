@@ -161,7 +161,7 @@ def read_scores(
 
 
 def _path(steer: np.ndarray, motor: np.ndarray, geometry) -> PathPublic:
-    from viewer.paths import image_strips, predict_paths
+    from multinet.trajectory import image_strips, predict_paths
 
     ground = predict_paths(steer[None], motor[None], car=geometry.car, dt=geometry.dt)  # (1, 11, 2)
     uv, ok = image_strips(ground, geometry.camera, "left")  # (1, 11, 2), (1, 11)
@@ -184,8 +184,7 @@ def read_trajectories(
     models: Annotated[str, Query(max_length=1024, description="comma-separated model names")] = "",
 ) -> TrajectoriesPublic:
     """Ground-truth and predicted 10-step paths: car frame (m) and left-camera pixels."""
-    from multinet.trajectory import ParamsError
-    from viewer.paths import future_controls, run_geometry
+    from multinet.trajectory import ParamsError, future_controls, run_geometry
 
     _check_frame(entry, frame)
     run = entry.run
@@ -193,15 +192,16 @@ def read_trajectories(
         geometry = run_geometry(run)
     except ParamsError as e:
         raise HTTPException(422, str(e)) from None
-    steer, motor = future_controls(
-        run.steer[frame : frame + 10], run.motor[frame : frame + 10]
-    )  # (k, 10)
+    span = slice(frame, frame + geometry.stride * 10 + 1)  # the moment and its 10 targets
+    steer, motor = future_controls(run.steer[span], run.motor[span], geometry.stride)  # (k, 10)
     out = TrajectoriesPublic(
         frame=frame, dt=geometry.dt, ground_truth=_path(steer[0], motor[0], geometry), models={}
     )
     for model in _model_list(models):
         pred = _model_errors(live.moment, model, entry, frame)  # (20,)
-        out.models[model] = _path(pred[:10], pred[10:], geometry)
+        stride = _model_errors(live.stride, model)  # the model's steps may be longer
+        own = geometry if stride == geometry.stride else run_geometry(run, stride)
+        out.models[model] = _path(pred[:10], pred[10:], own)
     return out
 
 

@@ -109,3 +109,40 @@ def test_stereo_pair_sees_a_near_point_with_disparity() -> None:
     ur, _ = project_to_image(p, cam, "right")
     # a point on the centre line is right of the left camera's centre and left of the right's
     assert ul[0, 0] > cam.width / 2 > ur[0, 0]
+
+
+def test_batched_bicycle_equals_the_scalar_one_the_simulator_steps_with() -> None:
+    from multinet.trajectory import predict_paths
+
+    rng = np.random.default_rng(3)
+    steer, motor = rng.random((16, 10)), rng.random((16, 10))
+    car = CarParams(speed_lag_s=0.25)
+    for dt in (1 / 30, 3 / 30):  # stride 1 and 3
+        batched = predict_paths(steer, motor, car=car, dt=dt)  # (16, 11, 2)
+        pairs = zip(steer, motor, strict=True)
+        single = np.stack([predict_path(s, m, car=car, dt=dt) for s, m in pairs])
+        np.testing.assert_allclose(batched, single, atol=1e-12)
+
+
+def test_world_transform_dead_reckoning_and_future_controls() -> None:
+    from multinet.trajectory import (
+        CameraParams,
+        RunGeometry,
+        dead_reckon,
+        future_controls,
+        predicted_path,
+        to_world,
+    )
+
+    pts = to_world(np.array([[1.0, 0.0], [0.0, 1.0]]), (2.0, 3.0, math.pi / 2))
+    np.testing.assert_allclose(pts, [[2.0, 4.0], [1.0, 3.0]], atol=1e-12)
+    s, m = future_controls(np.arange(30) / 30, np.full(30, 0.6), stride=2)
+    assert s.shape == (30, 10) and s[0, 0] == pytest.approx(2 / 30) and s[0, 9] == 20 / 30
+    assert s[25].tolist() == [27 / 30, 29 / 30] + [29 / 30] * 8  # held at the end
+    geometry = RunGeometry(CarParams(), CameraParams(), dt=3 / 30, stride=3)
+    poses = dead_reckon(np.full(40, 0.5), np.full(40, 0.75), geometry)  # straight ahead
+    assert poses.shape == (40, 3) and np.all(np.diff(poses[:, 0]) > 0)
+    np.testing.assert_allclose(poses[:, 1:], 0.0, atol=1e-12)
+    prediction = np.concatenate([np.full(10, 0.5), np.full(10, 0.75)])
+    path = predicted_path(prediction, 4.5, CarParams())
+    assert path.shape == (11, 2) and path[1, 0] == pytest.approx(4.5 / 30, rel=1e-6)
