@@ -4,7 +4,7 @@ Iteration k's model drives the simulated world over the same routes, the safety 
 correcting it; the corrected drives (runs/dagger/<name>/it<k>/) are merged into the dataset
 (results/dagger-<name>/dataset-it<k+1>.json) and model <name>-it<k+1> is trained on it.
 Iteration 0 is --model, or a model trained on the recorded runs. Autonomy per iteration is
-printed and written to results/dagger-<name>.json and .csv.
+printed and written to results/dagger-<name>/dagger.json and .csv (beside the manifests).
 """
 
 from __future__ import annotations
@@ -119,8 +119,8 @@ def _write(workspace: Path, name: str, config, iterations: list) -> None:  # noq
     doc = _json_safe({"name": name, "drive": config.drive.to_dict(),
                       "training": config.training.to_dict(),
                       "iterations": [asdict(it) for it in iterations]})
-    folder = workspace / "results"
-    write_atomic(folder / f"dagger-{name}.json", json.dumps(doc, indent=1).encode())
+    folder = workspace / "results" / f"dagger-{name}"  # beside its dataset manifests: listed
+    write_atomic(folder / "dagger.json", json.dumps(doc, indent=1).encode())
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["iteration", "model", "dataset", "runs", "added_runs", "added_moments",
@@ -128,9 +128,9 @@ def _write(workspace: Path, name: str, config, iterations: list) -> None:  # noq
     for it in iterations:
         w.writerow([it.index, it.model, it.dataset, it.runs, len(it.added_runs),
                     it.added_moments, it.autonomy, *[r["mean"] for r in it.summary]])
-    write_atomic(folder / f"dagger-{name}.csv", buf.getvalue().encode())
-    print(f"written to {folder / f'dagger-{name}.json'} and .csv")
-    report(1.0, "done", results=f"results/dagger-{name}.json",
+    write_atomic(folder / "dagger.csv", buf.getvalue().encode())
+    print(f"written to {folder / 'dagger.json'} and .csv")
+    report(1.0, "done", results=f"results/dagger-{name}/dagger.json",
            models=[it.model for it in iterations])
 
 

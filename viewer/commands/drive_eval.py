@@ -3,7 +3,8 @@
 Not a command of its own: `evaluate --drive` dispatches here, and `dagger` shares the drive
 flags. Each model drives each mode over the same routes (the safety driver correcting); drives
 are written under WORKSPACE/runs/drives/<name>/ (the viewer replays them, correction segments
-included), results to WORKSPACE/results/<name>.json and .csv, and the paper's Table 3 layout
+included), results to WORKSPACE/results/<name>/autonomy.json and .csv (a folder, as
+GET /api/v1/results lists and the Evaluate tab shows), and the paper's Table 3 layout
 (autonomy % per model and mode, mean and 95% CI over routes) is printed with the validation
 loss and ΔLoss% beside it.
 """
@@ -19,6 +20,8 @@ import time
 from pathlib import Path
 
 from viewer.commands import CommandError
+
+RESULT_JSON, RESULT_CSV = "autonomy.json", "autonomy.csv"  # in results/<name>/
 
 
 def add_drive_arguments(p: argparse.ArgumentParser, *, evaluate: bool = False,
@@ -180,7 +183,7 @@ def run_drive(args: argparse.Namespace) -> int:
         realtime_factor,
         summarize,
     )
-    from viewer.commands.evaluate import pick_models
+    from viewer.commands.model_choice import pick_models
     from viewer.progress import report
 
     config = drive_config_from(args)
@@ -208,13 +211,13 @@ def run_drive(args: argparse.Namespace) -> int:
         "delta_loss_percent": delta, "realtime_factor": factor,
         "drives": [{**r.__dict__, "path": str(Path(r.path).relative_to(args.workspace))}
                    for r in results]})
-    folder = args.workspace / "results"
-    write_atomic(folder / f"{name}.json", json.dumps(doc, indent=1).encode())
-    write_atomic(folder / f"{name}.csv", to_csv(summary, validation).encode())
+    folder = args.workspace / "results" / name  # a folder: GET /api/v1/results lists it
+    write_atomic(folder / RESULT_JSON, json.dumps(doc, indent=1).encode())
+    write_atomic(folder / RESULT_CSV, to_csv(summary, validation).encode())
     print(autonomy_table(summary, validation, delta))
     print(f"{len(results)} drives, {sum(r.sim_s for r in results):.0f} simulated s at "
           f"{factor:.1f}x real time; runs in {out_dir}")
-    print(f"written to {folder / (name + '.json')} and {folder / (name + '.csv')}")
-    report(1.0, "done", results=f"results/{name}.json", drives=f"runs/drives/{name}",
+    print(f"written to {folder / RESULT_JSON} and {folder / RESULT_CSV}")
+    report(1.0, "done", results=f"results/{name}/{RESULT_JSON}", drives=f"runs/drives/{name}",
            realtime_factor=factor)
     return 0

@@ -37,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from multinet.checkpoints import CheckpointError, write_atomic
     from multinet.evaluate import evaluate_model
     from multinet.moments import MomentError
+    from viewer.commands.model_choice import pick_models
     from viewer.commands.train import workspace_runs
 
     runs = workspace_runs(args.workspace)
@@ -84,20 +85,3 @@ def to_csv(results: list[dict]) -> str:
         w.writerow([r["name"], r["kind"], r["epoch"], r["split_fingerprint"],
                     *[r["val_loss_per_mode"].get(m) for m in modes], r["val_loss"]])
     return buf.getvalue()
-
-
-def pick_models(workspace: Path, names: list[str] | None) -> dict:
-    """The workspace's models named on the command line (all when none), in that order.
-
-    Shared by the offline and the closed-loop evaluation, so both refuse an unknown name alike.
-    """
-    from multinet.checkpoints import list_models
-
-    models = {m.name: m for m in list_models(workspace / "models")}
-    if not models:
-        raise CommandError(f"no models in {workspace / 'models'}; train one first")
-    names = names or sorted(models)
-    missing = [n for n in names if n not in models]
-    if missing:
-        raise CommandError(f"no model named {missing[0]!r}; models: {', '.join(sorted(models))}")
-    return {n: models[n] for n in names}

@@ -157,15 +157,20 @@ def test_evaluate_drive_as_a_server_job(tmp_path: Path, capsys: pytest.CaptureFi
     lines = [json.loads(line) for line in events.read_text().splitlines()]
     progress = [e["progress"] for e in lines if "progress" in e]
     assert progress[-1] == 1.0 and any(0 < p < 1 for p in progress)
-    assert any(e.get("result", {}).get("results") == "results/e1.json" for e in lines)
-    doc = json.loads((ws / "results" / "e1.json").read_text())
+    assert any(e.get("result", {}).get("results") == "results/e1/autonomy.json" for e in lines)
+    doc = json.loads((ws / "results" / "e1" / "autonomy.json").read_text())
     assert [(r["model"], r["mode"], r["n"]) for r in doc["summary"]] == [
         ("left", "direct", 1), ("left", "follow", 1)]
     for drive in doc["drives"]:
         assert validate(ws / drive["path"]) == []
         assert drive["path"].startswith("runs/drives/e1/")
-    csv_rows = (ws / "results" / "e1.csv").read_text().splitlines()
+    csv_rows = (ws / "results" / "e1" / "autonomy.csv").read_text().splitlines()
     assert csv_rows[0].startswith("model,kind,mode,routes,autonomy_mean") and len(csv_rows) == 3
+    from viewer.routers.results import read_results
+    from viewer.workspace import Workspace
+
+    listed = {r.name: [f.name for f in r.files] for r in read_results(Workspace.open(ws))}
+    assert listed["e1"] == ["autonomy.csv", "autonomy.json"]  # what GET /api/v1/results lists
     from viewer.cli import main
 
     assert main(cmd[cmd.index("evaluate"):]) == 2  # the same name again: refused, one line
