@@ -116,9 +116,20 @@ def _parse_json(text: str, path: Path) -> object:
     if len(text) > MAX_META_BYTES:
         raise CheckpointError(f"{path.name}: metadata of {len(text)} bytes, over the limit of "
                               f"{MAX_META_BYTES}")
+    if text.count("[") + text.count("{") > MAX_META_DEPTH and _depth(text) > MAX_META_DEPTH:
+        raise CheckpointError(f"{path.name}: metadata nested {_depth(text)} deep, over the "
+                              f"limit of {MAX_META_DEPTH}")
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError) as e:
+        raise CheckpointError(f"{path.name}: metadata is not valid JSON ({e})") from None
+
+
+def _depth(text: str) -> int:
+    """How deep JSON text nests, counted before parsing (json.loads recurses once per level)."""
     depth = deepest = 0
     in_string = escaped = False
-    for ch in text:  # depth before parsing: json.loads recurses once per level
+    for ch in text:
         if in_string:
             escaped, in_string = (False, True) if escaped else (ch == "\\", ch != '"')
         elif ch == '"':
@@ -128,13 +139,7 @@ def _parse_json(text: str, path: Path) -> object:
             deepest = max(deepest, depth)
         elif ch in "]}":
             depth -= 1
-    if deepest > MAX_META_DEPTH:
-        raise CheckpointError(f"{path.name}: metadata nested {deepest} deep, over the limit of "
-                              f"{MAX_META_DEPTH}")
-    try:
-        return json.loads(text)
-    except (ValueError, RecursionError) as e:
-        raise CheckpointError(f"{path.name}: metadata is not valid JSON ({e})") from None
+    return deepest
 
 
 def check_meta(meta: object, path: Path) -> dict:

@@ -84,15 +84,32 @@ class LiveModels:
         self._ready: OrderedDict[tuple[str, ...], Ready] = OrderedDict()
         self._pending: dict[tuple[str, ...], Pending] = {}
         self._failed: OrderedDict[tuple[str, ...], Failed] = OrderedDict()
+        self._listing: tuple[tuple, list[Any]] | None = None
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="predict")
 
     # ---- models ---------------------------------------------------------------------------
 
     def models(self) -> list[Any]:
-        """ModelInfo of every checkpoint (MTL groups as one), read from headers only."""
+        """ModelInfo of every checkpoint (MTL groups as one), read from headers only.
+
+        Listed again only when a file in models/ is added, removed or rewritten: every
+        prediction request asks, and reading the headers costs milliseconds.
+        """
         from multinet.checkpoints import list_models
 
-        return list_models(self.workspace.models)
+        folder = self.workspace.models
+        try:
+            stamp = tuple(sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns)
+                                 for p in folder.glob("*.safetensors")))
+        except OSError:  # a file vanished while listing: list afresh
+            stamp = None
+        with self._lock:
+            if stamp is not None and self._listing is not None and self._listing[0] == stamp:
+                return self._listing[1]
+        infos = list_models(folder)
+        with self._lock:
+            self._listing = (stamp, infos) if stamp is not None else None
+        return infos
 
     def info(self, name: str) -> Any:
         """The listed model; ModelError when its checkpoint could not be read (the reason)."""
