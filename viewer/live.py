@@ -85,6 +85,7 @@ class LiveModels:
         self._pending: dict[tuple[str, ...], Pending] = {}
         self._failed: OrderedDict[tuple[str, ...], Failed] = OrderedDict()
         self._listing: tuple[tuple, list[Any]] | None = None
+        self._load_failures: dict[tuple[str, str], str] = {}  # (model, files' stamp) -> why
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="predict")
 
     # ---- models ---------------------------------------------------------------------------
@@ -146,12 +147,18 @@ class LiveModels:
             lock = self._load_locks.setdefault(name, threading.Lock())
         with lock:
             cached = self._predictors.get((name, stamp))
+            failed = self._load_failures.get((name, stamp))
+            if failed is not None:  # the same files failed before: say so, do not reload
+                raise ModelError(failed)
             if cached is None:
                 try:
                     cached = load_predictor(info, _device(self.device))
                 except (CheckpointError, ValueError, TypeError, KeyError, RuntimeError,
                         OSError) as e:
-                    raise ModelError(f"model {name!r} cannot be loaded: {e}") from None
+                    reason = f"model {name!r} cannot be loaded: {e}"
+                    with self._lock:
+                        self._load_failures[(name, stamp)] = reason
+                    raise ModelError(reason) from None
                 with self._lock:
                     for key in [k for k in self._predictors if k[0] == name]:
                         del self._predictors[key]

@@ -48,9 +48,15 @@ def _follow_furtive_run(path: Path) -> Path:
 
 
 def _hostile(folder: Path) -> None:
+    from multinet.nets import NetConfig
+
     for stem, text in HOSTILE.items():
         data = safetensors.torch.save({"w": torch.zeros(2)}, metadata={"multinet": text})
         (folder / f"{stem}.safetensors").write_bytes(data)
+    misfit = json.dumps({"kind": "multinet", "modes": ["direct", "follow", "furtive"],
+                         "config": NetConfig().to_dict()})  # good metadata, weights of nothing
+    data = safetensors.torch.save({"w": torch.zeros(2)}, metadata={"multinet": misfit})
+    (folder / "misfit.safetensors").write_bytes(data)
 
 
 @pytest.fixture(scope="module")
@@ -147,6 +153,11 @@ def test_a_failed_prediction_is_reported_once_and_not_recomputed(api: httpx.Clie
     assert per_poll < 0.5, f"{per_poll:.2f} s a poll: the failing work is being redone"
     scores = api.get("/runs/thirds/scores", params={"models": "good,mtl_broken"})
     assert scores.status_code == 422 and "mtl_broken" in scores.json()["detail"]
+    # a checkpoint whose weights do not fit its network: the load is not retried every poll
+    answers = [api.get("/runs/thirds/predictions", params={"model": "misfit"}) for _ in range(3)]
+    assert all(r.status_code == 422 for r in answers)
+    assert len({r.json()["detail"] for r in answers}) == 1
+    assert "does not fit" in answers[0].json()["detail"]
 
 
 def test_hostile_checkpoints_are_listed_with_their_error_and_the_rest_work(
