@@ -24,6 +24,7 @@ def test_scores_equal_evaluate_on_the_validation_split(tmp_path: Path) -> None:
     ws = tmp_path / "ws"
     (ws / "runs").mkdir(parents=True)
     shutil.copy(SAMPLE / "runs" / f"{RUN}.h5", ws / "runs")
+    shutil.copy(SAMPLE / "runs" / "sim-07-direct-day-autonomous.h5", ws / "runs")  # not scored
     shutil.copytree(SAMPLE / "models", ws / "models")
     server = start_server(ws, "--no-rerun", "--no-viser")
     try:
@@ -45,7 +46,7 @@ def test_scores_equal_evaluate_on_the_validation_split(tmp_path: Path) -> None:
             scores = r.json()
     finally:
         stop_server(server.proc)
-    assert main(["evaluate", str(ws), "--models", *MODELS]) == 0  # the real CLI, same labels
+    assert main(["evaluate", str(ws), "--models", *MODELS, "--runs", RUN]) == 0  # the real CLI
     evaluation = json.loads((ws / "results" / "evaluation" / "evaluation.json").read_text())
     assert scores["split"] == "val" and scores["labels_version"] == version
     for result in evaluation:

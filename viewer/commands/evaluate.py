@@ -1,8 +1,9 @@
 """`multinet-view evaluate WORKSPACE --models NAME...`: validation loss per mode of saved models.
 
 Each model is scored on the validation split it was trained with (the paper's loss: MSE of the
-10th steer and 10th motor); the table is printed and written to WORKSPACE/results/evaluation/
-as evaluation.json and evaluation.csv (a folder, as GET /api/v1/results lists).
+10th steer and 10th motor), on every run or the `--runs` named; the table is printed and
+written to WORKSPACE/results/evaluation/ as evaluation.json and evaluation.csv (a folder, as
+GET /api/v1/results lists).
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("workspace", type=Path, metavar="WORKSPACE", help="folder with runs/, models/")
     p.add_argument("--models", nargs="*", default=None, metavar="NAME",
                    help="model names as listed in models/ (default: all)")
+    p.add_argument("--runs", nargs="+", default=None, metavar="NAME",
+                   help="score these runs only (names as in the API; default: every run), e.g. "
+                        "the one run the Compare tab shows")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--batch-size", type=int, default=256, help="moments per batch (256)")
     from viewer.commands.drive_eval import add_drive_arguments  # closed loop (issue 8)
@@ -40,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from viewer.commands.model_choice import pick_models
     from viewer.commands.train import workspace_runs
 
-    runs = workspace_runs(args.workspace)
+    runs = workspace_runs(args.workspace, getattr(args, "runs", None))
     chosen = pick_models(args.workspace, args.models)
     results = []
     for name in chosen:
