@@ -207,3 +207,14 @@ def test_scores_of_a_run_with_two_models(api: httpx.Client) -> None:
     assert api.get("/runs/ff/scores", params={"models": "good", "split": "x"}).status_code == 422
     assert api.get("/runs/ff/scores", params={"models": ""}).status_code == 422
     assert api.get("/runs/ff/scores", params={"models": "nope"}).status_code == 404
+
+
+def test_trajectories_follow_the_alignment_rule(api: httpx.Client, workspace: Path) -> None:
+    frame = 12
+    body = api.get(f"/runs/ff/trajectories/{frame}", params={"models": TWO_MODES}).json()
+    with Run(workspace / "runs" / "ff.h5") as run:
+        want = np.asarray(run.steer)[frame + 1 : frame + 11]  # frames t+1 .. t+10
+    np.testing.assert_allclose(body["ground_truth"]["steer"], want, atol=1e-6)
+    one = api.get(f"/runs/ff/predictions/{frame}", params={"model": TWO_MODES}).json()
+    np.testing.assert_allclose(body["models"][TWO_MODES]["steer"], one["steer"], atol=1e-6)
+    assert len(body["models"][TWO_MODES]["path"]) == 11
