@@ -1,33 +1,48 @@
-// The address bar holds the run, the frame and the compared models, so a link opens the same
-// moment. Frame changes replace the history entry (throttled: browsers limit replaceState);
-// opening another run pushes one, so Back returns to the previous run.
+// The address bar holds the run, the frame, the compared models and Compare's split, so a link
+// opens the same moment with the same numbers. Frame changes replace the history entry
+// (throttled: browsers limit replaceState); opening another run pushes one, so Back returns to
+// the previous run. `parseQuery` and `queryFor` are pure (Node's tests run them).
 
+import { DEFAULT_SPLIT, isSplit } from './scores.js';
 import { state, subscribe } from './state.js';
 
 const THROTTLE_MS = 250;
 
-export function readUrl() {
-  const q = new URLSearchParams(window.location.search);
+/** What a query string asks for: {run, frame, models, split}; nonsense falls back to defaults. */
+export function parseQuery(search) {
+  const q = new URLSearchParams(search);
   const frame = Number.parseInt(q.get('frame') || '', 10);
-  const models = (q.get('models') || '').split(',').filter(Boolean);
-  return { run: q.get('run'), frame: Number.isFinite(frame) ? frame : 0, models };
+  const models = [...new Set((q.get('models') || '').split(',').map((m) => m.trim()).filter(Boolean))];
+  const split = q.get('split');
+  return {
+    run: q.get('run') || null,
+    frame: Number.isFinite(frame) && frame >= 0 ? frame : 0,
+    models,
+    split: isSplit(split) ? split : DEFAULT_SPLIT,
+  };
 }
 
-function urlFor() {
+/** The query string of a selection ('' when nothing is open); the default split is left out. */
+export function queryFor({ run, frame, chosen, split }) {
   const q = new URLSearchParams();
-  if (state.run) q.set('run', state.run);
-  if (state.run) q.set('frame', String(state.frame));
-  if (state.chosen.length) q.set('models', state.chosen.join(','));
+  if (run) {
+    q.set('run', run);
+    q.set('frame', String(frame));
+  }
+  if (chosen && chosen.length) q.set('models', chosen.join(','));
+  if (split && split !== DEFAULT_SPLIT) q.set('split', split);
   const s = q.toString();
-  return s ? `?${s}` : window.location.pathname;
+  return s ? `?${s}` : '';
 }
+
+export const readUrl = () => parseQuery(window.location.search);
 
 export function installUrlState() {
   let timer = null;
   let lastRun = readUrl().run;
   const write = () => {
     timer = null;
-    const url = urlFor();
+    const url = queryFor(state) || window.location.pathname;
     if (url === window.location.search) return;
     if (state.run !== lastRun) {
       window.history.pushState(null, '', url);
@@ -36,7 +51,7 @@ export function installUrlState() {
       window.history.replaceState(null, '', url);
     }
   };
-  subscribe(['frame', 'run', 'chosen'], () => {
+  subscribe(['frame', 'run', 'chosen', 'split'], () => {
     if (!timer) timer = setTimeout(write, THROTTLE_MS);
   });
 }
