@@ -77,18 +77,34 @@ export const listModels = () => getJson('/models');
  * A model's predictions for a whole run. The server answers 202 while it computes them;
  * poll until ready, telling `onProgress(fraction)` how far it is.
  */
-export async function getPredictions(run, model, { onProgress, signal, everyMs = 400 } = {}) {
+export function getPredictions(run, model, { onProgress, signal, everyMs = 400 } = {}) {
   const path = `/runs/${enc(run)}/predictions?model=${enc(model)}`;
+  return poll(path, { signal, everyMs, onProgress: onProgress && ((d) => onProgress(Number(d && d.progress) || 0)) });
+}
+
+/** GET `path` until it answers 200, handing each 202 body to `onProgress`; a 4xx/5xx throws once. */
+async function poll(path, { onProgress, signal, everyMs = 400 } = {}) {
   for (;;) {
     const { status, data } = await send(path, { signal, accept202: true });
     if (status === 200) return data;
-    if (onProgress) onProgress(Number(data && data.progress) || 0);
+    if (onProgress) onProgress(data);
     await new Promise((resolve, reject) => {
       const t = setTimeout(resolve, everyMs);
       if (signal) signal.addEventListener('abort', () => { clearTimeout(t); reject(new DOMException('aborted', 'AbortError')); }, { once: true });
     });
   }
 }
+
+/**
+ * The server's scores of some models on a run's split (`val`, `train` or `all`): per-mode losses,
+ * worst moments, ΔLoss %, disagreement. 202 while predictions compute: `onProgress({model: p})`.
+ */
+export function getScores(run, models, split, { onProgress, signal, everyMs = 400 } = {}) {
+  const path = `/runs/${enc(run)}/scores?models=${enc(models.join(','))}&split=${enc(split)}`;
+  return poll(path, { signal, everyMs, onProgress: onProgress && ((d) => onProgress((d && d.progress) || {})) });
+}
+
+export const getPalette = () => getJson('/palette');
 
 export const getTrajectories = (run, frame, models, signal) =>
   getJson(`/runs/${enc(run)}/trajectories/${frame}?models=${enc(models.join(','))}`, { signal });

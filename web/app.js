@@ -1,13 +1,14 @@
 // The page: wires the views to the shared state and opens the run the address names.
 // Each view lives in its own module; this one only starts them and opens runs.
 
-import { getHealth, getLabels, getRun, getSignals } from './api.js';
+import { getHealth, getLabels, getPalette, getRun, getSignals } from './api.js';
 import { guarded, installGlobalHandlers, showError } from './errors.js';
 import { defaultChoice, initCompare, refreshModels } from './compare.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
 import { initLabels } from './labels.js';
 import { initMoment, openMoment } from './moment.js';
+import { paletteCss, setPalette } from './modes.js';
 import { initPlayback } from './playback.js';
 import { initPlots } from './plots.js';
 import { initPredictions } from './predictions.js';
@@ -62,6 +63,12 @@ export async function openRun(name, frame = 0) {
   }
 }
 
+/** The one palette from the server, before anything is drawn (CSS swatches included). */
+async function loadPalette() {
+  setPalette(await getPalette());
+  for (const [name, value] of Object.entries(paletteCss())) document.documentElement.style.setProperty(name, value);
+}
+
 function runFacts(d) {
   const auto = d.autonomy === null ? 'expert only' : `autonomy ${d.autonomy.toFixed(1)} %`;
   return `${d.frames} frames · ${d.duration_s.toFixed(1)} s at ${d.frame_rate} Hz · ${d.corrections} corrections · ${auto} · ${d.source || 'unknown source'}`;
@@ -84,7 +91,11 @@ async function start() {
   initPlayback($('button[data-play]'));
   const wanted = readUrl();
   if (wanted.models.length) update({ chosen: wanted.models });
-  const health = await guarded('reaching the server', getHealth);
+  update({ split: wanted.split });
+  const [health] = await Promise.all([
+    guarded('reaching the server', getHealth),
+    guarded('loading the palette', loadPalette),
+  ]);
   if (health) $('[data-health]').textContent = `${health.workspace} · v${health.version}`;
   const [runs] = await Promise.all([
     guarded('listing the runs', refreshRuns),

@@ -1,16 +1,19 @@
-// Comparing models on the open run: pick models, see the paper's validation loss (MSE of the
-// 10th steer and 10th motor value) per behavioral mode, and jump to the moments where a model
-// errs most and where MultiNet and MTL disagree most.
+// Comparing models on the open run: pick models and a split, see the server's loss per behavioral
+// mode (the paper's validation loss, the numbers of `multinet-view evaluate`), and jump to the
+// moments where a model errs most (saying which) and where two models disagree most.
+// The numbers come from `GET /scores`; this module only asks for them and draws them
+// (scores.js formats them). It waits until every ticked model's whole-run prediction is ready or
+// failed, so a failed model is shown once with its reason and the others are still scored.
 
-import { listModels } from './api.js';
+import { getScores, listModels } from './api.js';
 import { showError } from './errors.js';
-import { modeColor, modelColor } from './modes.js';
-import { OUTPUTS, predictionAt } from './predictions.js';
-import { modeNames, seek, state, subscribe, update } from './state.js';
+import { modeColor, modelColor, setModelColors } from './modes.js';
+import {
+  SPLITS, disagreementMoments, jumpText, pendingText, scoreTable, splitLabel, worstMoments,
+} from './scores.js';
+import { seek, state, subscribe, update } from './state.js';
 
 const MAX_MODELS = 8;
-const TOP = 10; // moments kept per ranking
-const APART = 15; // frames between two listed moments, so the list is not one bad second
 
 export class CompareError extends Error {
   constructor(message) {
@@ -20,127 +23,115 @@ export class CompareError extends Error {
 }
 
 let root;
+let scores = null; // the latest 200 answer of /scores for `asked`
+let scoresError = null; // the reason /scores itself failed (once)
+let asked = ''; // the request key of `scores` or of the request in flight
+let controller = null;
 let rankings = { worst: [], disagree: [] };
 const cursor = { worst: -1, disagree: -1 };
 
-/** Per-mode validation losses of one model on this run: {mode: {loss, steer, motor, n}}. */
-export function modeLosses(pred) {
-  const sig = state.signals;
-  const names = modeNames();
-  const acc = {};
-  for (const name of [...names, 'all']) acc[name] = { steer: 0, motor: 0, n: 0 };
-  const n = state.frames;
-  for (let t = 0; t + 9 < n; t += 1) {
-    const p = predictionAt(pred, t);
-    if (!p) continue;
-    const ds = p.steer[9] - sig.steer[t + 9];
-    const dm = p.motor[9] - sig.motor[t + 9];
-    for (const key of [names[sig.behavioral[t]], 'all']) {
-      const a = acc[key];
-      a.steer += ds * ds;
-      a.motor += dm * dm;
-      a.n += 1;
-    }
-  }
-  for (const a of Object.values(acc)) {
-    a.steer = a.n ? a.steer / a.n : NaN;
-    a.motor = a.n ? a.motor / a.n : NaN;
-    a.loss = (a.steer + a.motor) / 2;
-  }
-  return acc;
+/** The ticked models whose predictions are ready, and whether every ticked model has settled. */
+function settled() {
+  const entries = state.chosen.map((name) => ({ name, p: state.predictions.get(name) }));
+  const ready = entries.filter(({ p }) => p && p.status === 'ready');
+  const done = entries.every(({ p }) => p && (p.status === 'ready' || p.status === 'error'));
+  return { ready, done };
 }
 
-/** The `TOP` frames with the largest score, at least APART frames from each other. */
-function topFrames(score) {
-  const order = Array.from(score.keys()).filter((i) => Number.isFinite(score[i])).sort((a, b) => score[b] - score[a]);
-  const out = [];
-  for (const i of order) {
-    if (out.every((j) => Math.abs(i - j) >= APART)) out.push(i);
-    if (out.length >= TOP) break;
+/** Ask the server for the scores of the ready models (once per run, models, split and labels). */
+function refreshScores() {
+  const { ready, done } = settled();
+  const names = ready.map(({ name }) => name);
+  const key = JSON.stringify([state.run, names, state.split, ready.map(({ p }) => p.labelsVersion)]);
+  if (!state.run || !done || !names.length) {
+    if (controller) controller.abort();
+    controller = null;
+    asked = '';
+    scores = null;
+    scoresError = null;
+    root.dataset.scores = 'waiting';
+    render();
+    return;
   }
-  return out;
+  if (key === asked) return;
+  if (controller) controller.abort();
+  controller = new AbortController();
+  asked = key;
+  scores = null;
+  scoresError = null;
+  render();
+  const mine = controller;
+  getScores(state.run, names, state.split, { signal: mine.signal })
+    .then((data) => { if (asked === key) scores = data; })
+    .catch((err) => {
+      if (err.name === 'AbortError' || asked !== key) return;
+      scoresError = err.message;
+    })
+    .finally(() => { if (asked === key) { root.dataset.scores = scoresError ? 'error' : 'ready'; render(); } });
+  root.dataset.scores = 'computing';
 }
 
-function errorScores(pred) {
-  const sig = state.signals;
-  const score = new Float64Array(state.frames).fill(NaN);
-  for (let t = 0; t + 9 < state.frames; t += 1) {
-    const p = predictionAt(pred, t);
-    if (!p) continue;
-    score[t] = ((p.steer[9] - sig.steer[t + 9]) ** 2 + (p.motor[9] - sig.motor[t + 9]) ** 2) / 2;
-  }
-  return score;
-}
-
-function disagreementScores(a, b) {
-  const score = new Float64Array(state.frames).fill(NaN);
-  for (let t = 0; t < state.frames; t += 1) {
-    if (!a.valid[t] || !b.valid[t]) continue;
-    let s = 0;
-    for (let k = 0; k < OUTPUTS; k += 1) s += (a.values[t * OUTPUTS + k] - b.values[t * OUTPUTS + k]) ** 2;
-    score[t] = s / OUTPUTS;
-  }
-  return score;
-}
-
-const fmt = (v) => (Number.isFinite(v) ? v.toFixed(4) : '–');
-
-function readyModels() {
-  return state.chosen
-    .map((name) => ({ name, pred: state.predictions.get(name), info: state.models.find((m) => m.name === name) }))
-    .filter((m) => m.pred && m.pred.status === 'ready');
-}
-
-function renderTable() {
-  const table = root.querySelector('[data-error-table]');
-  const ready = readyModels();
-  const pending = state.chosen.filter((n) => !ready.some((m) => m.name === n));
+function renderStatus() {
   const status = root.querySelector('[data-compare-status]');
   status.replaceChildren();
-  for (const name of pending) {
+  for (const name of state.chosen) {
     const p = state.predictions.get(name);
+    if (p && p.status === 'ready') continue;
     const div = document.createElement('div');
     div.className = 'pending';
     if (p && p.status === 'error') {
-      div.textContent = `${name}: ${p.error}`;
       div.classList.add('error-text');
+      div.dataset.failed = name;
+      div.textContent = pendingText(name, p);
     } else {
       div.innerHTML = '<span class="spinner" aria-hidden="true"></span>';
-      div.append(`${name}: computing predictions ${Math.round(100 * ((p && p.progress) || 0))}%`);
+      div.append(pendingText(name, p));
       div.dataset.computing = name;
     }
     status.append(div);
   }
-  if (!state.signals || !ready.length) {
+  if (scoresError) {
+    const div = document.createElement('div');
+    div.className = 'pending error-text';
+    div.dataset.failed = 'scores';
+    div.textContent = `scores: ${scoresError}`;
+    status.append(div);
+  }
+}
+
+function renderTable() {
+  const table = root.querySelector('[data-error-table]');
+  const note = root.querySelector('[data-split-note]');
+  root.querySelector('[data-split-name]').textContent = splitLabel(state.split);
+  if (!scores) {
     table.replaceChildren();
     table.dataset.rows = '0';
+    note.textContent = '';
+    delete table.dataset.split;
     return;
   }
-  const names = [...modeNames(), 'all'];
-  const losses = ready.map((m) => ({ ...m, losses: modeLosses(m.pred) }));
+  const t = scoreTable(scores, state.chosen);
   const head = document.createElement('tr');
-  head.append(th('mode'), ...losses.map((m) => th(m.name, modelColor(state.chosen, m.name))));
-  const mn = losses.find((m) => m.info && m.info.kind === 'multinet');
-  const mtl = losses.find((m) => m.info && m.info.kind === 'mtl');
-  if (mn && mtl) head.append(th('ΔLoss %'));
-  const rows = names.map((mode) => {
+  head.append(th('mode'), ...t.columns.map((c) => th(c.name, c.color || modelColor(c.name))));
+  if (t.hasDelta) head.append(th('ΔLoss %'));
+  const rows = t.rows.map((row) => {
     const tr = document.createElement('tr');
-    tr.dataset.mode = mode;
-    const label = th(mode, mode === 'all' ? '' : modeColor(mode));
-    label.title = `${losses[0].losses[mode].n} moments`;
+    tr.dataset.mode = row.mode;
+    const label = th(row.mode, row.mode === 'all' ? '' : modeColor(row.mode));
+    label.title = `${row.n} moments`;
     tr.append(label);
-    for (const m of losses) {
+    for (const cell of row.cells) {
       const td = document.createElement('td');
-      const l = m.losses[mode];
-      td.textContent = fmt(l.loss);
-      td.title = `steer ${fmt(l.steer)} · motor ${fmt(l.motor)} · ${l.n} moments`;
+      td.textContent = cell.text;
+      td.title = cell.title;
+      td.dataset.model = cell.model;
+      td.dataset.loss = cell.loss === null || cell.loss === undefined ? '' : String(cell.loss);
       tr.append(td);
     }
-    if (mn && mtl) {
-      const a = mn.losses[mode].loss;
-      const b = mtl.losses[mode].loss;
+    if (row.delta) {
       const td = document.createElement('td');
-      td.textContent = Number.isFinite(a) && Number.isFinite(b) && a > 0 ? `${(((b - a) / a) * 100).toFixed(1)}` : '–';
+      td.textContent = row.delta.text;
+      td.dataset.delta = row.delta.value === null ? '' : String(row.delta.value);
       tr.append(td);
     }
     return tr;
@@ -151,7 +142,8 @@ function renderTable() {
   tbody.append(...rows);
   table.replaceChildren(thead, tbody);
   table.dataset.rows = String(rows.length);
-  updateRankings(losses, mn, mtl);
+  table.dataset.split = scores.split;
+  note.textContent = t.note || '';
 }
 
 function th(text, color = '') {
@@ -166,28 +158,34 @@ function th(text, color = '') {
   return el;
 }
 
-function updateRankings(ready, mn, mtl) {
-  const first = ready[0];
-  rankings.worst = first ? topFrames(errorScores(first.pred)) : [];
-  rankings.disagree = mn && mtl ? topFrames(disagreementScores(mn.pred, mtl.pred)) : [];
+function renderRankings() {
+  rankings.worst = scores ? worstMoments(scores, state.chosen) : [];
+  const dis = scores ? disagreementMoments(scores) : null;
+  rankings.disagree = dis ? dis.top : [];
   cursor.worst = -1;
   cursor.disagree = -1;
   const worst = root.querySelector('button[data-jump="worst"]');
   worst.disabled = !rankings.worst.length;
-  worst.title = first ? `moments where ${first.name} errs most (10th step)` : 'choose a model first';
-  const dis = root.querySelector('button[data-jump="disagree"]');
-  dis.disabled = !rankings.disagree.length;
-  dis.title = mn && mtl ? `moments where ${mn.name} and ${mtl.name} disagree most` : 'choose a MultiNet and an MTL model';
+  worst.title = scores ? `moments where the compared models err most (10th step, ${splitLabel(state.split)})` : 'choose a model first';
+  const button = root.querySelector('button[data-jump="disagree"]');
+  button.disabled = !rankings.disagree.length;
+  button.title = dis ? `moments where ${dis.models[0]} and ${dis.models[1]} disagree most` : 'choose two models';
+  button.textContent = dis ? `Largest ${dis.models[0]}/${dis.models[1]} disagreement ▸` : 'Largest disagreement ▸';
+  root.querySelector('[data-jump-status]').textContent = '';
+}
+
+function render() {
+  renderStatus();
+  renderTable();
+  renderRankings();
 }
 
 function jump(which) {
   const list = rankings[which];
   if (!list.length) return;
   cursor[which] = (cursor[which] + 1) % list.length;
-  const frame = list[cursor[which]];
-  seek(frame);
-  root.querySelector('[data-jump-status]').textContent =
-    `${which === 'worst' ? 'worst moment' : 'largest disagreement'} ${cursor[which] + 1} of ${list.length}: frame ${frame}`;
+  seek(list[cursor[which]].frame);
+  root.querySelector('[data-jump-status]').textContent = jumpText(which, cursor[which], list);
 }
 
 function renderModels() {
@@ -209,7 +207,7 @@ function renderModels() {
     cb.addEventListener('change', () => choose(m.name, cb.checked));
     const sw = document.createElement('i');
     sw.className = 'swatch';
-    sw.style.background = cb.checked ? modelColor(state.chosen, m.name) : 'transparent';
+    sw.style.background = cb.checked ? modelColor(m.name) : 'transparent';
     const val = m.metrics && Number.isFinite(m.metrics.val_loss) ? ` · val ${m.metrics.val_loss.toFixed(4)}` : '';
     const text = document.createElement('span');
     text.textContent = `${m.name} (${m.kind}${m.epoch ? `, epoch ${m.epoch}` : ''}${val})`;
@@ -234,6 +232,7 @@ function choose(name, on) {
 
 export async function refreshModels() {
   const models = await listModels();
+  setModelColors(models);
   const known = new Set(models.map((m) => m.name));
   const chosen = state.chosen.filter((n) => known.has(n));
   update({ models, chosen: chosen.length === state.chosen.length ? state.chosen : chosen });
@@ -251,10 +250,20 @@ export function defaultChoice() {
   if (pick.length) update({ chosen: pick });
 }
 
+function initSplit() {
+  const select = root.querySelector('select[data-split]');
+  select.replaceChildren(...SPLITS.map((s) => new Option(s.label, s.value)));
+  select.value = state.split;
+  select.addEventListener('change', () => update({ split: select.value }));
+  subscribe('split', () => { select.value = state.split; });
+}
+
 export function initCompare(el) {
   root = el;
   for (const b of root.querySelectorAll('button[data-jump]')) b.addEventListener('click', () => jump(b.dataset.jump));
+  initSplit();
   subscribe(['models', 'chosen'], renderModels);
-  subscribe(['predictions', 'chosen', 'signals'], renderTable);
+  subscribe(['predictions', 'chosen', 'split', 'run'], refreshScores);
   renderModels();
+  render();
 }

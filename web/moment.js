@@ -1,12 +1,15 @@
 // The moment view: the four images of a data moment (left and right camera, t-1 and t), with the
 // ground-truth and predicted 10-step trajectories drawn on the left camera image at t.
 // Images come from the FrameCache (nearest loaded frame while the exact one loads); paths come
-// from /trajectories, one request at a time, latest playhead wins, cached per frame.
+// from /trajectories, one request at a time, latest playhead wins, cached per frame. The label says
+// which frames the moment's forecast belongs to (the server's offsets, kept by predictions.js);
+// colours are the one palette's (modes.js).
 
 import { getTrajectories } from './api.js';
 import { showError } from './errors.js';
 import { FrameCache } from './frames.js';
-import { GROUND_TRUTH_COLOR, modelColor } from './modes.js';
+import { groundTruthColor, modelColor } from './modes.js';
+import { forecastAt } from './predictions.js';
 import { addPainter, invalidate } from './render.js';
 import { state, subscribe } from './state.js';
 
@@ -39,8 +42,16 @@ let pathsFor = '';
 let pathInFlight = null;
 let pathWanted = null;
 
+/** The models whose paths are asked for: a model whose prediction failed is named once, elsewhere. */
+function pathModels() {
+  return state.chosen.filter((name) => {
+    const p = state.predictions.get(name);
+    return !(p && p.status === 'error');
+  });
+}
+
 function pathKey() {
-  return `${state.run}|${state.chosen.join(',')}`;
+  return `${state.run}|${pathModels().join(',')}`;
 }
 
 function requestPaths(frame) {
@@ -51,7 +62,7 @@ function requestPaths(frame) {
   pathInFlight = frame;
   const key = pathsFor;
   // frame 0 has no t-1 images, so no moment to predict from: ground truth only
-  getTrajectories(state.run, frame, frame === 0 ? [] : state.chosen)
+  getTrajectories(state.run, frame, frame === 0 ? [] : pathModels())
     .then((data) => {
       if (key !== pathsFor) return;
       paths.set(frame, data);
@@ -62,7 +73,9 @@ function requestPaths(frame) {
       if (key !== pathsFor) return;
       paths.set(frame, { error: err.message });
       if (frame === state.frame) root.querySelector('[data-paths-error]').textContent = err.message;
-      if (err.status !== 404) showError(err, 'loading the trajectories');
+      // 404: no such frame; 422: a model cannot predict this run, which Compare and the plots
+      // name once (and the paths are asked again without it): not a toast per frame
+      if (err.status !== 404 && err.status !== 422) showError(err, 'loading the trajectories');
     })
     .finally(() => {
       pathInFlight = null;
@@ -112,10 +125,10 @@ function drawTrajectories(g, w, h) {
   g.lineCap = 'round';
   if (data.ground_truth) {
     drawPath(g, data.ground_truth.pixels, sx, sy, 'rgba(255,255,255,0.85)', 5);
-    drawPath(g, data.ground_truth.pixels, sx, sy, GROUND_TRUTH_COLOR, 2.5);
+    drawPath(g, data.ground_truth.pixels, sx, sy, groundTruthColor(), 2.5);
   }
   for (const [name, path] of Object.entries(data.models || {})) {
-    drawPath(g, path.pixels, sx, sy, modelColor(state.chosen, name), 2.5);
+    drawPath(g, path.pixels, sx, sy, modelColor(name), 2.5);
   }
   g.restore();
   return true;
@@ -160,7 +173,17 @@ function momentLabel() {
   const t = sig.timestamps[i] - sig.timestamps[0];
   const mode = sig.behavioral_names[sig.behavioral[i]];
   const op = sig.operation_names[sig.operation[i]];
-  return `frame ${i} / ${state.frames - 1} · ${t.toFixed(2)} s · ${mode} · ${op}`;
+  return `frame ${i} / ${state.frames - 1} · ${t.toFixed(2)} s · ${mode} · ${op}${forecastLabel(i)}`;
+}
+
+/** Which frames the moment's 10 predicted values belong to, as the server aligned them. */
+function forecastLabel(frame) {
+  for (const name of state.chosen) {
+    const p = state.predictions.get(name);
+    const fc = p && p.status === 'ready' ? forecastAt(p, frame) : null;
+    if (fc) return ` · predicts frames ${fc.frames[0]}–${fc.frames[fc.frames.length - 1]}`;
+  }
+  return '';
 }
 
 function buildLegend() {
@@ -174,8 +197,8 @@ function buildLegend() {
     span.append(sw, text);
     legend.append(span);
   };
-  item(GROUND_TRUTH_COLOR, 'ground truth');
-  for (const name of state.chosen) item(modelColor(state.chosen, name), name);
+  item(groundTruthColor(), 'ground truth');
+  for (const name of state.chosen) item(modelColor(name), name);
 }
 
 export function initMoment(el) {
@@ -200,6 +223,13 @@ export function initMoment(el) {
     invalidate();
   });
   subscribe('chosen', () => { buildLegend(); shown.clear(); requestPaths(state.frame); invalidate(); });
+  subscribe('models', buildLegend); // each model's colour arrives with /models
+  subscribe('predictions', () => {
+    if (pathKey() === pathsFor) return;
+    root.querySelector('[data-paths-error]').textContent = '';
+    shown.clear();
+    requestPaths(state.frame);
+  });
   subscribe('detail', (detail) => {
     if (!detail) return;
     for (const c of Object.values(canvases)) {

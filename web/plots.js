@@ -1,9 +1,12 @@
 // Steer and motor around the playhead: ground truth against each compared model's prediction
-// (its first step, frame by frame), and at the playhead the full 10-step forecast of every model
-// beside the ground truth's next 10 values. Plain canvas, redrawn in the shared loop.
+// (its first step, drawn at the frame it predicts), and the full 10-step forecast of the moment at
+// the playhead beside the ground truth at the same frames. Where a value belongs is the server's
+// word: value k of moment t at frame t + offsets[k] (predictions.js keeps the offsets). A model
+// whose prediction failed is named under the plots with the server's reason. Plain canvas,
+// redrawn in the shared loop; colours from the one palette (modes.js).
 
-import { GROUND_TRUTH_COLOR, modeColor, modelColor } from './modes.js';
-import { predictionAt } from './predictions.js';
+import { groundTruthColor, modeColor, modelColor } from './modes.js';
+import { failedPredictions, forecastAt, valueForFrame } from './predictions.js';
 import { addPainter, invalidate } from './render.js';
 import { state, subscribe } from './state.js';
 
@@ -93,6 +96,19 @@ function line(g, origin, from, to, scale, yOf, color, width, valueAt) {
   g.stroke();
 }
 
+/** A line through [frame, value] points (values of one forecast). */
+function polyline(g, origin, scale, yOf, color, width, points) {
+  g.strokeStyle = color;
+  g.lineWidth = width;
+  g.beginPath();
+  points.forEach(([i, v], k) => {
+    const x = PAD.left + (i - origin) * scale;
+    if (k) g.lineTo(x, yOf(v));
+    else g.moveTo(x, yOf(v));
+  });
+  g.stroke();
+}
+
 function paintPlot({ canvas, spec }) {
   const sig = state.signals;
   if (!sig || !state.frames) return;
@@ -105,23 +121,27 @@ function paintPlot({ canvas, spec }) {
   const yOf = (v) => PAD.top + (1 - v) * (h - PAD.top - PAD.bottom);
   drawAxes(g, w, h, spec, x0, x1, yOf);
   const truth = sig[spec.key];
-  for (const name of state.chosen) {
-    const pred = state.predictions.get(name);
-    if (!pred || pred.status !== 'ready') continue;
-    line(g, x0, x0, x1, scale, yOf, modelColor(state.chosen, name), 1.2, (i) => {
-      const p = predictionAt(pred, i);
-      return p ? p[spec.key][0] : null;
-    });
+  const gt = groundTruthColor();
+  const ready = state.chosen
+    .map((name) => ({ name, pred: state.predictions.get(name) }))
+    .filter(({ pred }) => pred && pred.status === 'ready');
+  for (const { name, pred } of ready) {
+    line(g, x0, x0, x1, scale, yOf, modelColor(name), 1.2, (i) => valueForFrame(pred, spec.key, 0, i));
   }
-  line(g, x0, x0, x1, scale, yOf, GROUND_TRUTH_COLOR, 1.6, (i) => truth[i]);
-  // the 10-step forecast at the playhead
+  line(g, x0, x0, x1, scale, yOf, gt, 1.6, (i) => truth[i]);
+  // the 10-step forecast of the moment at the playhead, on the frames it predicts
   const f = state.frame;
-  for (const name of state.chosen) {
-    const p = predictionAt(state.predictions.get(name), f);
-    if (!p) continue;
-    line(g, x0, f, f + 9, scale, yOf, modelColor(state.chosen, name), 3, (i) => p[spec.key][i - f]);
+  let forecastFrames = null;
+  for (const { name, pred } of ready) {
+    const fc = forecastAt(pred, f);
+    if (!fc) continue;
+    forecastFrames = fc.frames;
+    polyline(g, x0, scale, yOf, modelColor(name), 3, fc.frames.map((frame, k) => [frame, fc[spec.key][k]]));
   }
-  line(g, x0, f, f + 9, scale, yOf, GROUND_TRUTH_COLOR, 3, (i) => truth[i]);
+  if (forecastFrames) {
+    const at = forecastFrames.filter((i) => i < state.frames).map((i) => [i, truth[i]]);
+    polyline(g, x0, scale, yOf, gt, 3, at);
+  }
   const px = PAD.left + (f - x0) * scale;
   g.fillStyle = 'rgba(17,17,17,0.8)';
   g.fillRect(Math.round(px) - 0.5, PAD.top - 2, 1, h - PAD.top - PAD.bottom + 4);
@@ -138,5 +158,11 @@ export function initPlots(root) {
   });
   addPainter(() => plots.forEach(paintPlot));
   subscribe(['frame', 'signals', 'predictions', 'chosen'], invalidate);
+  const failed = root.querySelector('[data-plots-error]');
+  subscribe(['predictions', 'chosen'], () => {
+    const lines = failedPredictions().map(({ name, reason }) => `${name}: no predictions: ${reason}`);
+    failed.textContent = lines.join('\n');
+    failed.dataset.failed = String(lines.length);
+  });
   new ResizeObserver(invalidate).observe(root);
 }

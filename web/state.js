@@ -13,7 +13,8 @@ export const state = {
   labels: null, // Labels (version, edits, segments)
   models: [], // ModelInfo[]
   chosen: [], // names of the models compared and drawn
-  predictions: new Map(), // model -> {values: (Float32Array|null)[], progress, error}
+  predictions: new Map(), // model -> what predictions.js keeps of the server's aligned answer
+  split: 'val', // the moments Compare scores: 'val' (the paper's validation split), 'train', 'all'
   selection: null, // {start, stop} frames [start, stop) picked on the timeline
   playing: false,
 };
