@@ -181,7 +181,7 @@ function forecastLabel(frame) {
   for (const name of state.chosen) {
     const p = state.predictions.get(name);
     const fc = p && p.status === 'ready' ? forecastAt(p, frame) : null;
-    if (fc) return ` · predicts frames ${fc.frames[0]}–${fc.frames[fc.frames.length - 1]}`;
+    if (fc) return ` · predicts ${fc.frames[0]}–${fc.frames[fc.frames.length - 1]}`;
   }
   return '';
 }

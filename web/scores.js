@@ -6,7 +6,7 @@
 export const SPLITS = [
   { value: 'val', label: 'validation' },
   { value: 'train', label: 'train' },
-  { value: 'all', label: 'all moments' },
+  { value: 'all', label: 'all' },
 ];
 export const DEFAULT_SPLIT = 'val';
 
@@ -15,6 +15,11 @@ export const splitLabel = (s) => (SPLITS.find((x) => x.value === s) || { label: 
 
 /** A loss as the table prints it; null (a split with no moments) is a dash, never NaN. */
 export const fmtLoss = (v) => (typeof v === 'number' && Number.isFinite(v) ? v.toFixed(4) : '–');
+/** A small positive number (an error, a disagreement score) with 3 significant digits. */
+export const fmtScore = (v) => {
+  if (typeof v !== 'number' || !Number.isFinite(v)) return '–';
+  return v !== 0 && Math.abs(v) < 1e-3 ? v.toExponential(2) : v.toFixed(4);
+};
 export const fmtDelta = (v) => (typeof v === 'number' && Number.isFinite(v) ? v.toFixed(1) : '–');
 
 /** The models of an answer in the order the user chose them (the answer's order otherwise). */
@@ -51,10 +56,13 @@ export function scoreTable(scores, order = []) {
   return { columns, rows, hasDelta: Boolean(delta), note: emptyNote(scores) };
 }
 
-/** Why the table has no numbers for this split, in words (null when it has some). */
+/**
+ * Why the table lacks numbers for this split, in words, one line each: the server's note on the
+ * whole run first, then each model's (null when every model has moments).
+ */
 export function emptyNote(scores) {
   const notes = [scores.note, ...Object.values(scores.models || {}).map((m) => m.note)].filter(Boolean);
-  if (notes.length) return [...new Set(notes)].join(' ');
+  if (notes.length) return [...new Set(notes)].join('\n');
   const empty = Object.values(scores.models || {}).some((m) => ((m.losses || {}).all || {}).n === 0);
   return empty ? `this run has no ${splitLabel(scores.split)} moments` : null;
 }
@@ -79,9 +87,9 @@ export function disagreementMoments(scores) {
 export function jumpText(which, index, list) {
   const item = list[index];
   if (which === 'worst') {
-    return `worst moment ${index + 1} of ${list.length}: frame ${item.frame}, ${item.model} (error ${fmtLoss(item.error)})`;
+    return `worst moment ${index + 1} of ${list.length}: frame ${item.frame}, ${item.model} (error ${fmtScore(item.error)})`;
   }
-  return `largest disagreement ${index + 1} of ${list.length}: frame ${item.frame} (score ${fmtLoss(item.score)})`;
+  return `largest disagreement ${index + 1} of ${list.length}: frame ${item.frame} (score ${fmtScore(item.score)})`;
 }
 
 /** The Compare status line of a model whose whole-run prediction is computing or failed. */

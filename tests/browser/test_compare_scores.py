@@ -19,7 +19,7 @@ from playwright.sync_api import expect
 from tests.browser.conftest import VIEWPORT, Console, Server, _start, _stop, screenshot
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
-RUN = "sim-07-direct-day-autonomous"
+RUN = "sim-01-direct-day-expert"
 MODELS = ["multinet-sample", "mtl-sample"]
 BROKEN = "multinet-follow-furtive"  # trained for follow and furtive only: cannot drive direct
 
@@ -135,7 +135,7 @@ def test_compare_shows_the_servers_scores_for_each_split(
         assert scores["models"]["multinet-sample"]["losses"]["all"]["n"] > 0
         assert_page_shows(page, scores)
         expect(page.locator("[data-split-name]")).to_have_text(
-            {"train": "train", "all": "all moments"}[split])
+            {"train": "train", "all": "all"}[split])
     page.wait_for_function("location.search.includes('split=all')")
 
     # the worst moment is the server's worst of all compared models, and says which model
@@ -150,7 +150,15 @@ def test_compare_shows_the_servers_scores_for_each_split(
     page.click("button[data-jump='disagree']")
     expect(page.locator("[data-jump-status]")).to_contain_text(
         f"largest disagreement 1 of {len(scores['disagreement']['top'])}: frame {top['frame']}")
+    page.wait_for_selector(f"#moment[data-shown-frame='{top['frame']}'][data-exact='true']")
     screenshot(page, "11-compare-all")
+    # the split is in the address: a reload shows the same numbers
+    page.reload()
+    page.wait_for_selector("body[data-ready='true']")
+    expect(page.locator("select[data-split]")).to_have_value("all")
+    page.click("[role=tab][data-tab='compare']")
+    page.wait_for_selector("[data-error-table][data-split='all'] td[data-model]", timeout=60_000)
+    assert_page_shows(page, scores)
 
 
 def test_a_model_that_cannot_predict_is_named_once_and_the_others_are_scored(

@@ -188,19 +188,33 @@ def test_label_a_range_keep_it_after_reload_undo_and_conflict(page, server: Serv
 
 
 def test_compare_models_table_and_jumps(page, server: Server) -> None:
-    open_page(page, server, "?run=sidewalk_000&frame=50")
+    # sidewalk_001: 240 expert frames, one split segment, so its validation split is empty and
+    # Compare says why; its moments are all "train", and "all" scores every one of them
+    open_page(page, server, "?run=sidewalk_001&frame=50")
     page.click("[role=tab][data-tab='compare']")
     expect(page.locator(".model-choice")).to_have_count(2)
     expect(page.locator(".model-choice input:checked")).to_have_count(2)
-    expect(page.locator("[data-error-table] thead th")).to_have_count(4, timeout=60_000)
-    expect(page.locator("[data-error-table] tbody tr")).to_have_count(4)
+    expect(page.locator("select[data-split]")).to_have_value("val")
+    expect(page.locator("[data-error-table][data-split='val'] thead th")).to_have_count(
+        4, timeout=60_000)
     for mode in ("direct", "follow", "furtive", "all"):
         cells = page.locator(f"[data-error-table] tr[data-mode='{mode}'] td")
         expect(cells).to_have_count(3)  # two models and ΔLoss %
+        expect(cells.first).to_have_text("–")
+    expect(page.locator("[data-split-note]")).to_contain_text("no val moments")
+    expect(page.locator("button[data-jump='worst']")).to_be_disabled()
+    page.select_option("select[data-split]", "all")
+    expect(page.locator("[data-error-table][data-split='all'] tbody tr")).to_have_count(
+        4, timeout=60_000)
+    for mode in ("direct", "follow", "furtive", "all"):
+        cells = page.locator(f"[data-error-table] tr[data-mode='{mode}'] td")
+        expect(cells).to_have_count(3)
         assert re.fullmatch(r"\d+\.\d{4}", cells.first.inner_text())
+    expect(page.locator("[data-split-note]")).to_have_text("")
     page.click("button[data-jump='worst']")
     expect(page.locator("[data-jump-status]")).to_contain_text("worst moment 1 of")
-    worst = int(re.search(r"frame (\d+)", page.inner_text("[data-jump-status]")).group(1))
+    status = page.inner_text("[data-jump-status]")
+    worst = int(re.search(r"frame (\d+), (multinet_s0|mtl_s0) ", status).group(1))
     wait_frame(page, worst)
     page.click("button[data-jump='disagree']")
     expect(page.locator("[data-jump-status]")).to_contain_text("largest disagreement 1 of")

@@ -6,7 +6,7 @@ import assert from 'node:assert/strict';
 import { test } from 'node:test';
 
 import {
-  DEFAULT_SPLIT, disagreementMoments, emptyNote, fmtDelta, fmtLoss, isSplit, jumpText,
+  DEFAULT_SPLIT, disagreementMoments, emptyNote, fmtDelta, fmtLoss, fmtScore, isSplit, jumpText,
   pendingText, scoreTable, splitLabel, worstMoments,
 } from '../../web/scores.js';
 
@@ -36,6 +36,10 @@ test('formats losses to 4 places, ΔLoss to 1, and null as a dash (never NaN)', 
   assert.equal(fmtLoss(undefined), '–');
   assert.equal(fmtDelta(12.345), '12.3');
   assert.equal(fmtDelta(null), '–');
+  assert.equal(fmtScore(0.000012345), '1.23e-5');
+  assert.equal(fmtScore(0.25), '0.2500');
+  assert.equal(fmtScore(0), '0.0000');
+  assert.equal(fmtScore(null), '–');
 });
 
 test('the table has the run\'s modes then all, the models in the order ticked, the server\'s numbers', () => {
@@ -71,6 +75,8 @@ test('an empty split says why: the server\'s note, or the split by name', () => 
   assert.equal(emptyNote(empty), 'this run has no train moments');
   assert.equal(emptyNote({ ...empty, note: 'the run is shorter than one split segment' }),
     'the run is shorter than one split segment');
+  const twice = { ...empty, note: 'no train moments', models: { a: { note: 'a needs t+10' }, b: { note: 'a needs t+10' } } };
+  assert.equal(emptyNote(twice), 'no train moments\na needs t+10');
   assert.equal(scoreTable(empty).note, 'this run has no train moments');
 });
 
