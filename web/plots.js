@@ -145,7 +145,7 @@ function paintPlot({ canvas, spec }) {
   const px = PAD.left + (f - x0) * scale;
   g.fillStyle = 'rgba(17,17,17,0.8)';
   g.fillRect(Math.round(px) - 0.5, PAD.top - 2, 1, h - PAD.top - PAD.bottom + 4);
-  g.fillStyle = '#1b1f24';
+  g.fillStyle = gt; // the ground truth's value at the playhead, in its colour
   g.font = '10px ui-monospace, monospace';
   g.fillText(truth[f].toFixed(3), w - PAD.right - 40, 11);
 }

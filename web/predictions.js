@@ -69,8 +69,10 @@ export function forecastAt(pred, t) {
  */
 export function valueForFrame(pred, key, step, frame) {
   if (!pred || !pred.offsets) return null;
-  const p = predictionAt(pred, frame - pred.offsets[step]);
-  return p ? p[key][step] : null;
+  const t = frame - pred.offsets[step];
+  if (!(t >= 0 && t < pred.valid.length) || !pred.valid[t]) return null;
+  // indexed, not sliced: the plots ask this for every frame of the window on every paint
+  return pred.values[t * OUTPUTS + (key === 'motor' ? STEPS : 0) + step];
 }
 
 let controller = null;

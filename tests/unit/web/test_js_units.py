@@ -15,11 +15,19 @@ ROOT = Path(__file__).resolve().parents[3]
 JS_TESTS = ROOT / "tests" / "js"
 
 
+MIN_NODE = (20, 19)  # ES modules in plain .js files without a package.json (syntax detection)
+
+
 def _node() -> str:
     node = shutil.which("node") or shutil.which("nodejs")
     if node is None:
         pytest.fail("node is missing: install Debian's nodejs (apt-get install nodejs), "
                     "then run `node --test tests/js/`")
+    version = subprocess.run([node, "--version"], capture_output=True, text=True, timeout=30)
+    found = tuple(int(x) for x in version.stdout.strip().lstrip("v").split(".")[:2])
+    if found < MIN_NODE:
+        pytest.fail(f"node {version.stdout.strip()} is too old for tests/js/: "
+                    f"Node {MIN_NODE[0]}.{MIN_NODE[1]} or newer is needed")
     return node
 
 
