@@ -218,6 +218,7 @@ def test_compare_models_table_and_jumps(page, server: Server) -> None:
     wait_frame(page, worst)
     page.click("button[data-jump='disagree']")
     expect(page.locator("[data-jump-status]")).to_contain_text("largest disagreement 1 of")
+    wait_frame(page, int(re.search(r"frame (\d+)", page.inner_text("[data-jump-status]")).group(1)))
     page.wait_for_selector("#moment[data-paths='drawn']")
     screenshot(page, "05-compare")
 
