@@ -67,6 +67,7 @@ export async function openRun(name, frame = 0) {
 async function loadPalette() {
   setPalette(await getPalette());
   for (const [name, value] of Object.entries(paletteCss())) document.documentElement.style.setProperty(name, value);
+  document.body.dataset.palette = 'server';
 }
 
 function runFacts(d) {

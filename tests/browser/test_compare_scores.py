@@ -183,3 +183,34 @@ def test_a_model_that_cannot_predict_is_named_once_and_the_others_are_scored(
     expect(failed).to_have_count(1)
     expect(page.locator("[data-toast='error']")).to_have_count(0)
     screenshot(page, "12-compare-failed-model")
+
+
+def _rgb(hex_color: str) -> str:
+    r, g, b = (int(hex_color[i:i + 2], 16) for i in (1, 3, 5))
+    return f"rgb({r}, {g}, {b})"
+
+
+def test_the_page_draws_with_the_servers_palette(sample_page, sample_server: Server) -> None:
+    page = sample_page
+    with httpx.Client(base_url=f"{sample_server.url}/api/v1", timeout=30) as api:
+        palette = api.get("/palette").json()
+        colors = {m["name"]: m["color"] for m in api.get("/models").json()}
+    page.goto(f"{sample_server.url}/?run={RUN}&frame=60&models={','.join(MODELS)}")
+    page.wait_for_selector("body[data-ready='true'][data-palette='server']")
+    css = page.evaluate("getComputedStyle(document.documentElement).getPropertyValue("
+                        "'--ground-truth').trim()")
+    assert css == palette["ground_truth"]
+    legend = page.eval_on_selector_all(
+        "[data-legend] .legend-item",
+        "items => items.map(i => [i.textContent, getComputedStyle(i.querySelector('i'))"
+        ".backgroundColor])")
+    assert legend == [["ground truth", _rgb(palette["ground_truth"])],
+                      *[[m, _rgb(colors[m])] for m in MODELS]]
+    page.click("[role=tab][data-tab='compare']")
+    page.wait_for_selector("[data-error-table][data-split='val'] td[data-model]", timeout=120_000)
+    heads = page.eval_on_selector_all(
+        "[data-error-table] thead th .swatch", "s => s.map(e => e.style.background)")
+    assert heads[:2] == [_rgb(colors[m]) for m in MODELS]
+    direct = page.eval_on_selector(
+        "[data-error-table] tr[data-mode='direct'] th .swatch", "e => e.style.background")
+    assert direct == _rgb(palette["behavioral"]["direct"])
