@@ -9,7 +9,8 @@ import { getScores, listModels } from './api.js';
 import { showError } from './errors.js';
 import { modeColor, modelColor, setModelColors } from './modes.js';
 import {
-  SPLITS, disagreementMoments, jumpText, pendingText, scoreTable, splitLabel, worstMoments,
+  SPLITS, disagreementMoments, jumpText, pendingText, scoreTable, scoresRequest, splitLabel,
+  worstMoments,
 } from './scores.js';
 import { seek, state, subscribe, update } from './state.js';
 
@@ -30,20 +31,10 @@ let controller = null;
 let rankings = { worst: [], disagree: [] };
 const cursor = { worst: -1, disagree: -1 };
 
-/** The ticked models whose predictions are ready, and whether every ticked model has settled. */
-function settled() {
-  const entries = state.chosen.map((name) => ({ name, p: state.predictions.get(name) }));
-  const ready = entries.filter(({ p }) => p && p.status === 'ready');
-  const done = entries.every(({ p }) => p && (p.status === 'ready' || p.status === 'error'));
-  return { ready, done };
-}
-
 /** Ask the server for the scores of the ready models (once per run, models, split and labels). */
 function refreshScores() {
-  const { ready, done } = settled();
-  const names = ready.map(({ name }) => name);
-  const key = JSON.stringify([state.run, names, state.split, ready.map(({ p }) => p.labelsVersion)]);
-  if (!state.run || !done || !names.length) {
+  const wanted = scoresRequest(state.run, state.chosen, state.predictions, state.split);
+  if (!wanted) {
     if (controller) controller.abort();
     controller = null;
     asked = '';
@@ -53,6 +44,7 @@ function refreshScores() {
     render();
     return;
   }
+  const { key, models } = wanted;
   if (key === asked) return;
   if (controller) controller.abort();
   controller = new AbortController();
@@ -61,7 +53,7 @@ function refreshScores() {
   scoresError = null;
   render();
   const mine = controller;
-  getScores(state.run, names, state.split, { signal: mine.signal })
+  getScores(state.run, models, state.split, { signal: mine.signal })
     .then((data) => { if (asked === key) scores = data; })
     .catch((err) => {
       if (err.name === 'AbortError' || asked !== key) return;

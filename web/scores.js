@@ -22,6 +22,20 @@ export const fmtScore = (v) => {
 };
 export const fmtDelta = (v) => (typeof v === 'number' && Number.isFinite(v) ? v.toFixed(1) : '–');
 
+/**
+ * What to ask /scores for: the ticked models whose whole-run predictions are ready (a failed
+ * one is left out, so the others are still scored), once every ticked model has settled; `key`
+ * changes exactly when the answer would (run, models, split, labels version). null: ask nothing.
+ */
+export function scoresRequest(run, chosen, predictions, split) {
+  const entries = chosen.map((name) => ({ name, p: predictions.get(name) }));
+  const done = entries.every(({ p }) => p && (p.status === 'ready' || p.status === 'error'));
+  const ready = entries.filter(({ p }) => p && p.status === 'ready');
+  if (!run || !done || !ready.length) return null;
+  const models = ready.map(({ name }) => name);
+  return { models, key: JSON.stringify([run, models, split, ready.map(({ p }) => p.labelsVersion)]) };
+}
+
 /** The models of an answer in the order the user chose them (the answer's order otherwise). */
 function orderedModels(scores, order) {
   const present = Object.keys((scores && scores.models) || {});

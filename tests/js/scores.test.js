@@ -7,7 +7,7 @@ import { test } from 'node:test';
 
 import {
   DEFAULT_SPLIT, disagreementMoments, emptyNote, fmtDelta, fmtLoss, fmtScore, isSplit, jumpText,
-  pendingText, scoreTable, splitLabel, worstMoments,
+  pendingText, scoreTable, scoresRequest, splitLabel, worstMoments,
 } from '../../web/scores.js';
 
 const loss = (l, n) => ({ loss: l, steer: l * 0.8, motor: l * 1.2, n });
@@ -107,4 +107,21 @@ test('a failed prediction shows its reason; a computing one its progress', () =>
     'm: model m lacks mode furtive');
   assert.equal(pendingText('m', { status: 'computing', progress: 0.426 }), 'm: computing predictions 43%');
   assert.equal(pendingText('m', undefined), 'm: computing predictions 0%');
+});
+
+test('scores are asked once every ticked model has settled, without the failed ones', () => {
+  const ready = (v) => ({ status: 'ready', labelsVersion: v });
+  const preds = new Map([['a', ready(1)], ['b', { status: 'computing', progress: 0.5 }]]);
+  assert.equal(scoresRequest('r', ['a', 'b'], preds, 'val'), null); // b still computing
+  preds.set('b', { status: 'error', reason: 'no direct' });
+  const req = scoresRequest('r', ['a', 'b'], preds, 'val');
+  assert.deepEqual(req.models, ['a']);
+  assert.notEqual(scoresRequest('r', ['a', 'b'], preds, 'train').key, req.key);
+  assert.equal(scoresRequest('r', ['a', 'b'], preds, 'val').key, req.key);
+  preds.set('a', ready(2)); // a label edit: new numbers
+  assert.notEqual(scoresRequest('r', ['a', 'b'], preds, 'val').key, req.key);
+  preds.set('a', { status: 'error', reason: 'x' });
+  assert.equal(scoresRequest('r', ['a', 'b'], preds, 'val'), null); // nothing to score
+  assert.equal(scoresRequest(null, ['a'], new Map([['a', ready(1)]]), 'val'), null);
+  assert.equal(scoresRequest('r', ['a'], new Map(), 'val'), null); // not even asked yet
 });
