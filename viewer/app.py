@@ -20,7 +20,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from multinet.labels import LabelFormatError, StaleLabelsError
 from multinet.runs import RunFormatError
-from viewer.jobs import JobNotFound
+from viewer.jobs import JobNotFound, QueueFullError
 from viewer.live import ModelError, ModelNotFound
 from viewer.routers import ROUTERS
 from viewer.schemas import ErrorPublic
@@ -46,6 +46,7 @@ ERROR_STATUS: tuple[tuple[type[Exception], int], ...] = (
     (RunFormatError, 422),
     (LabelFormatError, 422),
     (ModelError, 422),
+    (QueueFullError, 429),
 )
 
 

@@ -12,23 +12,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from viewer.commands import CommandError
-
-# name -> module; the order is the order `--help` lists them in
-COMMANDS: dict[str, str] = {
-    "serve": "viewer.commands.serve",
-    "info": "viewer.commands.info",
-    "validate": "viewer.commands.validate",
-    "sample": "viewer.commands.sample",
-    "train": "viewer.commands.train",
-    "experiment": "viewer.commands.experiment",
-    "evaluate": "viewer.commands.evaluate",
-    "export": "viewer.commands.export",
-    "import": "viewer.commands.import_",
-    "dagger": "viewer.commands.dagger",
-    "export-model": "viewer.commands.export_model",
-    "drive": "viewer.commands.drive",
-}
+from viewer.commands import COMMANDS, CommandError
+from viewer.names import InvalidNameError, check_file_names
 
 
 def _available() -> dict[str, object]:
@@ -60,8 +45,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        check_file_names(args)  # names that become paths: one rule, before anything runs
         return int(args._run(args) or 0)
-    except CommandError as e:
+    except (CommandError, InvalidNameError) as e:
         print(f"multinet-view {args.command}: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

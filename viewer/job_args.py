@@ -14,6 +14,8 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+from viewer.commands import COMMANDS, JOB_COMMANDS
+from viewer.names import InvalidNameError, check_file_names
 from viewer.workspace import OutsideWorkspaceError, Workspace
 
 WORKSPACE_DESTS = ("workspace", "data", "folder")  # how commands name their workspace argument
@@ -40,9 +42,7 @@ class _RaisingParser(argparse.ArgumentParser):
 
 def command_parser(kind: str) -> argparse.ArgumentParser:
     """The argparse parser of `multinet-view <kind>`, or raise if the command is not installed."""
-    from viewer.cli import COMMANDS
-
-    module_name = COMMANDS.get(kind)
+    module_name = COMMANDS.get(kind) if kind in JOB_COMMANDS else None
     if module_name is None:
         raise JobParamsError(f"unknown job kind {kind!r}")
     try:
@@ -93,6 +93,9 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
     parser = command_parser(kind)
     positional, optional = _actions(parser)
     params = {k.replace("-", "_"): v for k, v in params.items()}
+    for key, value in params.items():  # no command line can hold a NUL: refuse, never queue it
+        if any("\x00" in str(v) for v in [key, *(value if isinstance(value, list) else [value])]):
+            raise JobParamsError(f"{key!r}: a param holds a NUL character")
     for key, value in KIND_DEFAULTS.get(kind, {}).items():
         if key in optional or any(a.dest == key for a in positional):
             params.setdefault(key, value)
@@ -117,6 +120,10 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
             raise JobParamsError(f"{kind} has no option {key!r}; its options are: {known}")
         argv.extend(_option(action, value))
     parsed = parser.parse_args(argv)
+    try:
+        check_file_names(parsed)  # the CLI's own check (viewer.cli), so both refuse alike
+    except InvalidNameError as e:
+        raise JobParamsError(str(e)) from None
     check_paths(parser, parsed, workspace)
     return argv
 

@@ -31,6 +31,7 @@ FINAL = ("succeeded", "failed", "cancelled")
 TICK_S = 0.1
 KILL_AFTER_S = 5.0  # SIGTERM, then SIGKILL if the group is still there
 LOG_TAIL_LINES = 30
+MAX_QUEUED = 32  # jobs waiting to start; beyond, submit refuses (HTTP 429), the queue stays short
 OUTPUT_FOLDERS = ("runs", "models", "results", "recordings")
 log = logging.getLogger("multinet_view.jobs")
 
@@ -42,6 +43,10 @@ class JobNotFound(KeyError):
 
 class JobFinished(Exception):
     """A job that has already finished cannot be cancelled."""
+
+
+class QueueFullError(Exception):
+    """The queue holds its limit of waiting jobs; the message says how many and what to do."""
 
 
 def _now() -> str:
@@ -106,9 +111,17 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 class JobManager:
     """Submit, list, cancel jobs; a monitor thread runs the queue."""
 
-    def __init__(self, workspace: Workspace, *, max_training: int = 1, max_export: int = 2) -> None:
+    def __init__(
+        self,
+        workspace: Workspace,
+        *,
+        max_training: int = 1,
+        max_export: int = 2,
+        max_queued: int = MAX_QUEUED,
+    ) -> None:
         self.workspace = workspace
         self.max_training, self.max_export = max_training, max_export
+        self.max_queued = max_queued
         self._jobs: dict[str, Job] = {}
         self._lock = threading.Lock()
         self.changed = threading.Condition(self._lock)
@@ -161,11 +174,17 @@ class JobManager:
     # ---- the public API ---------------------------------------------------------------------
 
     def submit(self, kind: str, params: dict[str, Any]) -> Job:
-        """Queue a job; raises JobParamsError (a ValueError) before anything starts."""
+        """Queue a job; raises JobParamsError (a ValueError) or QueueFullError before it starts."""
         argv = build_argv(kind, params, self.workspace)
         job = Job(uuid.uuid4().hex[:12], kind, dict(params), argv, _now())
-        self._folder(job).mkdir(parents=True)
         with self._lock:
+            waiting = sum(j.state == "queued" for j in self._jobs.values())
+            if waiting >= self.max_queued:
+                raise QueueFullError(
+                    f"{waiting} jobs are waiting already (the limit is {self.max_queued}); "
+                    "let some finish or cancel some, then submit again"
+                )
+            self._folder(job).mkdir(parents=True)
             self._jobs[job.id] = job
             self._save(job)
             self._touch(job)
@@ -257,7 +276,7 @@ class JobManager:
                     env=env,
                     start_new_session=True,
                 )
-            except OSError as e:
+            except (OSError, ValueError) as e:  # ValueError: an argument no process can take
                 self._finish(job, failed=True, message=f"could not start: {e}")
                 return
         job.pid, job.state, job.started, job.message = job.proc.pid, "running", _now(), "running"

@@ -30,6 +30,7 @@ class Services:
             workspace,
             max_training=settings.max_training_jobs,
             max_export=settings.max_export_jobs,
+            max_queued=settings.max_queued_jobs,
         )
         views = ViewServices(settings, store, live)
         return Services(settings, workspace, store, live, jobs, views)

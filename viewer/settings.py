@@ -31,6 +31,7 @@ class Settings:
     viser: bool = True
     max_training_jobs: int = 1  # one CPU-heavy job at a time on a small machine; the rest queue
     max_export_jobs: int = 2
+    max_queued_jobs: int = 32  # jobs waiting to start; POST /jobs beyond answers 429
     predict_batch: int = 64  # moments per forward pass when predicting a whole run
     device: str = "auto"  # where the live model runs: auto (cuda when present), cpu, cuda, cuda:1
 
@@ -41,6 +42,8 @@ class Settings:
                 raise ValueError(f"{name} must be in 0..65535, not {value}")
         if self.max_training_jobs < 1 or self.max_export_jobs < 1:
             raise ValueError("max_training_jobs and max_export_jobs must be at least 1")
+        if self.max_queued_jobs < 1:
+            raise ValueError(f"max_queued_jobs must be at least 1, not {self.max_queued_jobs}")
         if self.predict_batch < 1:
             raise ValueError(f"predict_batch must be at least 1, not {self.predict_batch}")
 

@@ -10,16 +10,14 @@ workspace, so `..`, absolute paths, encoded forms and symlinks pointing out all 
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 from multinet.runs import RUN_SUFFIX
+from viewer.names import NAME_RE  # one rule for request names and names that become paths
 
-# A name a request may use: no separators, no leading dot, so never `..` nor a hidden file.
-NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 SUBFOLDER_JOIN = "--"  # runs/dagger/r1.h5 is named "dagger--r1"
 FOLDERS = ("runs", "models", "results", "recordings")
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent  # the checkout (editable install)

@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 
 from viewer.commands import CommandError
+from viewer.names import FileName
 
 HELP = "DAgger: drive, merge the safety driver's corrections into the data, retrain, repeat"
 
@@ -26,7 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     add_data_arguments(p)  # WORKSPACE, --epochs, --modes (trained and driven), --device ...
     p.add_argument("--iterations", type=int, default=2, help="retrainings (default 2)")
-    p.add_argument("--name", default="dagger", help="session name: models <name>-it<k> (dagger)")
+    p.add_argument("--name", type=FileName, default="dagger",
+                   help="session name: models <name>-it<k> (dagger)")
     p.add_argument("--model", default=None,
                    help="model to start from (iteration 0); default: train one on the runs")
     p.add_argument("--kind", choices=["multinet", "mtl", "branched"], default="multinet")

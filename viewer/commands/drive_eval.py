@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from viewer.commands import CommandError
+from viewer.names import FileName
 
 
 def add_drive_arguments(p: argparse.ArgumentParser, *, evaluate: bool = False,
@@ -32,7 +33,7 @@ def add_drive_arguments(p: argparse.ArgumentParser, *, evaluate: bool = False,
     if evaluate:
         g.add_argument("--drive", action="store_true",
                        help="drive the simulated world: autonomy %% per model and mode")
-        g.add_argument("--name", default=None,
+        g.add_argument("--name", type=FileName, default=None,
                        help="name of the drive evaluation (default drive-DATE-TIME)")
         g.add_argument("--force", action="store_true", help="replace drives of the same name")
     if modes_flag:

@@ -10,6 +10,7 @@ import math
 
 from viewer.commands import CommandError
 from viewer.commands.train import add_data_arguments, train_config_from
+from viewer.names import FileName
 
 HELP = "MultiNet against one MTL network per mode over seeded trials: mean, 95%% CI, dLoss%%"
 
@@ -21,7 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baselines", default="mtl",
                    help="kinds to compare MultiNet with: mtl, branched or mtl,branched")
     p.add_argument("--jobs", type=int, default=1, help="trials in parallel processes (1)")
-    p.add_argument("--name", default="experiment", help="results/<name>/ (default experiment)")
+    p.add_argument("--name", type=FileName, default="experiment",
+                   help="results/<name>/ (default experiment)")
 
 
 def _fmt(x: float | None) -> str:

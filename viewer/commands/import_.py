@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from viewer.commands import CommandError
+from viewer.names import FileName
 
 HELP = "import DonkeyCar tubs or ROS bags into a workspace as runs"
 
@@ -62,7 +63,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
     p.add_argument("--out", type=Path, required=out_required, metavar="WORKSPACE",
                    help="the workspace; runs are written to WORKSPACE/runs/")
-    p.add_argument("--name", help="the run name (one source only; default: the source's name)")
+    p.add_argument("--name", type=FileName,
+                   help="the run name (one source only; default: the source's name)")
     p.add_argument("--default-behavioral", default="direct",
                    choices=("direct", "follow", "furtive"),
                    help="behavioral mode where the source has none (default direct)")

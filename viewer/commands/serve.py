@@ -49,6 +49,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="training-type jobs that may run at once (default 1; the rest queue)",
     )
     p.add_argument(
+        "--max-queued-jobs",
+        type=int,
+        default=32,
+        help="jobs that may wait to start (default 32); more are refused with HTTP 429",
+    )
+    p.add_argument(
         "--device",
         default="auto",
         help="where models predict: auto (cuda when present), cpu, cuda (default auto)",
@@ -96,6 +102,7 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
             rerun=not args.no_rerun,
             viser=not args.no_viser,
             max_training_jobs=args.max_training_jobs,
+            max_queued_jobs=args.max_queued_jobs,
             device=args.device,
         )
     except ValueError as e:

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from viewer.commands import CommandError
+from viewer.names import FileName
 
 HISTORY_KEYS = ("epoch", "train_loss", "val_loss", "val_loss_per_mode")  # job result.history
 
@@ -54,7 +55,8 @@ def add_data_arguments(p: argparse.ArgumentParser) -> None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_data_arguments(p)
     p.add_argument("--kind", choices=["multinet", "mtl", "branched"], default="multinet")
-    p.add_argument("--name", default=None, help="checkpoint name (default: the kind)")
+    p.add_argument("--name", type=FileName, default=None,
+                   help="checkpoint name (default: the kind)")
     p.add_argument("--seed", type=int, default=0, help="seed of initialisation and batches")
     p.add_argument("--fresh", action="store_true", help="ignore a saved state; start over")
     p.add_argument("--fp16", action="store_true", help="store checkpoints as float16 (half size)")

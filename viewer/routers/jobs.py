@@ -12,7 +12,7 @@ from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from viewer.deps import JobsDep
 from viewer.job_args import JobParamsError
-from viewer.jobs import FINAL, Job, JobFinished, JobManager, JobNotFound
+from viewer.jobs import FINAL, Job, JobFinished, JobManager, JobNotFound, QueueFullError
 from viewer.schemas import ErrorPublic, JobIn, JobPublic
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -37,7 +37,10 @@ def _job(jobs: JobManager, job_id: str) -> Job:
     "",
     status_code=201,
     response_model=JobPublic,
-    responses={422: {"model": ErrorPublic, "description": "unknown kind or bad params"}},
+    responses={
+        422: {"model": ErrorPublic, "description": "unknown kind or bad params"},
+        429: {"model": ErrorPublic, "description": "the queue holds its limit of waiting jobs"},
+    },
 )
 def create_job(job: JobIn, jobs: JobsDep) -> JobPublic:
     """Queue a command as a job; params are its options (see `multinet-view KIND --help`)."""
@@ -49,6 +52,8 @@ def submit(jobs: JobManager, kind: str, params: dict) -> Job:
         return jobs.submit(kind, params)
     except JobParamsError as e:
         raise HTTPException(422, f"{kind}: {e}") from None
+    except QueueFullError as e:
+        raise HTTPException(429, str(e)) from None
 
 
 @router.get("", response_model=list[JobPublic])

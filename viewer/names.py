@@ -1,0 +1,81 @@
+"""Names that become paths: the one rule for every name a command turns into a file or folder.
+
+`train --name`, `experiment --name`, `evaluate --drive --name`, `dagger --name` and
+`import --name` become `models/<name>.safetensors`, `results/<name>/`, `runs/drives/<name>/`,
+`runs/dagger/<name>/`, `runs/<name>.h5`. Such an option is declared with `type=FileName`, and
+`check_file_names` checks every FileName of a parsed command line: the CLI calls it before a
+command runs (exit 2, one line) and the job API before a job is queued (422), so both refuse
+the same names for the same reason. The rule is the one request names follow (`NAME_RE`), with a
+shorter limit: what commands add to a name (`-it12-furtive.safetensors`) keeps it a valid name.
+
+This module imports nothing heavy: `multinet-view --help` stays quick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+# A name a request may use: no separators, no leading dot, so never `..` nor a hidden file.
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
+FILE_NAME_MAX = 64  # + the longest suffix a command adds (~30) stays within NAME_RE's 128
+SHOWN_MAX = 80  # characters of a refused name repeated in the message (never echo a megabyte)
+
+
+class InvalidNameError(ValueError):
+    """A name that cannot become a file or folder name in the workspace; the message says why."""
+
+
+class FileName(str):
+    """An argparse `type=` marking an option whose value becomes a file or folder name.
+
+    Parsing only marks the value; `check_file_names` checks it, so the CLI can answer in one line
+    (argparse's own type errors print the whole usage) and the API with a 422.
+    """
+
+
+def name_problem(name: str) -> str | None:
+    """Why `name` cannot be one file or folder name inside the workspace, or None when it can."""
+    if not name:
+        return "is empty"
+    if "\x00" in name:
+        return "holds a NUL character"
+    if name in (".", ".."):
+        return "is not a name but a folder reference"
+    if "/" in name or "\\" in name:
+        return "must be one path component, without / or \\"
+    if len(name) > FILE_NAME_MAX:
+        return f"is {len(name)} characters long; at most {FILE_NAME_MAX}"
+    if not NAME_RE.match(name):
+        return (
+            "may hold only letters, digits, '_', '-' and '.', and must start with a letter or digit"
+        )
+    return None
+
+
+def check_name(name: str, what: str = "name") -> str:
+    """`name` itself when it may become a file or folder name, else InvalidNameError."""
+    problem = name_problem(name)
+    if problem is not None:
+        shown = name if len(name) <= SHOWN_MAX else name[:SHOWN_MAX] + "..."
+        raise InvalidNameError(f"{what} {shown!r} {problem}")
+    return name
+
+
+def check_file_names(args: argparse.Namespace) -> None:
+    """Check every FileName value of a parsed command line; raise InvalidNameError on the first."""
+    for dest, value in sorted(vars(args).items()):
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, FileName):
+                check_name(v, f"--{dest.replace('_', '-')}")
+
+
+__all__ = [
+    "FILE_NAME_MAX",
+    "FileName",
+    "InvalidNameError",
+    "NAME_RE",
+    "check_file_names",
+    "check_name",
+    "name_problem",
+]
