@@ -12,7 +12,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from viewer.commands import COMMANDS, CommandError
+from viewer.command_table import COMMANDS
+from viewer.commands import CommandError
 from viewer.names import InvalidNameError, check_file_names
 
 

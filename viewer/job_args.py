@@ -14,7 +14,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-from viewer.commands import COMMANDS, JOB_COMMANDS
+from viewer.command_table import COMMANDS, JOB_COMMANDS
 from viewer.names import InvalidNameError, check_file_names
 from viewer.workspace import OutsideWorkspaceError, Workspace
 
