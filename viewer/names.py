@@ -34,8 +34,20 @@ class FileName(str):
     """
 
 
-def name_problem(name: str) -> str | None:
-    """Why `name` cannot be one file or folder name inside the workspace, or None when it can."""
+class SanitizedFileName(FileName):
+    """A FileName whose other characters the command maps to '_' itself, as documented.
+
+    `import --name "pwm car"` writes `runs/pwm_car.h5` (multinet.importers.common.run_name):
+    such a name is refused only for what makes it a path (a separator, `.`/`..`, a NUL, its
+    length), not for a space.
+    """
+
+
+def name_problem(name: str, *, charset: bool = True) -> str | None:
+    """Why `name` cannot be one file or folder name inside the workspace, or None when it can.
+
+    `charset=False` leaves out the character-set rule (for SanitizedFileName).
+    """
     if not name:
         return "is empty"
     if "\x00" in name:
@@ -46,16 +58,16 @@ def name_problem(name: str) -> str | None:
         return "must be one path component, without / or \\"
     if len(name) > FILE_NAME_MAX:
         return f"is {len(name)} characters long; at most {FILE_NAME_MAX}"
-    if not NAME_RE.match(name):
+    if charset and not NAME_RE.match(name):
         return (
             "may hold only letters, digits, '_', '-' and '.', and must start with a letter or digit"
         )
     return None
 
 
-def check_name(name: str, what: str = "name") -> str:
+def check_name(name: str, what: str = "name", *, charset: bool = True) -> str:
     """`name` itself when it may become a file or folder name, else InvalidNameError."""
-    problem = name_problem(name)
+    problem = name_problem(name, charset=charset)
     if problem is not None:
         shown = name if len(name) <= SHOWN_MAX else name[:SHOWN_MAX] + "..."
         raise InvalidNameError(f"{what} {shown!r} {problem}")
@@ -67,7 +79,8 @@ def check_file_names(args: argparse.Namespace) -> None:
     for dest, value in sorted(vars(args).items()):
         for v in value if isinstance(value, list) else [value]:
             if isinstance(v, FileName):
-                check_name(v, f"--{dest.replace('_', '-')}")
+                charset = not isinstance(v, SanitizedFileName)
+                check_name(v, f"--{dest.replace('_', '-')}", charset=charset)
 
 
 __all__ = [
@@ -75,6 +88,7 @@ __all__ = [
     "FileName",
     "InvalidNameError",
     "NAME_RE",
+    "SanitizedFileName",
     "check_file_names",
     "check_name",
     "name_problem",

@@ -18,14 +18,12 @@ The translation, documented in docs/IMPORT.md:
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
 
 from multinet.importers.common import (
     LinearMap,
@@ -36,6 +34,16 @@ from multinet.importers.common import (
     run_path,
 )
 from multinet.importers.plan import PlannedRun, Progress
+from multinet.importers.sources import (
+    check_member_name,
+    expect,
+    finite_number,
+    image_size,
+    inside_source,
+    parse_json,
+    read_image,
+    read_text,
+)
 from multinet.ingest import FrameStream, ModeStream, SignalStream, fit_frame, ingest
 from multinet.modes import OperationMode, to_segments
 from multinet.runs import Encoding
@@ -102,16 +110,17 @@ class DonkeyOptions:
             raise ValueError(f"gap_factor must be > 1 frame period, not {self.gap_factor}")
 
 
-def _json(path: Path, what: str) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SourceError(f"{path}: missing ({what})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise SourceError(f"{path}: {what} is not valid JSON ({e})") from None
+def _json(root: Path, path: Path, what: str) -> Any:
+    inside_source(root, path, str(root))
+    return parse_json(read_text(path, what), f"{path}: {what}")
+
+
+def _strings(value: Any, where: str) -> list[str]:
+    return [expect(v, str, f"{where} item") for v in expect(value, list, where)]
 
 
 def _check_types(where: Path, inputs: list[str], types: list[str], image_key: str) -> None:
+    inputs, types = _strings(inputs, f"{where}: inputs"), _strings(types, f"{where}: types")
     if len(inputs) != len(types):
         raise SourceError(f"{where}: {len(inputs)} inputs but {len(types)} types")
     for name, typ in zip(inputs, types, strict=True):
@@ -144,6 +153,7 @@ def read_tub(path: str | Path, image_key: str = IMAGE_KEY) -> Tub:
     if not tub.records:
         raise SourceError(f"{path}: no records left to import ({tub.left_out} deleted)")
     for r in tub.records:
+        inside_source(path, r.image, f"{path}: record {r.index}: image")
         if not r.image.is_file():
             raise SourceError(f"{path}: record {r.index}: image {r.image.name} is missing")
     return tub
@@ -151,22 +161,25 @@ def read_tub(path: str | Path, image_key: str = IMAGE_KEY) -> Tub:
 
 def _read_v2(path: Path, image_key: str) -> Tub:
     manifest = path / "manifest.json"
-    lines = [ln for ln in manifest.read_text().splitlines() if ln.strip()]
+    inside_source(path, manifest, str(path))
+    lines = [ln for ln in read_text(manifest, "the tub's manifest").splitlines() if ln.strip()]
     if len(lines) < 5:
         raise SourceError(f"{manifest}: {len(lines)} lines, a tub v2 manifest has 5")
-    try:
-        inputs, types, metadata, _, catalogs = (json.loads(ln) for ln in lines[:5])
-    except json.JSONDecodeError as e:
-        raise SourceError(f"{manifest}: a line is not valid JSON ({e})") from None
+    inputs, types, metadata, _, catalogs = (
+        parse_json(ln, f"{manifest}: line {n}") for n, ln in enumerate(lines[:5], 1))
     _check_types(manifest, inputs, types, image_key)
-    deleted = set(catalogs.get("deleted_indexes", []))
+    metadata = expect(metadata, dict, f"{manifest}: line 3 (metadata)")
+    catalogs = expect(catalogs, dict, f"{manifest}: line 5 (catalogs)")
+    deleted = {int(finite_number(i, f"{manifest}: a deleted index")) for i in
+               expect(catalogs.get("deleted_indexes", []), list, f"{manifest}: deleted_indexes")}
     records: list[TubRecord] = []
     position = 0  # DonkeyCar counts records across catalogs, in order, from 0
-    for name in catalogs.get("paths", []):
-        catalog = path / name
+    for name in _strings(catalogs.get("paths", []), f"{manifest}: paths"):
+        catalog = path / check_member_name(name, f"{manifest}: paths")
+        inside_source(path, catalog, str(manifest))
         if not catalog.is_file():
             raise SourceError(f"{catalog}: missing (listed in manifest.json)")
-        for n, line in enumerate(catalog.read_text().splitlines(), 1):
+        for n, line in enumerate(read_text(catalog, "a catalog").splitlines(), 1):
             if not line.strip():
                 continue
             index, position = position, position + 1
@@ -177,37 +190,43 @@ def _read_v2(path: Path, image_key: str) -> Tub:
 
 
 def _record_v2(path: Path, where: str, index: int, line: str, image_key: str) -> TubRecord:
-    try:
-        values = json.loads(line)
-    except json.JSONDecodeError as e:
-        raise SourceError(f"{path}: record {index} ({where}) is not valid JSON ({e.msg})") from None
+    at = f"{path}: record {index} ({where})"
+    values = expect(parse_json(line, at), dict, at)
     if "_timestamp_ms" not in values or image_key not in values:
         missing = "_timestamp_ms" if "_timestamp_ms" not in values else image_key
-        raise SourceError(f"{path}: record {index} ({where}) has no {missing}")
+        raise SourceError(f"{at} has no {missing}")
+    image = check_member_name(expect(values[image_key], str, f"{at}: {image_key}"), at)
     return TubRecord(index, str(values.get("_session_id", "0")),
-                     float(values["_timestamp_ms"]) / 1000.0,
-                     path / "images" / str(values[image_key]), values)
+                     finite_number(values["_timestamp_ms"], f"{at}: _timestamp_ms") / 1000.0,
+                     path / "images" / image, values)
 
 
 def _read_v1(path: Path, image_key: str) -> Tub:
-    meta = _json(path / "meta.json", "the tub's meta.json")
-    inputs, types = list(meta.get("inputs", [])), list(meta.get("types", []))
+    meta = expect(_json(path, path / "meta.json", "the tub's meta.json"), dict,
+                  f"{path / 'meta.json'}")
+    inputs, types = meta.get("inputs", []), meta.get("types", [])
     _check_types(path / "meta.json", inputs, types, image_key)
-    exclude = set(_json(path / "exclude.json", "exclude.json")) \
-        if (path / "exclude.json").exists() else set()
-    start = float(meta.get("start", 0.0))
+    inputs, types = list(inputs), list(types)
+    exclude = {int(finite_number(i, f"{path / 'exclude.json'}: an index")) for i in
+               expect(_json(path, path / "exclude.json", "exclude.json"), list,
+                      f"{path / 'exclude.json'}")} if (path / "exclude.json").exists() else set()
+    start = finite_number(meta.get("start", 0.0), f"{path / 'meta.json'}: start")
     files = sorted(path.glob("record_*.json"), key=lambda p: _v1_index(p))
     records = []
     for file in files:
         index = _v1_index(file)
         if index in exclude:
             continue
-        values = _json(file, f"record {index}")
+        at = f"{path}: record {index} ({file.name})"
+        values = expect(_json(path, file, f"record {index}"), dict, at)
         if "milliseconds" not in values or image_key not in values:
             missing = "milliseconds" if "milliseconds" not in values else image_key
-            raise SourceError(f"{path}: record {index} ({file.name}) has no {missing}")
-        records.append(TubRecord(index, "0", start + float(values["milliseconds"]) / 1000.0,
-                                 path / Path(str(values[image_key])).name, values))
+            raise SourceError(f"{at} has no {missing}")
+        image = check_member_name(expect(values[image_key], str, f"{at}: {image_key}"), at)
+        records.append(TubRecord(index, "0",
+                                 start + finite_number(values["milliseconds"],
+                                                       f"{at}: milliseconds") / 1000.0,
+                                 path / Path(image).name, values))
     return Tub(path, 1, tuple(inputs), tuple(types), tuple(records),
                len(exclude & {_v1_index(f) for f in files}), meta)
 
@@ -232,7 +251,7 @@ def _controls(records: list[TubRecord]) -> tuple[np.ndarray, np.ndarray, np.ndar
     fallback = 0
     for k, r in enumerate(records):
         mode = r.values.get("user/mode", "user")
-        if mode not in DRIVE_MODES:
+        if not isinstance(mode, str) or mode not in DRIVE_MODES:
             raise SourceError(f"record {r.index}: user/mode {mode!r} is not one of "
                               f"{', '.join(DRIVE_MODES)}")
         pilot_angle = mode != "user" and r.values.get("pilot/angle") is not None
@@ -286,12 +305,7 @@ def _behavioral(tub: Tub, records: list[TubRecord], opts: DonkeyOptions) -> np.n
 def _frame_reader(tub: Path, records: list[TubRecord]) -> FrameStream:
     def get(i: int) -> np.ndarray:
         r = records[i]
-        try:
-            with Image.open(r.image) as img:
-                return np.asarray(img.convert("RGB"))
-        except (OSError, UnidentifiedImageError) as e:
-            raise SourceError(f"{tub}: record {r.index}: image {r.image.name} cannot be read "
-                              f"({e})") from None
+        return read_image(r.image, f"{tub}: record {r.index}: image {r.image.name}")
 
     return FrameStream(np.array([r.timestamp for r in records]), get)
 
@@ -331,8 +345,8 @@ def _plan_session(tub: Tub, session: str, records: list[TubRecord], path: Path,
     op = mark_corrections(op, t, opts.gap_factor)
     behavioral = _behavioral(tub, records, opts)
     left = _frame_reader(tub.path, records)
-    with Image.open(records[0].image) as first:
-        source_hw = (first.height, first.width)
+    source_hw = image_size(records[0].image,
+                           f"record {records[0].index}: image {records[0].image.name}")
     attrs = _attrs(tub, session, records, opts, source_hw)
     label = f"{tub.path} (tub v{tub.version}, session {session})"
 
@@ -357,7 +371,14 @@ def plan_donkeycar(tub_path: str | Path, runs_dir: str | Path, *, name: str | No
     is written until a plan's `write` is called.
     """
     opts = options or DonkeyOptions()
-    tub = read_tub(tub_path, opts.image_key)
+    try:
+        tub = read_tub(tub_path, opts.image_key)
+    except SourceError:
+        raise
+    except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as e:
+        # each known hostile form has its own message; this says the same for any other
+        raise SourceError(f"{tub_path}: not a tub this importer can read "
+                          f"({type(e).__name__}: {str(e)[:200]})") from None
     base = run_name(name or tub.path.resolve().name)
     sessions = tub.sessions()
     plans = []

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from viewer.commands import CommandError
-from viewer.names import FileName
+from viewer.names import SanitizedFileName
 
 HELP = "import DonkeyCar tubs or ROS bags into a workspace as runs"
 
@@ -63,7 +63,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
     p.add_argument("--out", type=Path, required=out_required, metavar="WORKSPACE",
                    help="the workspace; runs are written to WORKSPACE/runs/")
-    p.add_argument("--name", type=FileName,
+    p.add_argument("--name", type=SanitizedFileName,
                    help="the run name (one source only; default: the source's name)")
     p.add_argument("--default-behavioral", default="direct",
                    choices=("direct", "follow", "furtive"),
