@@ -13,7 +13,6 @@ header stamp (capture time) when the messages carry one, else the bag's receive 
 
 from __future__ import annotations
 
-import io
 import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -21,10 +20,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
 
 from multinet.importers.common import LinearMap, ModeNames, SourceError, run_name, run_path
 from multinet.importers.plan import PlannedRun, Progress
+from multinet.importers.sources import inside_source, read_image
 from multinet.ingest import FrameStream, IngestReport, ModeStream, SignalStream, ingest
 from multinet.runs import Encoding
 
@@ -109,6 +108,9 @@ def bag_path(path: str | Path) -> Path:
         raise SourceError(f"{p}: no such bag")
     if p.is_file() and p.suffix != ".bag":
         raise SourceError(f"{p}: a ROS1 bag ends in .bag, a ROS2 bag is a folder")
+    if p.is_dir():  # metadata.yaml and the storage files it names: none may lead out
+        for entry in p.iterdir():
+            inside_source(p, entry, str(p))
     return p
 
 
@@ -223,11 +225,7 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
     if hasattr(msg, "format"):  # CompressedImage
         if "depth" in msg.format.lower():
             raise SourceError(f"{where}: compressed depth ({msg.format!r}) is not a camera image")
-        try:
-            with Image.open(io.BytesIO(msg.data.tobytes())) as img:
-                return np.asarray(img.convert("RGB"))
-        except (OSError, UnidentifiedImageError) as e:
-            raise SourceError(f"{where}: {msg.format!r} data cannot be decoded ({e})") from None
+        return read_image(msg.data.tobytes(), f"{where}: {msg.format!r} data")
     enc = msg.encoding.lower()
     if enc not in _CHANNELS:
         raise SourceError(f"{where}: image encoding {msg.encoding!r} is not supported "
