@@ -364,21 +364,60 @@ def _save_state(config: TrainConfig, members: list[Member], epoch: int, step: in
     write_atomic(path, buf.getvalue())
 
 
+# what a state file holds, and of which type: anything else is not our state
+STATE_TYPES: dict[str, type | tuple[type, ...]] = {
+    "format": str, "key": str, "fingerprint": str, "epoch": int, "step": int,
+    "partial": torch.Tensor, "history": str, "members": dict, "rng": torch.Tensor,
+}
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0][:200] if text else type(e).__name__
+
+
+def read_state(path: Path) -> dict:
+    """A resume state, loaded with weights_only=True: tensors, numbers and strings only.
+
+    A state file is data like any other (it may come with a copied workspace): a pickle of
+    anything else, a damaged file or one of another shape is a TrainError in one line. A
+    symbolic link is refused too: it could point anywhere, the workspace holds the state itself.
+    """
+    if path.is_symlink():
+        raise TrainError(f"{path} is a symbolic link; a training state is read only as a plain "
+                         "file in models/")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - torch raises many types for a hostile or damaged file
+        raise TrainError(f"{path}: not a training state that loads as plain tensors "
+                         f"({_first_line(e)}); delete it or start fresh (--fresh)") from None
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        raise TrainError(f"{path} is not a multinet-view training state")
+    for key, kind in STATE_TYPES.items():
+        if not isinstance(state.get(key), kind) or isinstance(state.get(key), bool):
+            raise TrainError(f"{path}: the training state's {key!r} is damaged; delete it or "
+                             "start fresh (--fresh)")
+    return state
+
+
 def _load_state(config: TrainConfig, members: list[Member], fingerprint: str) -> dict | None:
     path = state_path(config)
     if path is None or not config.resume or not path.exists():
         return None
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    if state.get("format") != STATE_FORMAT:
-        raise TrainError(f"{path} is not a multinet-view training state")
+    state = read_state(path)
     if state["key"] != json.dumps(config.resume_key(), sort_keys=True) or \
             state["fingerprint"] != fingerprint:
         raise TrainError(f"{path} was written by a different training (settings or data); "
                          "start fresh (resume=False, --fresh) or pick another name")
-    for m in members:
-        m.module.load_state_dict(state["members"][m.label]["model"])
-        m.optimizer.load_state_dict(state["members"][m.label]["optim"])
-    torch.set_rng_state(state["rng"])
+    try:
+        for m in members:
+            m.module.load_state_dict(state["members"][m.label]["model"])
+            m.optimizer.load_state_dict(state["members"][m.label]["optim"])
+        torch.set_rng_state(state["rng"])
+        json.loads(state["history"])
+    except (KeyError, TypeError, ValueError, RuntimeError, RecursionError) as e:
+        raise TrainError(f"{path} does not fit this training ({_first_line(e)}); delete it or "
+                         "start fresh (--fresh)") from None
     return state
 
 

@@ -75,12 +75,22 @@ def check_name(name: str, what: str = "name", *, charset: bool = True) -> str:
 
 
 def check_file_names(args: argparse.Namespace) -> None:
-    """Check every FileName value of a parsed command line; raise InvalidNameError on the first."""
+    """Check every FileName value of a parsed command line; raise InvalidNameError on the first.
+
+    Checked values are put back as plain `str`: a str subclass would travel on into what a
+    command writes (a pickled resume state holds the name, and weights_only loading refuses
+    any class it does not know).
+    """
     for dest, value in sorted(vars(args).items()):
-        for v in value if isinstance(value, list) else [value]:
+        values = value if isinstance(value, list) else [value]
+        if not any(isinstance(v, FileName) for v in values):
+            continue
+        for v in values:
             if isinstance(v, FileName):
                 charset = not isinstance(v, SanitizedFileName)
                 check_name(v, f"--{dest.replace('_', '-')}", charset=charset)
+        plain = [str(v) if isinstance(v, FileName) else v for v in values]
+        setattr(args, dest, plain if isinstance(value, list) else plain[0])
 
 
 __all__ = [
