@@ -17,9 +17,13 @@ segments become training moments: what the person did where the network went wro
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
+import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -34,10 +38,13 @@ from multinet.closed_loop import (
     realtime_factor,
     summarize,
 )
+from multinet.links import LinkError, open_lock, refuse_link
 from multinet.moments import MomentConfig, index_run
 from multinet.train import TrainConfig, train
 
 OnEvent = Callable[[dict], None]
+SESSION_MARK = ".session.json"  # in results/dagger-<name>/: {"state": "running" | "done"}
+SESSION_LOCK = ".session.lock"  # held (flock) while a session runs; a kill releases it
 
 
 class DaggerError(ValueError):
@@ -145,19 +152,100 @@ def check_names_free(workspace: Path, config: DaggerConfig) -> None:
                           "--name or remove it")
 
 
+def _session_folder(workspace: Path, config: DaggerConfig) -> Path:
+    return workspace / "results" / f"dagger-{config.name}"
+
+
+def _mark(folder: Path, state: str) -> None:
+    refuse_link(folder / SESSION_MARK, "DAgger session mark")
+    doc = {"state": state, "pid": os.getpid(), "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    write_atomic(folder / SESSION_MARK, json.dumps(doc).encode())
+
+
+def _was_killed(folder: Path) -> bool:
+    """True when the session mark says running, read while we hold the lock: its writer died."""
+    mark = folder / SESSION_MARK
+    refuse_link(mark, "DAgger session mark")
+    try:
+        return json.loads(mark.read_text()).get("state") == "running"
+    except (OSError, ValueError, AttributeError, RecursionError):
+        return False
+
+
+def clear_killed_session(workspace: Path, config: DaggerConfig) -> list[Path]:
+    """Remove what a killed session of this name left: its models, drives and manifests.
+
+    They are all its own: the session started only after check_names_free found none.
+    """
+    prefix = f"{config.name}-it"
+    gone = [p for m in list_models(workspace / "models") if m.name.startswith(prefix)
+            for p in m.paths]
+    gone += sorted((workspace / "models").glob(f"{prefix}*.state.pt"))
+    for path in gone:
+        path.unlink(missing_ok=True)
+    drives = workspace / "runs" / "dagger" / config.name
+    if drives.is_dir() and not drives.is_symlink():
+        shutil.rmtree(drives)
+        gone.append(drives)
+    for manifest in _session_folder(workspace, config).glob("dataset-it*.json"):
+        manifest.unlink()
+        gone.append(manifest)
+    return gone
+
+
+@contextmanager
+def dagger_session(workspace: Path, config: DaggerConfig) -> Iterator[list[Path]]:
+    """Hold this session's name while it runs; yields what a killed earlier session left.
+
+    A session of the same name still running is refused; one that was killed (its mark says
+    running, its lock is free) is cleared, so its name can be used again; a finished one is
+    kept and its name refused (check_names_free).
+    """
+    folder = _session_folder(workspace, config)
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        fd = open_lock(folder / SESSION_LOCK, "DAgger session lock")
+    except LinkError as e:
+        raise DaggerError(str(e)) from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise DaggerError(f"a DAgger session named {config.name!r} is running; wait for it "
+                              "or pick another --name") from None
+        try:
+            cleared = clear_killed_session(workspace, config) if _was_killed(folder) else []
+        except LinkError as e:
+            raise DaggerError(str(e)) from None
+        check_names_free(workspace, config)
+        _mark(folder, "running")
+        yield cleared
+        _mark(folder, "done")
+    finally:
+        os.close(fd)
+
+
 def run_dagger(workspace: Path, config: DaggerConfig,
                on_event: OnEvent | None = None) -> list[Iteration]:
     """Iterations 0..config.iterations: each model drives; its corrections grow the next dataset.
 
     Events (JSON-able dicts): {"type": "iteration", ...} when one is measured, the trainer's
-    events with "stage": "train", closed_loop's "drive" events with "stage": "drive".
+    events with "stage": "train", closed_loop's "drive" events with "stage": "drive", and
+    {"type": "cleared", "paths": [...]} first when a killed session of this name was cleared.
     """
     workspace = Path(workspace)
-    check_names_free(workspace, config)
     start = _find_model(workspace, config.start_model) if config.start_model else None
-    dataset = data_runs(workspace)
+    dataset = data_runs(workspace)  # the recorded runs: never the drives of a session
     if not dataset:
         raise DaggerError(f"no recorded runs in {workspace / 'runs'}; record or simulate some")
+    with dagger_session(workspace, config) as cleared:
+        if cleared and on_event is not None:
+            on_event({"type": "cleared", "paths": [_rel(p, workspace) for p in cleared]})
+        return _iterate(workspace, config, start, list(dataset), on_event)
+
+
+def _iterate(workspace: Path, config: DaggerConfig, start: ModelInfo | None,
+             dataset: list[Path], on_event: OnEvent | None) -> list[Iteration]:
     moments = config.training.moments
     added: list[Path] = []
     added_moments = 0
@@ -196,6 +284,8 @@ def run_dagger(workspace: Path, config: DaggerConfig,
 
 
 __all__ = [
+    "clear_killed_session",
+    "dagger_session",
     "DaggerConfig",
     "DaggerError",
     "Iteration",

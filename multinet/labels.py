@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from multinet.atomic import fsync_dir
+from multinet.links import LinkError, open_lock, refuse_link
 from multinet.runs import Run
 
 LABELS_FORMAT = "multinet-labels"
@@ -99,6 +100,7 @@ def _parse(data: dict, source: Path) -> Labels:
 def load_labels(run: Run) -> Labels:
     """The labels of a run: empty (version 0) when nobody has edited it yet."""
     path = labels_path(run.path)
+    _no_link(refuse_link, path, "labels sidecar")  # else a copied workspace reads any file
     if not path.exists():
         return Labels(run.run_id, len(run))
     try:
@@ -136,11 +138,19 @@ def save_labels(path: Path, labels: Labels) -> None:
     fsync_dir(path.parent)
 
 
+def _no_link(check, path: Path, what: str):  # noqa: ANN001, ANN202 - a multinet.links check
+    """A multinet.links check whose LinkError is a LabelFormatError, as label problems are."""
+    try:
+        return check(path, what)
+    except LinkError as e:
+        raise LabelFormatError(str(e)) from None
+
+
 @contextmanager
 def _locked(run: Run) -> Iterator[Labels]:
     """Hold an exclusive lock on the run's labels while reading, checking and writing them."""
     lock = labels_path(run.path).with_suffix(".lock")
-    with open(lock, "a") as fh:
+    with os.fdopen(_no_link(open_lock, lock, "labels lock file"), "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield load_labels(run)

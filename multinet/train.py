@@ -43,6 +43,7 @@ from multinet.distributed import (
     teardown_distributed,
 )
 from multinet.evaluate import LossAccumulator, train_loss, validation_errors
+from multinet.links import LinkError, refuse_link
 from multinet.modes import BEHAVIORAL_NAMES
 from multinet.moments import MomentConfig, MomentDataset
 from multinet.nets import Head, Kind, NetConfig, build_net, count_parameters, mode_tensor
@@ -383,9 +384,10 @@ def read_state(path: Path) -> dict:
     anything else, a damaged file or one of another shape is a TrainError in one line. A
     symbolic link is refused too: it could point anywhere, the workspace holds the state itself.
     """
-    if path.is_symlink():
-        raise TrainError(f"{path} is a symbolic link; a training state is read only as a plain "
-                         "file in models/")
+    try:
+        refuse_link(path, "training state")
+    except LinkError as e:
+        raise TrainError(str(e)) from None
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - torch raises many types for a hostile or damaged file

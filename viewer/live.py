@@ -79,7 +79,8 @@ class LiveModels:
         """ModelInfo of every checkpoint (MTL groups as one), read from headers only."""
         from multinet.checkpoints import list_models
 
-        return list_models(self.workspace.models)
+        inside = self.workspace.inside  # a checkpoint linked out of the workspace is not listed
+        return [m for m in list_models(self.workspace.models) if all(map(inside, m.paths))]
 
     def info(self, name: str) -> Any:
         for info in self.models():

@@ -10,17 +10,27 @@ workspace, so `..`, absolute paths, encoded forms and symlinks pointing out all 
 from __future__ import annotations
 
 import os
+import re
 import shutil
+import stat
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+from multinet.links import stays_inside
 from multinet.runs import RUN_SUFFIX
 from viewer.names import NAME_RE  # one rule for request names and names that become paths
 
 SUBFOLDER_JOIN = "--"  # runs/dagger/r1.h5 is named "dagger--r1"
 FOLDERS = ("runs", "models", "results", "recordings")
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent  # the checkout (editable install)
+# Our temporary files, and only ours: `.<name>.<pid>.<8 hex>.partial` (RunWriter, .rrd export),
+# `.<name>.<random>.tmp` (checkpoints, labels, job records, the prediction cache).
+PARTIAL_RE = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{8}\.partial$")
+TMP_RE = re.compile(r"^\..+\.tmp$")
+TMP_STALE_S = 600.0  # a .tmp lives for the seconds of one write; older ones were left behind
+KEEP_PARTIALS = ("runs/live",)  # a killed live drive's .partial is recovered, not removed
 
 
 class WorkspaceError(ValueError):
@@ -120,11 +130,34 @@ class Workspace:
         return self.root / ".cache"
 
     def inside(self, path: Path) -> bool:
-        """True when `path`, with every symlink resolved, lies inside the workspace."""
-        try:
-            return path.resolve().is_relative_to(self.root)
-        except (OSError, RuntimeError):  # symlink loops
-            return False
+        """True when `path`, with every symlink resolved, lies inside the workspace.
+
+        The one rule for links (multinet.links): data may link within the workspace; a link
+        that leaves it is treated as absent, everywhere the server looks.
+        """
+        return stays_inside(path, self.root)
+
+    def remove_leftovers(self, *, now: float | None = None) -> list[Path]:
+        """Delete the temporary files that interrupted writes left; returns what was removed.
+
+        Only our own patterns (PARTIAL_RE, TMP_RE), only regular files inside the workspace
+        (links are never followed nor removed), and never a file still being written: a
+        `.partial` whose writer process is alive stays, and so does a young `.tmp`. A killed
+        live drive's `.partial` under runs/live/ stays too: the live drive recovers it.
+        """
+        now = time.time() if now is None else now
+        keep = [self.root / k for k in KEEP_PARTIALS]
+        removed: list[Path] = []
+        for folder, _dirs, files in os.walk(self.root):  # does not descend into linked folders
+            for name in files:
+                path = Path(folder) / name
+                if _is_leftover(path, name, now, keep):
+                    try:
+                        path.unlink()
+                    except OSError:
+                        continue
+                    removed.append(path)
+        return removed
 
     def resolve(self, relative: str) -> Path:
         """A user-given relative path (job options) as a path inside the workspace, or raise.
@@ -174,6 +207,34 @@ class Workspace:
             and self.inside(p)
             and (not suffixes or p.name.endswith(suffixes))
         )
+
+
+def _is_leftover(path: Path, name: str, now: float, keep: list[Path]) -> bool:
+    partial, tmp = PARTIAL_RE.match(name), TMP_RE.match(name)
+    if not (partial or tmp):
+        return False
+    try:
+        st = path.lstat()
+    except OSError:
+        return False
+    if not stat.S_ISREG(st.st_mode):
+        return False
+    if partial:
+        return not any(path.is_relative_to(k) for k in keep) and not _alive(int(partial[1]))
+    return now - st.st_mtime > TMP_STALE_S
+
+
+def _alive(pid: int) -> bool:
+    """True when a process with this id runs (or may: one of another user)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):  # gone, or no pid at all
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 __all__ = [

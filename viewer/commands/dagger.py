@@ -60,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
     state: dict = {"drive": None, "train": None}
 
     def on_event(e: dict) -> None:
-        if e.get("stage") == "drive":
+        if e["type"] == "cleared":  # a killed session of this name: its leftovers went first
+            outer.write(f"a killed session named {args.name!r} was cleared: {len(e['paths'])} "
+                        "file(s) and folder(s) it left")
+        elif e.get("stage") == "drive":
             if state["drive"] is None:
                 state["drive"] = DriveProgress(f"it{e['iteration']} drives", position=1)
             state["drive"](e)

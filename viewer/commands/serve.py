@@ -14,9 +14,13 @@ import socket
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from viewer.commands import CommandError
 from viewer.settings import DEFAULT_PORT, Settings
+
+if TYPE_CHECKING:
+    from viewer.workspace import Workspace
 
 HELP = "serve a workspace in the browser: runs, labels, models, training, Rerun and viser views"
 
@@ -133,6 +137,16 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
     return settings, sock
 
 
+def _remove_leftovers(workspace: Workspace) -> None:
+    """Temporary files of writes that a kill interrupted (imports, trainings): gone on start."""
+    removed = workspace.remove_leftovers()
+    if removed:
+        shown = ", ".join(str(p.relative_to(workspace.root)) for p in removed[:3])
+        more = f" and {len(removed) - 3} more" if len(removed) > 3 else ""
+        print(f"multinet-view: removed {len(removed)} leftover temporary file(s) of interrupted "
+              f"writes: {shown}{more}", flush=True)
+
+
 def run(args: argparse.Namespace, prepare=None) -> int:  # noqa: ANN001 - prepare(app): `drive`
     import uvicorn
 
@@ -152,6 +166,7 @@ def run(args: argparse.Namespace, prepare=None) -> int:  # noqa: ANN001 - prepar
         workspace = Workspace.open(folder, create=False)
     except WorkspaceError as e:
         raise CommandError(str(e)) from None
+    _remove_leftovers(workspace)
     settings, sock = resolve_settings(args, workspace.root)
     app = create_app(settings)
     if prepare is not None:
