@@ -108,6 +108,8 @@ def image_size(source: Path | bytes, where: str) -> tuple[int, int]:
         with _open(source) as img:
             _check_size(img, where)
             return img.height, img.width
+    except SourceError:
+        raise
     except IMAGE_ERRORS as e:
         raise SourceError(f"{where} cannot be read as an image ({type(e).__name__}: {e})") \
             from None
@@ -119,6 +121,8 @@ def read_image(source: Path | bytes, where: str) -> np.ndarray:
         with _open(source) as img:
             _check_size(img, where)
             return np.asarray(img.convert("RGB"))
+    except SourceError:
+        raise
     except IMAGE_ERRORS as e:
         raise SourceError(f"{where} cannot be read as an image ({type(e).__name__}: {e})") \
             from None
