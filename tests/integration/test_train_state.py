@@ -78,6 +78,7 @@ def test_a_symlinked_resume_state_is_refused(workspace: Path, tmp_path: Path):
     assert done.returncode == 2 and "symbolic link" in done.stderr, done.stderr[-2000:]
 
 
+@pytest.mark.slow  # two trainings
 def test_a_real_state_still_resumes(workspace: Path):
     first = _train(workspace)
     assert first.returncode == 0, first.stderr[-2000:]
