@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from multinet.atomic import fsync_dir
+from multinet.links import stays_inside
 from multinet.nets import NetConfig, build_net, mode_tensor, prepare_for_inference
 
 META_KEY = "multinet"
@@ -139,6 +140,8 @@ def list_models(folder: Path) -> list[ModelInfo]:
     singles: list[ModelInfo] = []
     groups: dict[str, list[tuple[Path, dict]]] = {}
     for path in sorted(folder.glob("*.safetensors")):
+        if not stays_inside(path, folder):  # a link out of models/ is not ours to read
+            continue
         try:
             meta = read_meta(path)
         except (CheckpointError, json.JSONDecodeError):

@@ -79,8 +79,7 @@ class LiveModels:
         """ModelInfo of every checkpoint (MTL groups as one), read from headers only."""
         from multinet.checkpoints import list_models
 
-        inside = self.workspace.inside  # a checkpoint linked out of the workspace is not listed
-        return [m for m in list_models(self.workspace.models) if all(map(inside, m.paths))]
+        return list_models(self.workspace.models)
 
     def info(self, name: str) -> Any:
         for info in self.models():
