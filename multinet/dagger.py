@@ -197,9 +197,9 @@ def clear_killed_session(workspace: Path, config: DaggerConfig) -> list[Path]:
 def dagger_session(workspace: Path, config: DaggerConfig) -> Iterator[list[Path]]:
     """Hold this session's name while it runs; yields what a killed earlier session left.
 
-    A session of the same name still running is refused; one that was killed (its mark says
-    running, its lock is free) is cleared, so its name can be used again; a finished one is
-    kept and its name refused (check_names_free).
+    A session of the same name still running is refused; one that was killed or failed (its
+    mark says running, its lock is free) is cleared, so its name can be used again; a finished
+    one is kept and its name refused (check_names_free).
     """
     folder = _session_folder(workspace, config)
     folder.mkdir(parents=True, exist_ok=True)
