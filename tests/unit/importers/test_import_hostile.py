@@ -156,3 +156,38 @@ def test_the_symlinks_inside_a_tub_still_import(tub_copy, tmp_path: Path):
     done = _cli("import", "donkeycar", tub, "--out", tmp_path / "ws")
     assert done.returncode == 0, done.stderr
     assert len(list((tmp_path / "ws" / "runs").glob("*.h5"))) == 2
+
+
+def _bag_with_a_bomb(path: Path) -> Path:
+    """A real ROS2 bag (rosbags' writer) whose compressed camera frames are PNG bombs."""
+    import numpy as np
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    bomb = np.frombuffer(_png_header(40_000, 40_000), np.uint8)
+    with Writer(path, version=9) as w:
+        cam = w.add_connection("/camera/image/compressed", "sensor_msgs/msg/CompressedImage",
+                               typestore=store)
+        signals = {t: w.add_connection(t, "std_msgs/msg/Float32", typestore=store)
+                   for t in ("/steer", "/motor")}
+        for k in range(5):
+            t_ns = 100 * 10**9 + k * 10**8
+            msg = store.types["sensor_msgs/msg/CompressedImage"](
+                header=Header(stamp=Time(sec=100, nanosec=k * 10**8), frame_id="cam"),
+                format="png", data=bomb)
+            w.write(cam, t_ns, store.serialize_cdr(msg, msg.__msgtype__))
+            for conn in signals.values():
+                m = store.types["std_msgs/msg/Float32"](data=0.0)
+                w.write(conn, t_ns, store.serialize_cdr(m, m.__msgtype__))
+    return path
+
+
+def test_a_bag_of_decompression_bombs_exits_2(tmp_path: Path):
+    bag = _bag_with_a_bomb(tmp_path / "src" / "bombs")
+    done = _cli("import", "rosbag", bag, "--out", tmp_path / "ws")
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    errors = [ln for ln in done.stderr.splitlines() if ln.startswith("multinet-view import:")]
+    assert len(errors) == 1 and "DecompressionBombError" in errors[0], done.stderr  # (and a bar)
+    _no_runs(tmp_path / "ws")
