@@ -1,4 +1,5 @@
-"""The subcommands of `multinet-view`, one module each; see viewer/cli.py."""
+"""The subcommands of `multinet-view`, one module each; see viewer/cli.py and
+viewer/command_table.py."""
 
 
 class CommandError(Exception):
