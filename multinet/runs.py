@@ -23,6 +23,7 @@ import numpy as np
 import simplejpeg
 
 from multinet.atomic import fsync_dir
+from multinet.h5_safety import InvalidJsonError, UnsafeFileError, parse_json, read_attr
 from multinet.modes import (
     BEHAVIORAL_NAMES,
     OPERATION_NAMES,
@@ -32,11 +33,18 @@ from multinet.modes import (
     correction_segments,
     frame_durations,
 )
+from multinet.run_layout import (
+    CAMERAS,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    attr,
+    check_layout,
+    max_jpeg_bytes,
+    offset_problems,
+)
 
-FORMAT_NAME = "multinet-run"
-FORMAT_VERSION = 1
 RUN_SUFFIX = ".h5"
-CAMERAS = ("left", "right")
+MAX_EXTRA_BYTES = 256 << 20  # an extra dataset (world geometry, GPS) loaded whole
 Encoding = Literal["jpeg", "raw"]
 Camera = Literal["left", "right"]
 
@@ -81,18 +89,14 @@ def _attr_value(value: Any) -> Any:
     return value
 
 
-def _read_attr(value: Any) -> Any:
-    if isinstance(value, bytes):
-        value = value.decode()
+def _read_attr(attrs: h5py.AttributeManager, name: str) -> Any:
+    """One attribute, read and JSON-decoded with limits: attributes are a stranger's data."""
+    value = read_attr(attrs, name)
     if isinstance(value, str) and value[:1] in "[{":
         try:
-            return json.loads(value)
-        except json.JSONDecodeError:
-            return value
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
+            return parse_json(value, what=f"attribute {name!r}")
+        except InvalidJsonError:
+            pass  # text that merely starts with a bracket
     return value
 
 
@@ -380,7 +384,8 @@ class Run:
         self._pid = -1
         try:
             self._open_layout(self._file())
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, OSError, RecursionError, MemoryError) as e:
+            # the last two are a hostile file's doing: the file is refused, the reader lives on
             self.close()
             if isinstance(e, RunFormatError):
                 raise
@@ -389,20 +394,37 @@ class Run:
             ) from None
 
     def _open_layout(self, f: h5py.File) -> None:
-        if f.attrs.get("format") != FORMAT_NAME:
+        """Check the whole layout from metadata (`multinet.run_layout`) before reading anything.
+
+        A file whose storage or links leave it, whose attributes are too large or too deep, or
+        whose datasets disagree in length is refused here, so no endpoint ever reads it.
+        """
+        try:
+            fmt, version = attr(f, "format"), attr(f, "format_version", -1)
+        except UnsafeFileError as e:
+            raise RunFormatError(f"{self.path}: root {e}") from None
+        if fmt != FORMAT_NAME:
             raise RunFormatError(
                 f"{self.path}: not a multinet run (no format={FORMAT_NAME!r} attribute)"
             )
-        version = int(f.attrs.get("format_version", -1))
         if version != FORMAT_VERSION:
             raise RunFormatError(
                 f"{self.path}: format version {version}, this multinet-view reads {FORMAT_VERSION}"
             )
-        cam = f["camera"].attrs
-        self.encoding: Encoding = str(_read_attr(cam["encoding"]))  # type: ignore[assignment]
-        self.height, self.width = int(cam["height"]), int(cam["width"])
+        layout = check_layout(f)
+        if layout.problems:
+            more = f" (and {len(layout.problems) - 1} more)" if len(layout.problems) > 1 else ""
+            raise RunFormatError(
+                f"{self.path}: not a valid run: {layout.problems[0]}{more}; "
+                "`multinet-view validate` lists its problems"
+            )
+        self.encoding: Encoding = layout.encoding  # type: ignore[assignment]
+        self.height, self.width = layout.height, layout.width
+        self.attrs: dict[str, Any] = layout.attrs
+        self.behavioral_names: tuple[str, ...] = layout.names["mode/behavioral"]
+        self.operation_names: tuple[str, ...] = layout.names["mode/operation"]
         self._offsets: dict[str, np.ndarray] = {}
-        self._n = int(f["camera/timestamp"].shape[0])
+        self._n = layout.n_frames
 
     def _file(self) -> h5py.File:
         if self._f is None or self._pid != os.getpid():
@@ -435,10 +457,6 @@ class Run:
 
     def __len__(self) -> int:
         return self._n
-
-    @cached_property
-    def attrs(self) -> dict[str, Any]:
-        return {k: _read_attr(v) for k, v in self._file().attrs.items()}
 
     @property
     def run_id(self) -> str:
@@ -474,19 +492,25 @@ class Run:
     def operation(self) -> np.ndarray:
         return self._signal("mode/operation")
 
-    @cached_property
-    def behavioral_names(self) -> tuple[str, ...]:
-        return tuple(_read_attr(self._file()["mode/behavioral"].attrs["names"]))
-
-    @cached_property
-    def operation_names(self) -> tuple[str, ...]:
-        return tuple(_read_attr(self._file()["mode/operation"].attrs["names"]))
-
     def frame(self, index: int, camera: Camera = "left") -> np.ndarray:
-        """One HxWx3 uint8 frame; negative indices count from the end, as in Python."""
-        if self.encoding == "jpeg":
-            return decode_jpeg(self.jpeg(index, camera))
-        return self._ds(f"camera/{camera}")[self._check(index)]
+        """One HxWx3 uint8 frame; negative indices count from the end, as in Python.
+
+        A JPEG frame's header is read before it is decoded: a frame that is not the run's
+        declared size (a decompression bomb, say) is refused, not decoded.
+        """
+        if self.encoding != "jpeg":
+            return self._ds(f"camera/{camera}")[self._check(index)]
+        data = self.jpeg(index, camera)
+        try:
+            h, w, *_ = simplejpeg.decode_jpeg_header(data)
+        except ValueError as e:
+            raise RunFormatError(f"{self.path}: frame {index} ({camera}): {e}") from None
+        if (h, w) != (self.height, self.width):
+            raise RunFormatError(
+                f"{self.path}: frame {index} ({camera}) is {h}x{w} pixels, the run declares "
+                f"{self.height}x{self.width}"
+            )
+        return decode_jpeg(data)
 
     def jpeg(self, index: int, camera: Camera = "left", quality: int = 90) -> bytes:
         """One frame as JPEG bytes, without re-encoding when the run stores JPEG."""
@@ -495,8 +519,20 @@ class Run:
         i = self._check(index)
         off = self._offsets.get(camera)
         if off is None:
-            off = self._offsets[camera] = self._ds(f"camera/{camera}_offsets")[...]
+            off = self._offsets[camera] = self._load_offsets(camera)
         return self._ds(f"camera/{camera}")[off[i] : off[i + 1]].tobytes()
+
+    def _load_offsets(self, camera: Camera) -> np.ndarray:
+        """A camera's offsets, checked once: a frame must lie inside the stream and be no larger
+        than its declared size allows, so a frame read is bounded."""
+        key = f"camera/{camera}"
+        off = self._ds(f"{key}_offsets")[...]
+        problems = offset_problems(
+            key, off, self._ds(key).shape[0], max_jpeg_bytes(self.height, self.width)
+        )
+        if problems:
+            raise RunFormatError(f"{self.path}: {problems[0]}")
+        return off
 
     def _check(self, index: int) -> int:
         n = self._n
@@ -505,13 +541,31 @@ class Run:
         return index % n
 
     def dataset(self, name: str) -> np.ndarray | None:
-        """An extra dataset stored with the run (e.g. 'world/path'), or None when absent."""
+        """An extra dataset stored with the run (e.g. 'world/path'), or None when absent.
+
+        Refused (RunFormatError) when it holds more than MAX_EXTRA_BYTES: sizes are declared by
+        the file, and a declared size is not a promise.
+        """
         f = self._file()
-        return f[name][...] if name in f else None
+        ds = f.get(name)
+        if not isinstance(ds, h5py.Dataset):
+            return None
+        if ds.size * ds.dtype.itemsize > MAX_EXTRA_BYTES:
+            raise RunFormatError(
+                f"{self.path}: dataset /{name} declares {ds.shape} {ds.dtype}, more than the "
+                f"{MAX_EXTRA_BYTES} bytes a reader loads"
+            )
+        return ds[...]
 
     def dataset_attrs(self, name: str) -> dict[str, Any]:
         f = self._file()
-        return {k: _read_attr(v) for k, v in f[name].attrs.items()} if name in f else {}
+        obj = f.get(name)
+        if obj is None:
+            return {}
+        try:
+            return {k: _read_attr(obj.attrs, k) for k in obj.attrs}
+        except UnsafeFileError as e:
+            raise RunFormatError(f"{self.path}: /{name}: {e}") from None
 
     def summary(self, behavioral: np.ndarray | None = None) -> RunSummary:
         """Frames, duration, time per behavioral mode, corrections, autonomy.

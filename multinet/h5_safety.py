@@ -1,0 +1,190 @@
+"""Reading an untrusted HDF5 file without letting it reach outside itself or exhaust the reader.
+
+Every data file is a stranger's file. HDF5 can make a dataset read bytes from another file
+(external storage, external links, virtual datasets), hide a second file in front of itself (a
+user block), alias or loop its own tree (soft links, hard-link cycles), declare sizes it does not
+hold (a 10^12-element chunked dataset costs a few bytes on disk) and carry attributes that are
+bombs for a JSON parser (`"[" * 100000`). This module finds those before anything is read:
+
+- `outside_references(f)` walks the file with links *not* followed and names every object whose
+  storage or link leaves the file, plus chunks too large to decompress safely;
+- `read_attr(attrs, name)` reads one attribute with a size limit;
+- `parse_json(text)` parses JSON text with a size and a nesting-depth limit, never recursing
+  deeper than the limit (CPython's parser raises RecursionError, or worse, on deep nesting).
+
+It knows nothing of the run format; `multinet.run_layout` applies it to runs.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import Any
+
+import h5py
+import numpy as np
+
+MAX_OBJECTS = 10_000  # links walked; a run holds about 15, a run with extras a few dozen
+MAX_CHUNK_BYTES = 64 << 20  # one chunk decompressed: bounds a compression bomb per read
+MAX_ATTR_BYTES = 1 << 20  # one attribute, as stored, and as text once read
+MAX_ATTR_ELEMENTS = 4096  # an attribute array holds a few numbers (camera parameters), not data
+MAX_JSON_DEPTH = 32  # a labels or parameter object nests 3 or 4 deep
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)  # alternatives disjoint: linear time
+
+
+class UnsafeFileError(ValueError):
+    """An HDF5 object or attribute that a reader must not follow or read; the message says which."""
+
+
+class InvalidJsonError(UnsafeFileError):
+    """Text within the limits that is not JSON: callers may keep it as text."""
+
+
+def outside_references(f: h5py.File, *, max_objects: int = MAX_OBJECTS) -> list[str]:
+    """Every link and dataset of `f` that reads outside the file, in one line each.
+
+    Walks the tree with an explicit stack (no recursion, whatever the depth) and looks at each
+    link before following it: only hard links are followed, each object once (hard links may
+    form cycles). Soft links are refused too: a run file written by this project has none, and
+    a soft link can make one required dataset stand for another.
+    """
+    problems = []
+    if f.userblock_size:
+        problems.append(
+            f"the file starts with a {f.userblock_size}-byte user block (bytes HDF5 ignores, "
+            "which can hold another file); a run file has none"
+        )
+    seen = {f.id}
+    stack: list[tuple[str, h5py.Group]] = [("", f)]
+    count = 0
+    while stack:
+        prefix, group = stack.pop()
+        for name in group:
+            count += 1
+            if count > max_objects:
+                problems.append(f"more than {max_objects} objects in the file; not walking further")
+                return problems
+            path = f"{prefix}/{name}"
+            found = _link_problem(group, name, path)
+            if found is not None:
+                problems.append(found)
+                continue
+            obj = group.get(name)
+            if obj.id in seen:
+                continue
+            seen.add(obj.id)
+            if isinstance(obj, h5py.Group):
+                stack.append((path, obj))
+            elif isinstance(obj, h5py.Dataset):
+                problems += dataset_problems(obj, path)
+    return problems
+
+
+def _link_problem(group: h5py.Group, name: str, path: str) -> str | None:
+    try:
+        link = group.get(name, getlink=True)
+    except (TypeError, KeyError, OSError, RuntimeError) as e:  # user-defined link classes
+        return f"{path}: a link of a kind this reader does not follow ({e})"
+    if isinstance(link, h5py.ExternalLink):
+        return (
+            f"{path}: an external link to {link.filename!r}:{link.path}; "
+            "a run file must hold its own data"
+        )
+    if isinstance(link, h5py.SoftLink):
+        return f"{path}: a soft link to {link.path}; a run file holds only hard links"
+    if not isinstance(link, h5py.HardLink):
+        return f"{path}: a link of a kind this reader does not follow ({type(link).__name__})"
+    return None
+
+
+def dataset_problems(ds: h5py.Dataset, path: str) -> list[str]:
+    """Storage that leaves the file (external, virtual) or chunks too large to decompress."""
+    problems = []
+    if ds.external:
+        files = ", ".join(repr(str(name)) for name, *_ in ds.external[:3])
+        problems.append(
+            f"{path}: stored in other files ({files}); a run file must hold its own data"
+        )
+    if ds.is_virtual:
+        problems.append(
+            f"{path}: a virtual dataset (its data is mapped from other datasets or files); "
+            "a run file must hold its own data"
+        )
+    if ds.chunks is not None:
+        chunk_bytes = int(np.prod(ds.chunks, dtype=np.float64)) * ds.dtype.itemsize
+        if chunk_bytes > MAX_CHUNK_BYTES:
+            problems.append(
+                f"{path}: chunks of {chunk_bytes} bytes, more than the {MAX_CHUNK_BYTES} "
+                "a reader decompresses at once"
+            )
+    return problems
+
+
+def read_attr(attrs: h5py.AttributeManager, name: str, *, max_bytes: int = MAX_ATTR_BYTES) -> Any:
+    """One attribute as a Python value (str, number, list), refused when it is too large.
+
+    Bytes become text (UTF-8); numpy scalars and small arrays become Python numbers and lists.
+    JSON text stays text: `parse_json` decides.
+    """
+    try:
+        aid = attrs.get_id(name)  # a missing name raises KeyError, as attrs[name] does
+    except (OSError, RuntimeError, ValueError) as e:
+        raise UnsafeFileError(f"attribute {name!r} cannot be read ({e})") from None
+    elements = int(np.prod(aid.shape, dtype=np.float64)) if aid.shape else 1
+    if aid.get_storage_size() > max_bytes or elements > MAX_ATTR_ELEMENTS:
+        raise UnsafeFileError(
+            f"attribute {name!r} is too large ({aid.get_storage_size()} bytes, {elements} "
+            f"elements; at most {max_bytes} bytes and {MAX_ATTR_ELEMENTS} elements)"
+        )
+    try:
+        value = attrs[name]
+    except (OSError, RuntimeError, ValueError, TypeError) as e:
+        raise UnsafeFileError(f"attribute {name!r} cannot be read ({e})") from None
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", errors="replace")
+    if isinstance(value, str) and len(value) > max_bytes:  # variable-length text: known only now
+        raise UnsafeFileError(f"attribute {name!r} holds {len(value)} characters, over {max_bytes}")
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return [v.decode("utf-8", "replace") if isinstance(v, bytes) else v for v in value.tolist()]
+    return value
+
+
+def json_depth(text: str) -> int:
+    """How deep brackets nest in JSON text, strings skipped; linear time, no recursion."""
+    skeleton = _JSON_STRING.sub("", text).encode("utf-8", errors="replace")
+    codes = np.frombuffer(skeleton, np.uint8)
+    step = np.isin(codes, (ord("["), ord("{"))).astype(np.int64)
+    step -= np.isin(codes, (ord("]"), ord("}")))
+    return int(np.cumsum(step).max(initial=0))
+
+
+def parse_json(
+    text: str, *, what: str = "JSON text", max_chars: int = MAX_ATTR_BYTES,
+    max_depth: int = MAX_JSON_DEPTH,
+) -> Any:
+    """JSON text parsed with limits; `UnsafeFileError` names `what` and the limit crossed."""
+    if len(text) > max_chars:
+        raise UnsafeFileError(f"{what}: {len(text)} characters of JSON, more than {max_chars}")
+    depth = json_depth(text)
+    if depth > max_depth:
+        raise UnsafeFileError(f"{what}: JSON nested {depth} deep, more than {max_depth}")
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError) as e:
+        raise InvalidJsonError(f"{what}: not valid JSON ({e})") from None
+
+
+__all__ = [
+    "MAX_CHUNK_BYTES",
+    "MAX_JSON_DEPTH",
+    "InvalidJsonError",
+    "UnsafeFileError",
+    "dataset_problems",
+    "json_depth",
+    "outside_references",
+    "parse_json",
+    "read_attr",
+]
