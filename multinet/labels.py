@@ -5,6 +5,13 @@ as a list of edits in `<run>.labels.json`. The effective modes are the recorded 
 applied in order. Every change bumps a version; an edit names the version it was made on, and an
 edit made on an older version is refused, so two browser tabs cannot silently overwrite each other.
 Saves are atomic (temporary file, fsync, rename), so a crash leaves the old or the new labels.
+
+The sidecar stays small however long a person edits: once more than `2 * UNDO_DEPTH` edits are
+kept, the oldest are folded into `base`, the effective modes they left as run-length segments
+(only where they differ from the recording), and the newest `UNDO_DEPTH` stay undoable. An edit
+then costs the same at the 10,000th as at the first (it cost 19 ms at 1 and 239 ms at 3,900
+when every edit was kept; `benchmarks/labels_bench.py`). A sidecar with a base is format
+version 2, which an older reader refuses rather than mislabel.
 """
 
 from __future__ import annotations
@@ -22,11 +29,18 @@ from pathlib import Path
 import numpy as np
 
 from multinet.atomic import fsync_dir
+from multinet.h5_safety import UnsafeFileError, parse_json
+from multinet.modes import to_segments
 from multinet.runs import Run
 
 LABELS_FORMAT = "multinet-labels"
-LABELS_VERSION = 1
+LABELS_VERSION = 2  # written when edits were folded into `base`; else version 1, as before
+READS = (1, 2)
 LABELS_SUFFIX = ".labels.json"
+UNDO_DEPTH = 200  # edits always undoable; up to twice as many are kept between folds
+MAX_SIDECAR_CHARS = 64 << 20  # a sidecar is a few KB; a larger one is not ours
+MAX_SIDECAR_DEPTH = 4  # {"edits": [{...}]} or {"base": [[start, stop, mode]]}
+AS_RECORDED = 255  # a frame no folded edit changed (modes are uint8 indices below 255)
 
 
 class StaleLabelsError(Exception):
@@ -57,27 +71,48 @@ class LabelEdit:
 
 @dataclass
 class Labels:
+    """A run's labels: `base` (folded edits, as segments) then the undoable `edits` in order."""
+
     run_id: str
     n_frames: int
     version: int = 0
     edits: list[LabelEdit] = field(default_factory=list)
+    base: list[tuple[int, int, int]] = field(default_factory=list)  # (start, stop, mode)
+    folded: int = 0  # how many edits `base` holds
 
     def apply_to(self, recorded: np.ndarray) -> np.ndarray:
         """The effective per-frame behavioral modes: recorded modes with the edits in order."""
         out = np.array(recorded, dtype=np.uint8, copy=True)
+        for start, stop, mode in self.base:
+            out[start:stop] = mode
         for e in self.edits:
             out[e.start : e.stop] = e.mode
         return out
 
+    def fold(self, recorded: np.ndarray, keep: int = UNDO_DEPTH) -> None:
+        """Fold all but the newest `keep` edits into `base`; the effective modes do not change."""
+        cut = max(len(self.edits) - keep, 0)
+        old, self.edits = self.edits[:cut], self.edits[cut:]
+        if not old:
+            return
+        folded = Labels(self.run_id, self.n_frames, edits=old, base=self.base).apply_to(recorded)
+        marked = np.where(folded != recorded, folded, AS_RECORDED)
+        self.base = [(s.start, s.stop, s.value) for s in to_segments(marked)
+                     if s.value != AS_RECORDED]
+        self.folded += len(old)
+
     def to_json(self) -> dict:
-        return {
+        data = {
             "format": LABELS_FORMAT,
-            "format_version": LABELS_VERSION,
+            "format_version": 2 if self.folded else 1,
             "run_id": self.run_id,
             "n_frames": self.n_frames,
             "version": self.version,
             "edits": [asdict(e) for e in self.edits],
         }
+        if self.folded:
+            data |= {"folded": self.folded, "base": [list(seg) for seg in self.base]}
+        return data
 
 
 def labels_path(run_path: str | os.PathLike[str]) -> Path:
@@ -86,12 +121,20 @@ def labels_path(run_path: str | os.PathLike[str]) -> Path:
     return p.with_name(p.stem + LABELS_SUFFIX)
 
 
-def _parse(data: dict, source: Path) -> Labels:
-    if data.get("format") != LABELS_FORMAT or data.get("format_version") != LABELS_VERSION:
-        raise LabelFormatError(f"{source}: not a multinet labels file (version {LABELS_VERSION})")
+def _parse(data: object, source: Path) -> Labels:
+    if (
+        not isinstance(data, dict)
+        or data.get("format") != LABELS_FORMAT
+        or data.get("format_version") not in READS
+    ):
+        raise LabelFormatError(
+            f"{source}: not a multinet labels file (versions {', '.join(map(str, READS))})"
+        )
     try:
         edits = [LabelEdit(**e) for e in data["edits"]]
-        return Labels(str(data["run_id"]), int(data["n_frames"]), int(data["version"]), edits)
+        base = [(int(a), int(b), int(m)) for a, b, m in data.get("base", [])]
+        return Labels(str(data["run_id"]), int(data["n_frames"]), int(data["version"]), edits,
+                      base, int(data.get("folded", 0)))
     except (KeyError, TypeError, ValueError) as e:
         raise LabelFormatError(f"{source}: malformed labels file ({e})") from None
 
@@ -102,8 +145,11 @@ def load_labels(run: Run) -> Labels:
     if not path.exists():
         return Labels(run.run_id, len(run))
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            text = fh.read(MAX_SIDECAR_CHARS + 1)  # never more than the limit into memory
+        data = parse_json(text, what="the labels", max_chars=MAX_SIDECAR_CHARS,
+                          max_depth=MAX_SIDECAR_DEPTH)
+    except (OSError, UnsafeFileError) as e:
         raise LabelFormatError(f"{path}: unreadable labels file ({e})") from None
     labels = _parse(data, path)
     if labels.run_id != run.run_id:
@@ -112,10 +158,11 @@ def load_labels(run: Run) -> Labels:
             "move the labels file away"
         )
     n, n_modes = len(run), len(run.behavioral_names)
-    for e in labels.edits:  # a hand-edited sidecar must not crash, or silently mislabel, a run
-        if not (0 <= e.start < e.stop <= n and 0 <= e.mode < n_modes):
+    ranges = [(e.start, e.stop, e.mode) for e in labels.edits] + labels.base
+    for start, stop, mode in ranges:  # a hand-edited sidecar must not crash, or mislabel, a run
+        if not (0 <= start < stop <= n and 0 <= mode < n_modes):
             raise LabelFormatError(
-                f"{path}: edit of frames [{e.start}, {e.stop}) to mode {e.mode} does not fit a "
+                f"{path}: edit of frames [{start}, {stop}) to mode {mode} does not fit a "
                 f"run of {n} frames and {n_modes} modes; move the labels file away"
             )
     return labels
@@ -126,7 +173,8 @@ def save_labels(path: Path, labels: Labels) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as fh:
-            json.dump(labels.to_json(), fh, indent=1)
+            # dumps, not dump: json.dump always takes the pure-Python encoder
+            fh.write(json.dumps(labels.to_json(), separators=(",", ":")))
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -153,8 +201,13 @@ def _check_version(labels: Labels, version: int) -> None:
         raise StaleLabelsError(version, labels.version)
 
 
-def apply_edit(run: Run, start: int, stop: int, mode: int, *, version: int) -> Labels:
-    """Set frames [start, stop) to `mode`, if the labels are still at `version`."""
+def apply_edit(
+    run: Run, start: int, stop: int, mode: int, *, version: int, undo_depth: int = UNDO_DEPTH
+) -> Labels:
+    """Set frames [start, stop) to `mode`, if the labels are still at `version`.
+
+    More than `2 * undo_depth` kept edits are folded down to the newest `undo_depth`.
+    """
     n = len(run)
     if not 0 <= start < stop <= n:
         raise ValueError(f"frame range [{start}, {stop}) is empty or outside the run's 0..{n}")
@@ -166,6 +219,8 @@ def apply_edit(run: Run, start: int, stop: int, mode: int, *, version: int) -> L
         at = datetime.now(timezone.utc).isoformat(timespec="seconds")
         labels.edits.append(LabelEdit(start, stop, mode, version, at))
         labels.version += 1
+        if len(labels.edits) > 2 * undo_depth:
+            labels.fold(run.behavioral, undo_depth)
         save_labels(labels_path(run.path), labels)
         return labels
 
@@ -174,6 +229,11 @@ def undo_edit(run: Run, *, version: int) -> Labels:
     """Take back the most recent edit, if the labels are still at `version`."""
     with _locked(run) as labels:
         _check_version(labels, version)
+        if not labels.edits and labels.folded:
+            raise ValueError(
+                f"nothing more to undo: the {labels.folded} oldest edits were folded into the "
+                "labels (undo reaches back a few hundred edits)"
+            )
         if not labels.edits:
             raise ValueError("nothing to undo: the labels are as recorded")
         labels.edits.pop()

@@ -493,34 +493,35 @@ class Run:
         return self._signal("mode/operation")
 
     def frame(self, index: int, camera: Camera = "left") -> np.ndarray:
-        """One HxWx3 uint8 frame; negative indices count from the end, as in Python.
-
-        A JPEG frame's header is read before it is decoded: a frame that is not the run's
-        declared size (a decompression bomb, say) is refused, not decoded.
-        """
-        if self.encoding != "jpeg":
-            return self._ds(f"camera/{camera}")[self._check(index)]
-        data = self.jpeg(index, camera)
-        try:
-            h, w, *_ = simplejpeg.decode_jpeg_header(data)
-        except ValueError as e:
-            raise RunFormatError(f"{self.path}: frame {index} ({camera}): {e}") from None
-        if (h, w) != (self.height, self.width):
-            raise RunFormatError(
-                f"{self.path}: frame {index} ({camera}) is {h}x{w} pixels, the run declares "
-                f"{self.height}x{self.width}"
-            )
-        return decode_jpeg(data)
+        """One HxWx3 uint8 frame; negative indices count from the end, as in Python."""
+        if self.encoding == "jpeg":
+            return decode_jpeg(self.jpeg(index, camera))
+        return self._ds(f"camera/{camera}")[self._check(index)]
 
     def jpeg(self, index: int, camera: Camera = "left", quality: int = 90) -> bytes:
-        """One frame as JPEG bytes, without re-encoding when the run stores JPEG."""
+        """One frame as JPEG bytes, without re-encoding when the run stores JPEG.
+
+        The stored frame's header is read (about a microsecond) and a frame that is not the
+        run's declared size is refused: a few KB of JPEG can declare a 300 MB image, and
+        whoever decodes it (this reader, the browser) would pay for it.
+        """
         if self.encoding != "jpeg":
             return encode_jpeg(self.frame(index, camera), quality)
         i = self._check(index)
         off = self._offsets.get(camera)
         if off is None:
             off = self._offsets[camera] = self._load_offsets(camera)
-        return self._ds(f"camera/{camera}")[off[i] : off[i + 1]].tobytes()
+        data = self._ds(f"camera/{camera}")[off[i] : off[i + 1]].tobytes()
+        try:
+            h, w, *_ = simplejpeg.decode_jpeg_header(data)
+        except ValueError as e:
+            raise RunFormatError(f"{self.path}: frame {i} ({camera}): {e}") from None
+        if (h, w) != (self.height, self.width):
+            raise RunFormatError(
+                f"{self.path}: frame {i} ({camera}) is a {h}x{w} JPEG, the run declares "
+                f"{self.height}x{self.width}"
+            )
+        return data
 
     def _load_offsets(self, camera: Camera) -> np.ndarray:
         """A camera's offsets, checked once: a frame must lie inside the stream and be no larger

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import simplejpeg
 
 from multinet.run_layout import SIGNALS, Layout, check_layout, max_jpeg_bytes, offset_problems
 
@@ -52,13 +53,18 @@ def _check_file(f: h5py.File) -> list[str]:
 def _check_jpeg(f: h5py.File, key: str, layout: Layout) -> list[str]:
     ds, offsets = f[key], f[f"{key}_offsets"][...]
     found = offset_problems(key, offsets, ds.shape[0], max_jpeg_bytes(layout.height, layout.width))
-    return found or _check_jpeg_markers(key, ds, offsets)
+    return found or _check_jpeg_markers(key, ds, offsets, (layout.height, layout.width))
 
 
-def _check_jpeg_markers(key: str, ds: h5py.Dataset, offsets: np.ndarray) -> list[str]:
-    """Every frame must start with JPEG's SOI marker and end with EOI: cheap, catches cut bytes."""
+def _check_jpeg_markers(
+    key: str, ds: h5py.Dataset, offsets: np.ndarray, size: tuple[int, int]
+) -> list[str]:
+    """Every frame must start with JPEG's SOI marker and end with EOI (cheap, catches cut
+    bytes), and its header must declare the run's frame size (a 300 MB decode hides in a few
+    KB of JPEG; the reader refuses such a frame, validate names it)."""
     starts, ends = offsets[:-1], offsets[1:]
     ok = np.empty(starts.size, bool)
+    sized = np.ones(starts.size, bool)
     step = 1 << 25  # read the stream 32 MiB at a time: an hour of driving is gigabytes
     i = 0
     while i < starts.size:
@@ -68,12 +74,32 @@ def _check_jpeg_markers(key: str, ds: h5py.Dataset, offsets: np.ndarray) -> list
         s, e = starts[i:j] - base, ends[i:j] - base
         ok[i:j] = (stream[s] == 0xFF) & (stream[s + 1] == 0xD8)
         ok[i:j] &= (stream[e - 2] == 0xFF) & (stream[e - 1] == 0xD9)
+        for k in range(i, j):
+            sized[k] = _jpeg_size(stream[s[k - i] : e[k - i]]) == size
         i = j
-    bad = np.flatnonzero(~ok).tolist()
-    if not bad:
-        return []
+    problems = []
+    if (~ok).any():
+        problems.append(_frames(key, ~ok, "are not complete JPEG images"))
+    if (ok & ~sized).any():
+        problems.append(_frames(
+            key, ok & ~sized, f"are not {size[0]}x{size[1]} JPEG images (the /camera size)"
+        ))
+    return problems
+
+
+def _jpeg_size(data: np.ndarray) -> tuple[int, int] | None:
+    """(height, width) from a JPEG header, without decoding; None when there is no header."""
+    try:
+        h, w, *_ = simplejpeg.decode_jpeg_header(data.tobytes())
+    except ValueError:
+        return None
+    return h, w
+
+
+def _frames(key: str, mask: np.ndarray, what: str) -> str:
+    bad = np.flatnonzero(mask).tolist()
     shown = ", ".join(map(str, bad[:5])) + (" ..." if len(bad) > 5 else "")
-    return [f"/{key}: {len(bad)} frame(s) are not complete JPEG images (frames {shown})"]
+    return f"/{key}: {len(bad)} frame(s) {what} (frames {shown})"
 
 
 def _first(mask: np.ndarray) -> str:

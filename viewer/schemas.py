@@ -90,6 +90,9 @@ class LabelsPublic(BaseModel):
     frames: int
     edits: list[LabelEditPublic]
     segments: list[SegmentPublic]
+    folded_edits: int = Field(
+        0, description="older edits folded into the labels: kept in effect, no longer undoable"
+    )
 
 
 class LabelEditIn(BaseModel):

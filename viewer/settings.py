@@ -33,6 +33,7 @@ class Settings:
     max_export_jobs: int = 2
     predict_batch: int = 64  # moments per forward pass when predicting a whole run
     device: str = "auto"  # where the live model runs: auto (cuda when present), cpu, cuda, cuda:1
+    max_body_bytes: int = 1 << 20  # a request body; the largest the page sends is a few KB
 
     def __post_init__(self) -> None:
         for name in ("port", "rerun_web_port", "rerun_grpc_port", "viser_port"):
@@ -41,6 +42,8 @@ class Settings:
                 raise ValueError(f"{name} must be in 0..65535, not {value}")
         if self.max_training_jobs < 1 or self.max_export_jobs < 1:
             raise ValueError("max_training_jobs and max_export_jobs must be at least 1")
+        if self.max_body_bytes < 1:
+            raise ValueError(f"max_body_bytes must be at least 1, not {self.max_body_bytes}")
         if self.predict_batch < 1:
             raise ValueError(f"predict_batch must be at least 1, not {self.predict_batch}")
 

@@ -3,7 +3,8 @@
 Opening an HDF5 file costs about a millisecond and a frame read 15 us, so the frame endpoint keeps
 its runs open (a small LRU), and what derives from a run's labels (effective modes, summary) is
 recomputed only when the sidecar file changes. A run file is immutable once written; a replaced
-file (new inode or mtime) is reopened.
+file (new inode or mtime) is reopened. A file that is not a readable run is remembered with its
+reason until it changes, so a hostile file is examined once, not on every list request.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from multinet.labels import Labels, labels_path, load_labels
-from multinet.runs import Run, RunSummary
+from multinet.runs import Run, RunFormatError, RunSummary
 from viewer.workspace import Workspace
 
 MAX_OPEN = 32
@@ -86,6 +87,7 @@ class RunStore:
         self.workspace = workspace
         self._index: dict[str, Path] = {}
         self._open: OrderedDict[str, OpenRun] = OrderedDict()
+        self._refused: dict[Path, tuple[tuple[int, int], str]] = {}
         self._lock = threading.Lock()
 
     def names(self) -> list[str]:
@@ -118,7 +120,7 @@ class RunStore:
         stamp = _stamp(path)
         if stamp is None:
             raise RunNotFound(name)
-        entry = OpenRun(name, path, Run(path), stamp)
+        entry = OpenRun(name, path, self._open_run(path, stamp), stamp)
         with self._lock:
             old = self._open.pop(name, None)
             self._open[name] = entry
@@ -128,6 +130,21 @@ class RunStore:
         if old is not None:
             old.run.close()
         return entry
+
+    def _open_run(self, path: Path, stamp: tuple[int, int]) -> Run:
+        """`Run(path)`, or the RunFormatError it gave last time if the file has not changed."""
+        with self._lock:
+            refused = self._refused.get(path)
+        if refused is not None and refused[0] == stamp:
+            raise RunFormatError(refused[1])
+        try:
+            return Run(path)
+        except RunFormatError as e:
+            with self._lock:
+                if len(self._refused) > 4 * MAX_OPEN:
+                    self._refused.clear()
+                self._refused[path] = (stamp, str(e))
+            raise
 
     def close(self) -> None:
         with self._lock:

@@ -33,6 +33,7 @@ def labels_public(entry: OpenRun, labels: Labels | None = None) -> LabelsPublic:
             for e in labels.edits
         ],
         segments=segments(effective, names),
+        folded_edits=labels.folded,
     )
 
 

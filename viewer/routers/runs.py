@@ -156,7 +156,7 @@ def read_signals(entry: RunDep) -> SignalsPublic:
         **UNREADABLE,
     },
 )
-async def read_frame(
+def read_frame(
     name: Annotated[str, Path(max_length=128)],
     index: Annotated[int, Path(ge=-MAX_FRAME, le=MAX_FRAME)],
     store: StoreDep,
@@ -165,7 +165,9 @@ async def read_frame(
 ) -> Response:
     """One camera frame as stored (JPEG, not re-encoded), cacheable forever.
 
-    Async and inline on purpose: the read is ~15 us, cheaper than a hop to the thread pool.
+    A plain `def`, so it runs on the thread pool: the read is ~15 us for a stored JPEG, but
+    opening a run, loading its offsets or encoding a raw frame is file and CPU work that must
+    not hold the event loop (and with it `/health` and every other request).
     """
     entry = open_run(store, name)
     n = len(entry.run)
@@ -177,6 +179,6 @@ async def read_frame(
         return Response(status_code=304, headers=headers)
     try:
         data = entry.run.jpeg(index, camera)
-    except (OSError, KeyError, ValueError) as e:
+    except (OSError, KeyError, ValueError) as e:  # RunFormatError is a ValueError
         raise HTTPException(422, f"frame {index} of run {name!r} cannot be read: {e}") from None
     return Response(content=data, media_type="image/jpeg", headers=headers)

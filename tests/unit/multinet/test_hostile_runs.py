@@ -1,0 +1,331 @@
+"""Hostile run files, each built here with plain h5py: the reader refuses them before reading a
+byte outside the file, `validate` names the reason, and no bomb reaches a recursive parser."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from multinet.h5_safety import UnsafeFileError, json_depth, parse_json
+from multinet.runs import Run, RunFormatError, encode_jpeg
+from multinet.validate import validate
+
+SECRET = b"SECRET-OUTSIDE-BYTES-" * 40
+Edit = Callable[[h5py.File, Path], None]
+
+
+def write_plain(path: Path, n: int = 3, edit: Edit | None = None, userblock: int = 0) -> Path:
+    """A valid JPEG run written with plain h5py (docs/FORMAT.md), then changed by `edit`."""
+    jpegs = [encode_jpeg(np.full((94, 168, 3), 30 * i, np.uint8)) for i in range(n)]
+    offsets = np.concatenate([[0], np.cumsum([len(b) for b in jpegs])]).astype(np.int64)
+    extra = {"userblock_size": userblock} if userblock else {}
+    with h5py.File(path, "w", libver=("v110", "v110"), **extra) as f:
+        f.attrs.update({"format": "multinet-run", "format_version": 1, "run_id": path.stem,
+                        "frame_rate": 30.0, "source": "hostile test"})
+        cam = f.create_group("camera")
+        cam.attrs.update({"encoding": "jpeg", "height": 94, "width": 168})
+        for side in ("left", "right"):
+            cam[side] = np.frombuffer(b"".join(jpegs), np.uint8)
+            cam[f"{side}_offsets"] = offsets
+        cam["timestamp"] = np.arange(n) / 30.0
+        f["control/steer"] = np.full(n, 0.5, np.float32)
+        f["control/motor"] = np.full(n, 0.5, np.float32)
+        f["mode/behavioral"] = np.zeros(n, np.uint8)
+        f["mode/operation"] = np.zeros(n, np.uint8)
+        f["mode/behavioral"].attrs["names"] = json.dumps(["direct", "follow", "furtive"])
+        f["mode/operation"].attrs["names"] = json.dumps(["expert", "autonomous", "correctional"])
+        if edit is not None:
+            edit(f, path.parent)
+    return path
+
+
+def _secret_file(folder: Path) -> Path:
+    path = folder / "private.txt"
+    path.write_bytes(SECRET)
+    return path
+
+
+def external_storage(f: h5py.File, folder: Path) -> None:
+    """The issue's reproduction: frame 0 is a JPEG SOI, a file outside, and an EOI."""
+    (folder / "soi.bin").write_bytes(b"\xff\xd8")
+    (folder / "eoi.bin").write_bytes(b"\xff\xd9")
+    secret = _secret_file(folder)
+    parts = [(str(folder / "soi.bin"), 0, 2), (str(secret), 0, len(SECRET)),
+             (str(folder / "eoi.bin"), 0, 2)]
+    size = sum(p[2] for p in parts)
+    del f["camera/left"], f["camera/left_offsets"]
+    f.create_dataset("camera/left", shape=(size,), dtype=np.uint8, external=parts)
+    f["camera/left_offsets"] = np.array([0, size], np.int64)
+    for key in ("camera/timestamp", "control/steer", "control/motor", "mode/behavioral",
+                "mode/operation", "camera/right", "camera/right_offsets"):
+        data = f[key][...]
+        attrs = dict(f[key].attrs)
+        del f[key]
+        f[key] = data[:1] if "right" not in key else data
+        f[key].attrs.update(attrs)
+    del f["camera/right"], f["camera/right_offsets"]
+    f["camera/right"] = h5py.SoftLink("/camera/left")  # looks like a stereo pair
+    f["camera/right_offsets"] = h5py.SoftLink("/camera/left_offsets")
+
+
+def _outside_stream(folder: Path) -> tuple[Path, int]:
+    """Another HDF5 file holding the secret as a uint8 stream."""
+    other = folder / "other.h5"
+    with h5py.File(other, "w") as g:
+        g["stream"] = np.frombuffer(SECRET, np.uint8)
+    return other, len(SECRET)
+
+
+def external_link(f: h5py.File, folder: Path) -> None:
+    other, size = _outside_stream(folder)
+    del f["camera/left"]
+    f["camera/left"] = h5py.ExternalLink(str(other), "/stream")
+
+
+def virtual_dataset(f: h5py.File, folder: Path) -> None:
+    other, size = _outside_stream(folder)
+    layout = h5py.VirtualLayout(shape=(f["camera/left"].shape[0],), dtype=np.uint8)
+    layout[:size] = h5py.VirtualSource(str(other), "stream", shape=(size,))
+    del f["camera/left"]
+    f.create_virtual_dataset("camera/left", layout)
+
+
+def soft_link(f: h5py.File, folder: Path) -> None:
+    del f["camera/right"]
+    f["camera/right"] = h5py.SoftLink("/camera/left")
+
+
+@pytest.mark.parametrize(
+    "edit, fragment",
+    [
+        (external_storage, "stored in other files"),
+        (external_link, "an external link to"),
+        (virtual_dataset, "a virtual dataset"),
+        (soft_link, "a soft link to /camera/left"),
+    ],
+    ids=["external-storage", "external-link", "virtual", "soft-link"],
+)
+def test_storage_or_links_outside_the_file_are_refused(tmp_path: Path, edit: Edit,
+                                                       fragment: str) -> None:
+    path = write_plain(tmp_path / "hostile.h5", edit=edit)
+    with h5py.File(path, "r") as f:  # without the check, plain h5py reads the outside bytes
+        if edit is not soft_link:
+            assert SECRET[:20] in f["camera/left"][...].tobytes()
+    problems = validate(path)
+    assert problems and all("a run file" in p for p in problems), problems
+    assert any(fragment in p for p in problems), problems
+    with pytest.raises(RunFormatError, match=fragment):
+        Run(path)
+
+
+def test_user_block_is_refused(tmp_path: Path) -> None:
+    path = write_plain(tmp_path / "userblock.h5", userblock=512)
+    with open(path, "r+b") as fh:  # a second file hidden where HDF5 does not look
+        fh.write(encode_jpeg(np.zeros((8, 8, 3), np.uint8))[:500])
+    assert h5py.is_hdf5(path)
+    problems = validate(path)
+    assert len(problems) == 1 and "512-byte user block" in problems[0], problems
+    with pytest.raises(RunFormatError, match="user block"):
+        Run(path)
+
+
+def test_deep_groups_and_hard_link_cycles_are_walked_without_recursion(tmp_path: Path) -> None:
+    def tangle(f: h5py.File, folder: Path) -> None:
+        g = f.create_group("/".join(["extra"] * 1500))  # deeper than Python's recursion limit
+        g["back"] = f["extra"]  # a hard-link cycle
+        g["data"] = np.arange(3)
+
+    path = write_plain(tmp_path / "tangle.h5", edit=tangle)
+    assert validate(path) == []
+    with Run(path) as run:
+        assert len(run) == 3
+
+
+def _root_attr(value: object) -> Edit:
+    def edit(f: h5py.File, folder: Path) -> None:
+        f.attrs["car"] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    "value, fragment",
+    [
+        ("[" * 100_000 + "]" * 100_000, "JSON nested 100000 deep, more than 32"),
+        ("{\"a\":" * 1000 + "1" + "}" * 1000, "JSON nested 1000 deep"),
+        ("[" + "1," * 600_000 + "1]", "1200003 characters, over 1048576"),
+        (np.zeros(100_000, np.float64), "too large"),
+    ],
+    ids=["bracket-bomb", "object-bomb", "huge-json", "huge-array"],
+)
+def test_attribute_bombs_are_refused_with_the_limit(tmp_path: Path, value: object,
+                                                    fragment: str) -> None:
+    path = write_plain(tmp_path / "bomb.h5", edit=_root_attr(value))
+    t0 = time.perf_counter()
+    problems = validate(path)
+    assert len(problems) == 1 and fragment in problems[0], problems
+    assert "root attribute 'car'" in problems[0] or "attribute 'car'" in problems[0]
+    with pytest.raises(RunFormatError, match=fragment):
+        Run(path)
+    assert time.perf_counter() - t0 < 2
+
+
+def test_small_json_attributes_still_decode(tmp_path: Path) -> None:
+    path = write_plain(tmp_path / "car.h5", edit=_root_attr(json.dumps({"wheelbase": [0.26]})))
+    with Run(path) as run:
+        assert run.attrs["car"] == {"wheelbase": [0.26]}
+    assert validate(path) == []
+
+
+def test_huge_declared_shape_is_refused_before_reading(tmp_path: Path) -> None:
+    """10^12 timestamps declared cost a few bytes on disk and a MemoryError to read."""
+
+    def huge(f: h5py.File, folder: Path) -> None:
+        del f["camera/timestamp"]
+        f.create_dataset("camera/timestamp", shape=(10**12,), maxshape=(None,), dtype=np.float64,
+                         chunks=(4096,))
+
+    path = write_plain(tmp_path / "huge_shape.h5", edit=huge)
+    problems = validate(path)
+    assert any("1000000000000 frames declared, more than the 10000000" in p for p in problems)
+    with pytest.raises(RunFormatError, match="1000000000000"):
+        Run(path)
+
+
+def _replace(key: str, data: object) -> Edit:
+    def edit(f: h5py.File, folder: Path) -> None:
+        attrs = dict(f[key].attrs)
+        del f[key]
+        f[key] = data
+        f[key].attrs.update(attrs)
+
+    return edit
+
+
+def _steer_declared_huge(f: h5py.File, folder: Path) -> None:
+    del f["control/steer"]
+    f.create_dataset("control/steer", shape=(10**12,), maxshape=(None,), dtype=np.float32,
+                     chunks=(4096,))
+
+
+def _names(value: str) -> Edit:
+    def edit(f: h5py.File, folder: Path) -> None:
+        f["mode/behavioral"].attrs["names"] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    "edit, fragment",
+    [
+        (_names(json.dumps([0, 1, 2])), "/mode/behavioral: attribute names must list 1..255"),
+        (_names(json.dumps([])), "/mode/behavioral: attribute names must list"),
+        (_replace("control/steer", np.array([b"left", b"right", b"up"])),
+         "/control/steer: expected float, found |S5"),
+        (_steer_declared_huge, "/control/steer: 1000000000000 frames declared"),
+        (_replace("camera/left_offsets", np.array([0, 10], np.int64)),
+         "lengths disagree: /camera/left: 1, /camera/right: 3"),
+        (_replace("control/motor", np.full(2, 0.5, np.float32)),
+         "lengths disagree"),
+        (_replace("camera/timestamp", np.zeros((3, 2))), "/camera/timestamp: expected 1-D"),
+    ],
+    ids=["names-ints", "names-empty", "steer-string", "steer-1e12", "short-offsets",
+         "short-signal", "timestamp-2d"],
+)
+def test_layout_faults_that_were_500s_are_named(tmp_path: Path, edit: Edit, fragment: str) -> None:
+    path = write_plain(tmp_path / "bad.h5", edit=edit)
+    problems = validate(path)
+    assert any(fragment in p for p in problems), problems
+    with pytest.raises(RunFormatError, match="not a valid run"):
+        Run(path)
+
+
+def test_a_frame_that_declares_a_larger_image_is_never_decoded(tmp_path: Path) -> None:
+    """A 2000x2000 JPEG (a few KB, 12 MB decoded) in a run that declares 94x168."""
+    big = encode_jpeg(np.zeros((2000, 2000, 3), np.uint8), quality=10)
+
+    def bomb(f: h5py.File, folder: Path) -> None:
+        off = f["camera/left_offsets"][...]
+        stream = f["camera/left"][...].tobytes()
+        data = big + stream[off[1]:]
+        _replace("camera/left", np.frombuffer(data, np.uint8))(f, folder)
+        _replace("camera/left_offsets", np.concatenate([[0], off[1:] - off[1] + len(big)]))(
+            f, folder)
+
+    path = write_plain(tmp_path / "decode_bomb.h5", edit=bomb)
+    problems = validate(path)
+    assert len(problems) == 1 and "are not 94x168 JPEG images" in problems[0], problems
+    assert "(frames 0)" in problems[0]
+    with Run(path) as run:
+        with pytest.raises(RunFormatError, match="is a 2000x2000 JPEG, the run declares 94x168"):
+            run.jpeg(0)
+        with pytest.raises(RunFormatError, match="2000x2000"):
+            run.frame(0)
+        assert run.frame(1).shape == (94, 168, 3)  # the other frames still read
+
+
+def test_a_frame_larger_than_its_size_allows_is_refused(tmp_path: Path) -> None:
+    def padded(f: h5py.File, folder: Path) -> None:
+        off = f["camera/left_offsets"][...]
+        stream = f["camera/left"][...].tobytes()
+        pad = 2 << 20
+        first = stream[: off[1] - 2] + b"\0" * pad + stream[off[1] - 2 : off[1]]
+        _replace("camera/left", np.frombuffer(first + stream[off[1]:], np.uint8))(f, folder)
+        _replace("camera/left_offsets", np.concatenate([[0], off[1:] + pad]))(f, folder)
+
+    path = write_plain(tmp_path / "padded.h5", edit=padded)
+    problems = validate(path)
+    assert len(problems) == 1 and "more than the 1095952 its size allows" in problems[0], problems
+    with Run(path) as run, pytest.raises(RunFormatError, match="its size allows"):
+        run.jpeg(1)
+
+
+def test_raw_chunks_too_large_to_decompress_are_refused(tmp_path: Path) -> None:
+    def chunky(f: h5py.File, folder: Path) -> None:
+        f["camera"].attrs["encoding"] = "raw"
+        for side in ("left", "right"):
+            del f[f"camera/{side}"], f[f"camera/{side}_offsets"]
+            f.create_dataset(f"camera/{side}", shape=(3, 94, 168, 3), dtype=np.uint8,
+                             maxshape=(None, 94, 168, 3), chunks=(2000, 94, 168, 3),
+                             compression="lzf")
+
+    path = write_plain(tmp_path / "chunky.h5", edit=chunky)
+    problems = validate(path)
+    assert any("chunks of 94752000 bytes" in p for p in problems), problems
+    with pytest.raises(RunFormatError, match="chunks of"):
+        Run(path)
+
+
+def test_camera_size_limits(tmp_path: Path) -> None:
+    def giant(f: h5py.File, folder: Path) -> None:
+        f["camera"].attrs.update({"height": 100_000, "width": 100_000})
+
+    path = write_plain(tmp_path / "giant.h5", edit=giant)
+    assert any("frames of 100000x100000 pixels" in p for p in validate(path))
+    with pytest.raises(RunFormatError, match="100000x100000"):
+        Run(path)
+
+
+def test_extra_dataset_declaring_terabytes_is_refused(tmp_path: Path) -> None:
+    def world(f: h5py.File, folder: Path) -> None:
+        f.create_dataset("world/path", shape=(10**11, 2), maxshape=(None, 2), dtype=np.float64,
+                         chunks=(4096, 2))
+
+    path = write_plain(tmp_path / "world.h5", edit=world)
+    with Run(path) as run, pytest.raises(RunFormatError, match="dataset /world/path declares"):
+        run.dataset("world/path")
+
+
+def test_json_limits_count_brackets_outside_strings_only() -> None:
+    assert json_depth('["[[[[", {"a": "}}}}"}]') == 2
+    assert parse_json('{"a": [1, {"b": "[[["}]}') == {"a": [1, {"b": "[[["}]}
+    with pytest.raises(UnsafeFileError, match="nested 33 deep"):
+        parse_json("[" * 33 + "]" * 33)
+    with pytest.raises(UnsafeFileError, match="not valid JSON"):
+        parse_json("[1, 2")
