@@ -30,6 +30,9 @@ MAX_ATTR_BYTES = 1 << 20  # one attribute, as stored, and as text once read
 MAX_ATTR_ELEMENTS = 4096  # an attribute array holds a few numbers (camera parameters), not data
 MAX_JSON_DEPTH = 32  # a labels or parameter object nests 3 or 4 deep
 
+_BRACKET_STEP = np.zeros(256, np.int8)
+_BRACKET_STEP[[ord("["), ord("{")]] = 1
+_BRACKET_STEP[[ord("]"), ord("}")]] = -1
 _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)  # alternatives disjoint: linear time
 
 
@@ -155,21 +158,23 @@ def read_attr(attrs: h5py.AttributeManager, name: str, *, max_bytes: int = MAX_A
 def json_depth(text: str) -> int:
     """How deep brackets nest in JSON text, strings skipped; linear time, no recursion."""
     skeleton = _JSON_STRING.sub("", text).encode("utf-8", errors="replace")
-    codes = np.frombuffer(skeleton, np.uint8)
-    step = np.isin(codes, (ord("["), ord("{"))).astype(np.int64)
-    step -= np.isin(codes, (ord("]"), ord("}")))
-    return int(np.cumsum(step).max(initial=0))
+    step = _BRACKET_STEP[np.frombuffer(skeleton, np.uint8)]  # +1 opens, -1 closes, else 0
+    return int(np.cumsum(step, dtype=np.int64).max(initial=0))
 
 
 def parse_json(
     text: str, *, what: str = "JSON text", max_chars: int = MAX_ATTR_BYTES,
-    max_depth: int = MAX_JSON_DEPTH,
+    max_depth: int | None = MAX_JSON_DEPTH,
 ) -> Any:
-    """JSON text parsed with limits; `UnsafeFileError` names `what` and the limit crossed."""
+    """JSON text parsed with limits; `UnsafeFileError` names `what` and the limit crossed.
+
+    `max_depth=None` skips the depth scan (1 ms per 30 KB) where the caller checks the shape of
+    what it gets anyway: the C parser then stops a bomb with a RecursionError, refused here.
+    """
     if len(text) > max_chars:
         raise UnsafeFileError(f"{what}: {len(text)} characters of JSON, more than {max_chars}")
-    depth = json_depth(text)
-    if depth > max_depth:
+    depth = 0 if max_depth is None else json_depth(text)
+    if max_depth is not None and depth > max_depth:
         raise UnsafeFileError(f"{what}: JSON nested {depth} deep, more than {max_depth}")
     try:
         return json.loads(text)

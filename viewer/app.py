@@ -156,8 +156,9 @@ def validation_detail(errors: list[dict]) -> str:
 
 
 MAX_ECHO = 200  # characters of a bad input a 422 repeats back
-_ECHO = reprlib.Repr(maxlevel=3, maxdict=6, maxlist=6, maxtuple=6, maxstring=MAX_ECHO,
-                     maxlong=40, maxother=MAX_ECHO)
+_ECHO = reprlib.Repr()  # keyword arguments only from Python 3.12
+_ECHO.maxlevel, _ECHO.maxdict, _ECHO.maxlist, _ECHO.maxtuple = 3, 6, 6, 6
+_ECHO.maxstring, _ECHO.maxlong, _ECHO.maxother = MAX_ECHO, 40, MAX_ECHO
 
 
 def brief(value: Any) -> Any:

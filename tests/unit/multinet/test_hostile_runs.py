@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import h5py
@@ -15,90 +14,18 @@ import pytest
 from multinet.h5_safety import UnsafeFileError, json_depth, parse_json
 from multinet.runs import Run, RunFormatError, encode_jpeg
 from multinet.validate import validate
-
-SECRET = b"SECRET-OUTSIDE-BYTES-" * 40
-Edit = Callable[[h5py.File, Path], None]
-
-
-def write_plain(path: Path, n: int = 3, edit: Edit | None = None, userblock: int = 0) -> Path:
-    """A valid JPEG run written with plain h5py (docs/FORMAT.md), then changed by `edit`."""
-    jpegs = [encode_jpeg(np.full((94, 168, 3), 30 * i, np.uint8)) for i in range(n)]
-    offsets = np.concatenate([[0], np.cumsum([len(b) for b in jpegs])]).astype(np.int64)
-    extra = {"userblock_size": userblock} if userblock else {}
-    with h5py.File(path, "w", libver=("v110", "v110"), **extra) as f:
-        f.attrs.update({"format": "multinet-run", "format_version": 1, "run_id": path.stem,
-                        "frame_rate": 30.0, "source": "hostile test"})
-        cam = f.create_group("camera")
-        cam.attrs.update({"encoding": "jpeg", "height": 94, "width": 168})
-        for side in ("left", "right"):
-            cam[side] = np.frombuffer(b"".join(jpegs), np.uint8)
-            cam[f"{side}_offsets"] = offsets
-        cam["timestamp"] = np.arange(n) / 30.0
-        f["control/steer"] = np.full(n, 0.5, np.float32)
-        f["control/motor"] = np.full(n, 0.5, np.float32)
-        f["mode/behavioral"] = np.zeros(n, np.uint8)
-        f["mode/operation"] = np.zeros(n, np.uint8)
-        f["mode/behavioral"].attrs["names"] = json.dumps(["direct", "follow", "furtive"])
-        f["mode/operation"].attrs["names"] = json.dumps(["expert", "autonomous", "correctional"])
-        if edit is not None:
-            edit(f, path.parent)
-    return path
-
-
-def _secret_file(folder: Path) -> Path:
-    path = folder / "private.txt"
-    path.write_bytes(SECRET)
-    return path
-
-
-def external_storage(f: h5py.File, folder: Path) -> None:
-    """The issue's reproduction: frame 0 is a JPEG SOI, a file outside, and an EOI."""
-    (folder / "soi.bin").write_bytes(b"\xff\xd8")
-    (folder / "eoi.bin").write_bytes(b"\xff\xd9")
-    secret = _secret_file(folder)
-    parts = [(str(folder / "soi.bin"), 0, 2), (str(secret), 0, len(SECRET)),
-             (str(folder / "eoi.bin"), 0, 2)]
-    size = sum(p[2] for p in parts)
-    del f["camera/left"], f["camera/left_offsets"]
-    f.create_dataset("camera/left", shape=(size,), dtype=np.uint8, external=parts)
-    f["camera/left_offsets"] = np.array([0, size], np.int64)
-    for key in ("camera/timestamp", "control/steer", "control/motor", "mode/behavioral",
-                "mode/operation", "camera/right", "camera/right_offsets"):
-        data = f[key][...]
-        attrs = dict(f[key].attrs)
-        del f[key]
-        f[key] = data[:1] if "right" not in key else data
-        f[key].attrs.update(attrs)
-    del f["camera/right"], f["camera/right_offsets"]
-    f["camera/right"] = h5py.SoftLink("/camera/left")  # looks like a stereo pair
-    f["camera/right_offsets"] = h5py.SoftLink("/camera/left_offsets")
-
-
-def _outside_stream(folder: Path) -> tuple[Path, int]:
-    """Another HDF5 file holding the secret as a uint8 stream."""
-    other = folder / "other.h5"
-    with h5py.File(other, "w") as g:
-        g["stream"] = np.frombuffer(SECRET, np.uint8)
-    return other, len(SECRET)
-
-
-def external_link(f: h5py.File, folder: Path) -> None:
-    other, size = _outside_stream(folder)
-    del f["camera/left"]
-    f["camera/left"] = h5py.ExternalLink(str(other), "/stream")
-
-
-def virtual_dataset(f: h5py.File, folder: Path) -> None:
-    other, size = _outside_stream(folder)
-    layout = h5py.VirtualLayout(shape=(f["camera/left"].shape[0],), dtype=np.uint8)
-    layout[:size] = h5py.VirtualSource(str(other), "stream", shape=(size,))
-    del f["camera/left"]
-    f.create_virtual_dataset("camera/left", layout)
-
-
-def soft_link(f: h5py.File, folder: Path) -> None:
-    del f["camera/right"]
-    f["camera/right"] = h5py.SoftLink("/camera/left")
+from tests.hostile_files import (
+    SECRET,
+    Edit,
+    external_link,
+    external_storage,
+    huge_timestamps,
+    replace,
+    root_attr,
+    soft_link,
+    virtual_dataset,
+    write_plain,
+)
 
 
 @pytest.mark.parametrize(
@@ -147,13 +74,6 @@ def test_deep_groups_and_hard_link_cycles_are_walked_without_recursion(tmp_path:
         assert len(run) == 3
 
 
-def _root_attr(value: object) -> Edit:
-    def edit(f: h5py.File, folder: Path) -> None:
-        f.attrs["car"] = value
-
-    return edit
-
-
 @pytest.mark.parametrize(
     "value, fragment",
     [
@@ -166,7 +86,7 @@ def _root_attr(value: object) -> Edit:
 )
 def test_attribute_bombs_are_refused_with_the_limit(tmp_path: Path, value: object,
                                                     fragment: str) -> None:
-    path = write_plain(tmp_path / "bomb.h5", edit=_root_attr(value))
+    path = write_plain(tmp_path / "bomb.h5", edit=root_attr(value))
     t0 = time.perf_counter()
     problems = validate(path)
     assert len(problems) == 1 and fragment in problems[0], problems
@@ -177,7 +97,7 @@ def test_attribute_bombs_are_refused_with_the_limit(tmp_path: Path, value: objec
 
 
 def test_small_json_attributes_still_decode(tmp_path: Path) -> None:
-    path = write_plain(tmp_path / "car.h5", edit=_root_attr(json.dumps({"wheelbase": [0.26]})))
+    path = write_plain(tmp_path / "car.h5", edit=root_attr(json.dumps({"wheelbase": [0.26]})))
     with Run(path) as run:
         assert run.attrs["car"] == {"wheelbase": [0.26]}
     assert validate(path) == []
@@ -185,27 +105,11 @@ def test_small_json_attributes_still_decode(tmp_path: Path) -> None:
 
 def test_huge_declared_shape_is_refused_before_reading(tmp_path: Path) -> None:
     """10^12 timestamps declared cost a few bytes on disk and a MemoryError to read."""
-
-    def huge(f: h5py.File, folder: Path) -> None:
-        del f["camera/timestamp"]
-        f.create_dataset("camera/timestamp", shape=(10**12,), maxshape=(None,), dtype=np.float64,
-                         chunks=(4096,))
-
-    path = write_plain(tmp_path / "huge_shape.h5", edit=huge)
+    path = write_plain(tmp_path / "huge_shape.h5", edit=huge_timestamps)
     problems = validate(path)
     assert any("1000000000000 frames declared, more than the 10000000" in p for p in problems)
     with pytest.raises(RunFormatError, match="1000000000000"):
         Run(path)
-
-
-def _replace(key: str, data: object) -> Edit:
-    def edit(f: h5py.File, folder: Path) -> None:
-        attrs = dict(f[key].attrs)
-        del f[key]
-        f[key] = data
-        f[key].attrs.update(attrs)
-
-    return edit
 
 
 def _steer_declared_huge(f: h5py.File, folder: Path) -> None:
@@ -226,14 +130,14 @@ def _names(value: str) -> Edit:
     [
         (_names(json.dumps([0, 1, 2])), "/mode/behavioral: attribute names must list 1..255"),
         (_names(json.dumps([])), "/mode/behavioral: attribute names must list"),
-        (_replace("control/steer", np.array([b"left", b"right", b"up"])),
+        (replace("control/steer", np.array([b"left", b"right", b"up"])),
          "/control/steer: expected float, found |S5"),
         (_steer_declared_huge, "/control/steer: 1000000000000 frames declared"),
-        (_replace("camera/left_offsets", np.array([0, 10], np.int64)),
+        (replace("camera/left_offsets", np.array([0, 10], np.int64)),
          "lengths disagree: /camera/left: 1, /camera/right: 3"),
-        (_replace("control/motor", np.full(2, 0.5, np.float32)),
+        (replace("control/motor", np.full(2, 0.5, np.float32)),
          "lengths disagree"),
-        (_replace("camera/timestamp", np.zeros((3, 2))), "/camera/timestamp: expected 1-D"),
+        (replace("camera/timestamp", np.zeros((3, 2))), "/camera/timestamp: expected 1-D"),
     ],
     ids=["names-ints", "names-empty", "steer-string", "steer-1e12", "short-offsets",
          "short-signal", "timestamp-2d"],
@@ -254,8 +158,8 @@ def test_a_frame_that_declares_a_larger_image_is_never_decoded(tmp_path: Path) -
         off = f["camera/left_offsets"][...]
         stream = f["camera/left"][...].tobytes()
         data = big + stream[off[1]:]
-        _replace("camera/left", np.frombuffer(data, np.uint8))(f, folder)
-        _replace("camera/left_offsets", np.concatenate([[0], off[1:] - off[1] + len(big)]))(
+        replace("camera/left", np.frombuffer(data, np.uint8))(f, folder)
+        replace("camera/left_offsets", np.concatenate([[0], off[1:] - off[1] + len(big)]))(
             f, folder)
 
     path = write_plain(tmp_path / "decode_bomb.h5", edit=bomb)
@@ -276,8 +180,8 @@ def test_a_frame_larger_than_its_size_allows_is_refused(tmp_path: Path) -> None:
         stream = f["camera/left"][...].tobytes()
         pad = 2 << 20
         first = stream[: off[1] - 2] + b"\0" * pad + stream[off[1] - 2 : off[1]]
-        _replace("camera/left", np.frombuffer(first + stream[off[1]:], np.uint8))(f, folder)
-        _replace("camera/left_offsets", np.concatenate([[0], off[1:] + pad]))(f, folder)
+        replace("camera/left", np.frombuffer(first + stream[off[1]:], np.uint8))(f, folder)
+        replace("camera/left_offsets", np.concatenate([[0], off[1:] + pad]))(f, folder)
 
     path = write_plain(tmp_path / "padded.h5", edit=padded)
     problems = validate(path)

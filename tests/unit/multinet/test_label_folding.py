@@ -93,5 +93,5 @@ def test_a_base_that_does_not_fit_the_run_is_refused(make_run) -> None:
 def test_a_sidecar_bomb_is_a_format_error_not_a_recursion(make_run) -> None:
     with Run(make_run(n=5)) as run:
         labels_path(run.path).write_text("[" * 200_000 + "]" * 200_000)
-        with pytest.raises(LabelFormatError, match="nested 200000 deep"):
+        with pytest.raises(LabelFormatError, match="unreadable labels file.*recursion"):
             load_labels(run)
