@@ -240,13 +240,13 @@ def mode_names(ds: h5py.Dataset, key: str) -> tuple[str, ...]:
 def _check_lengths(f: h5py.File, layout: Layout) -> list[str]:
     lengths = layout.lengths
     problems = []
+    if lengths and max(lengths.values()) > MAX_FRAMES:  # first: it is why nothing else is read
+        key, n = max(lengths.items(), key=lambda kv: kv[1])
+        problems.append(f"/{key}: {n} frames declared, more than the {MAX_FRAMES} a reader accepts")
     if len(set(lengths.values())) > 1:
         detail = ", ".join(f"/{k}: {n}" for k, n in lengths.items())
         problems.append(f"lengths disagree: {detail}")
-    if lengths and max(lengths.values()) > MAX_FRAMES:
-        key, n = max(lengths.items(), key=lambda kv: kv[1])
-        problems.append(f"/{key}: {n} frames declared, more than the {MAX_FRAMES} a reader accepts")
-    elif lengths and max(lengths.values()) == 0:
+    if lengths and max(lengths.values()) == 0:
         problems.append("the run has no frames")
     agreed = set(lengths.values())
     layout.n_frames = next(iter(agreed)) if len(agreed) == 1 else 0

@@ -19,8 +19,12 @@ SECRET = b"SECRET-OUTSIDE-BYTES-" * 40
 Edit = Callable[[h5py.File, Path], None]
 
 
-def write_plain(path: Path, n: int = 3, edit: Edit | None = None, userblock: int = 0) -> Path:
-    """A valid JPEG run written with plain h5py (docs/FORMAT.md), then changed by `edit`."""
+def write_plain(
+    path: Path, n: int = 3, edit: Edit | None = None, userblock: int = 0,
+    outside: Path | None = None,
+) -> Path:
+    """A valid JPEG run written with plain h5py (docs/FORMAT.md), then changed by `edit`, which
+    writes the files it points at into `outside` (default: beside the run)."""
     jpegs = [encode_jpeg(np.full((94, 168, 3), 30 * i, np.uint8)) for i in range(n)]
     offsets = np.concatenate([[0], np.cumsum([len(b) for b in jpegs])]).astype(np.int64)
     extra = {"userblock_size": userblock} if userblock else {}
@@ -40,7 +44,8 @@ def write_plain(path: Path, n: int = 3, edit: Edit | None = None, userblock: int
         f["mode/behavioral"].attrs["names"] = json.dumps(["direct", "follow", "furtive"])
         f["mode/operation"].attrs["names"] = json.dumps(["expert", "autonomous", "correctional"])
         if edit is not None:
-            edit(f, path.parent)
+            (outside or path.parent).mkdir(parents=True, exist_ok=True)
+            edit(f, outside or path.parent)
     return path
 
 
