@@ -58,6 +58,12 @@ class Layout:
     names: dict[str, tuple[str, ...]] = field(default_factory=dict)  # mode dataset -> names
     attrs: dict[str, Any] = field(default_factory=dict)  # root attributes, JSON decoded
     ok: set[str] = field(default_factory=set)  # datasets whose values may be read
+    sections: dict[str, list[str]] = field(default_factory=dict)  # problems by where, in order
+
+    def add(self, section: str, problems: list[str]) -> None:
+        """Problems found in one part of the file (`file`, a dataset, `lengths`)."""
+        self.sections.setdefault(section, []).extend(problems)
+        self.problems.extend(problems)
 
 
 def check_layout(f: h5py.File) -> Layout:
@@ -66,17 +72,18 @@ def check_layout(f: h5py.File) -> Layout:
     A file with a link or storage outside itself gets only those problems: nothing else in it is
     looked at, since looking would follow them.
     """
-    layout = Layout(problems=outside_references(f))
+    layout = Layout()
+    layout.add("file", outside_references(f))
     if layout.problems:
         return layout
-    layout.problems += format_problems(f)
+    layout.add("file", format_problems(f))
     if layout.problems:
         return layout
-    layout.problems += _check_root(f, layout)
-    layout.problems += _check_cameras(f, layout)
+    layout.add("file", _check_root(f, layout))
+    _check_cameras(f, layout)
     for key, kind in SIGNALS.items():
-        layout.problems += _check_signal(f, key, kind, layout)
-    layout.problems += _check_lengths(f, layout)
+        layout.add(key, _check_signal(f, key, kind, layout))
+    layout.add("lengths", _check_lengths(f, layout))
     return layout
 
 
@@ -126,28 +133,34 @@ def _check_root(f: h5py.File, layout: Layout) -> list[str]:
     return problems
 
 
-def _check_cameras(f: h5py.File, layout: Layout) -> list[str]:
+def _check_cameras(f: h5py.File, layout: Layout) -> None:
+    problem = _camera_group_problem(f, layout)
+    if problem is not None:
+        layout.add("camera", [problem])
+        return
+    for side in CAMERAS:
+        layout.add(f"camera/{side}", _check_camera(f, f"camera/{side}", layout))
+
+
+def _camera_group_problem(f: h5py.File, layout: Layout) -> str | None:
     if not isinstance(f.get("camera"), h5py.Group):
-        return ["missing group /camera"]
+        return "missing group /camera"
     cam = f["camera"]
     try:
         enc, h, w = attr(cam, "encoding"), attr(cam, "height"), attr(cam, "width")
     except UnsafeFileError as e:
-        return [f"/camera: {e}"]
+        return f"/camera: {e}"
     if enc not in ("jpeg", "raw"):
-        return [f"/camera: attribute encoding is {_short(enc)}, expected 'jpeg' or 'raw'"]
+        return f"/camera: attribute encoding is {_short(enc)}, expected 'jpeg' or 'raw'"
     if not isinstance(h, int) or not isinstance(w, int) or isinstance(h, bool):
-        return [f"/camera: attributes height and width must be integers, found {h} and {w}"]
+        return f"/camera: attributes height and width must be integers, found {h} and {w}"
     if not (0 < h <= MAX_SIDE and 0 < w <= MAX_SIDE and h * w <= MAX_FRAME_PIXELS):
-        return [
+        return (
             f"/camera: frames of {h}x{w} pixels; a reader accepts 1..{MAX_SIDE} a side and "
             f"{MAX_FRAME_PIXELS} pixels a frame"
-        ]
+        )
     layout.encoding, layout.height, layout.width = enc, h, w
-    problems = []
-    for side in CAMERAS:
-        problems += _check_camera(f, f"camera/{side}", layout)
-    return problems
+    return None
 
 
 def _dataset(f: h5py.File, key: str) -> h5py.Dataset | str:

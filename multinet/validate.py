@@ -36,17 +36,19 @@ def validate(path: str | os.PathLike[str]) -> list[str]:
 
 
 def _check_file(f: h5py.File) -> list[str]:
+    """Layout problems and value problems, in file order (root, cameras, signals, lengths)."""
     layout = check_layout(f)
-    problems = list(layout.problems)
-    if not layout.ok or any(p.endswith("a reader accepts") for p in problems):
-        return problems  # nothing whose values may be read, or sizes too large to read
-    for side in ("left", "right"):
-        key = f"camera/{side}"
-        if layout.encoding == "jpeg" and key in layout.ok:
-            problems += _check_jpeg(f, key, layout)
-    for key in SIGNALS:
-        if key in layout.ok:
-            problems += _check_values(key, f[key], layout)
+    if any(p.endswith("a reader accepts") for p in layout.problems):
+        return layout.problems  # sizes too large to read: the values are not looked at
+    problems = []
+    for section, found in layout.sections.items():
+        problems += found
+        if section not in layout.ok:
+            continue
+        if section in SIGNALS:
+            problems += _check_values(section, f[section], layout)
+        elif section.startswith("camera/") and layout.encoding == "jpeg":
+            problems += _check_jpeg(f, section, layout)
     return problems
 
 
