@@ -105,7 +105,6 @@ class HealthWatch:
         self._thread.join(10)
 
 
-@pytest.mark.slow
 def test_hostile_runs_are_listed_with_their_reason_and_never_served(hostile_server: Server):
     with HealthWatch(hostile_server.url) as health, hostile_server.client() as c:
         for _ in range(2):  # the second listing comes from the cache of refusals
@@ -127,7 +126,6 @@ def test_hostile_runs_are_listed_with_their_reason_and_never_served(hostile_serv
     assert health.failures == 0 and health.slowest < 1.0, health.slowest
 
 
-@pytest.mark.slow
 def test_large_bodies_are_refused_and_422s_do_not_echo_them(hostile_server: Server):
     with HealthWatch(hostile_server.url) as health, hostile_server.client() as c:
         big = b'{"run": "good", "frame": 0, "models": ["' + b"x" * (8 << 20) + b'"]}'
@@ -153,12 +151,23 @@ def test_large_bodies_are_refused_and_422s_do_not_echo_them(hostile_server: Serv
     assert health.failures == 0 and health.slowest < 1.0, health.slowest
 
 
+def test_a_cross_site_text_post_changes_nothing(hostile_server: Server):
+    """What a page on another origin can send without a preflight: a text/plain body."""
+    with hostile_server.client() as c:
+        before = c.get("/api/v1/runs/good/labels").json()["version"]
+        body = json.dumps({"start": 0, "stop": 5, "mode": "furtive", "version": before})
+        r = c.post("/api/v1/runs/good/labels/edits", content=body,
+                   headers={"content-type": "text/plain", "origin": "http://127.0.0.1:9"})
+        assert 400 <= r.status_code < 500, r.status_code
+        assert "access-control-allow-origin" not in r.headers
+        assert c.get("/api/v1/runs/good/labels").json()["version"] == before
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "viewer.cli", *args], capture_output=True,
                           text=True, timeout=120, env={**os.environ})
 
 
-@pytest.mark.slow
 def test_validate_names_every_hostile_file_and_exits_2(hostile: Path):
     runs = hostile / "runs"
     done = _cli("validate", str(runs))
@@ -172,7 +181,6 @@ def test_validate_names_every_hostile_file_and_exits_2(hostile: Path):
         assert all(len(line) < 400 for line in mine), mine
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", ["bomb", "external", "huge_shape"])
 def test_info_exits_2_with_one_line(hostile: Path, name: str):
     done = _cli("info", str(hostile / "runs" / f"{name}.h5"))
