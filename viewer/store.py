@@ -88,6 +88,7 @@ class RunStore:
         self._index: dict[str, Path] = {}
         self._open: OrderedDict[str, OpenRun] = OrderedDict()
         self._refused: dict[Path, tuple[tuple[int, int], str]] = {}
+        self._opening: dict[str, threading.Lock] = {}  # one opener per run name
         self._lock = threading.Lock()
 
     def names(self) -> list[str]:
@@ -109,27 +110,45 @@ class RunStore:
         return path
 
     def get(self, name: str) -> OpenRun:
-        """The open run; raises RunNotFound, or RunFormatError for a file that is not a run."""
+        """The open run; raises RunNotFound, or RunFormatError for a file that is not a run.
+
+        Handlers run on the thread pool, so two requests may ask for a run not yet open: one
+        opens it while the other waits (per name), else the second would replace the first's
+        entry and close the file under its read.
+        """
+        entry = self._fresh(name)
+        if entry is not None:
+            return entry
+        with self._lock:
+            opening = self._opening.setdefault(name, threading.Lock())
+        with opening:
+            entry = self._fresh(name)
+            if entry is not None:
+                return entry
+            path = self.path_of(name)
+            stamp = _stamp(path)
+            if stamp is None:
+                raise RunNotFound(name)
+            entry = OpenRun(name, path, self._open_run(path, stamp), stamp)
+            with self._lock:
+                old = self._open.pop(name, None)
+                self._open[name] = entry
+                evicted = []
+                while len(self._open) > MAX_OPEN:
+                    evicted.append(self._open.popitem(last=False)[1])
+        for gone in ([old] if old is not None else []) + evicted:
+            gone.run.close()
+        return entry
+
+    def _fresh(self, name: str) -> OpenRun | None:
+        """The open entry when its file has not changed since it was opened."""
         with self._lock:
             entry = self._open.get(name)
             if entry is not None:
                 self._open.move_to_end(name)
         if entry is not None and _stamp(entry.path) == entry.stamp:
             return entry
-        path = self.path_of(name)
-        stamp = _stamp(path)
-        if stamp is None:
-            raise RunNotFound(name)
-        entry = OpenRun(name, path, self._open_run(path, stamp), stamp)
-        with self._lock:
-            old = self._open.pop(name, None)
-            self._open[name] = entry
-            while len(self._open) > MAX_OPEN:
-                _, evicted = self._open.popitem(last=False)
-                evicted.run.close()
-        if old is not None:
-            old.run.close()
-        return entry
+        return None
 
     def _open_run(self, path: Path, stamp: tuple[int, int]) -> Run:
         """`Run(path)`, or the RunFormatError it gave last time if the file has not changed."""

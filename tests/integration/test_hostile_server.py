@@ -126,6 +126,27 @@ def test_hostile_runs_are_listed_with_their_reason_and_never_served(hostile_serv
     assert health.failures == 0 and health.slowest < 1.0, health.slowest
 
 
+def test_concurrent_first_reads_of_a_run_all_succeed(hostile_server: Server, hostile: Path):
+    """Frames are read on the thread pool: the first requests for a run open it together."""
+    write_run(hostile / "runs" / "fresh.h5", n=40)
+    statuses: list[int] = []
+
+    def fetch(k: int) -> None:
+        with hostile_server.client() as c:
+            for i in range(10):
+                r = c.get(f"/api/v1/runs/fresh/frames/{(k * 10 + i) % 40}",
+                          params={"camera": "left" if k % 2 else "right"})
+                statuses.append(r.status_code)
+
+    threads = [threading.Thread(target=fetch, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    (hostile / "runs" / "fresh.h5").unlink()
+    assert statuses == [200] * 80, sorted(set(statuses))
+
+
 def test_large_bodies_are_refused_and_422s_do_not_echo_them(hostile_server: Server):
     with HealthWatch(hostile_server.url) as health, hostile_server.client() as c:
         big = b'{"run": "good", "frame": 0, "models": ["' + b"x" * (8 << 20) + b'"]}'
