@@ -37,6 +37,8 @@ MAX_FRAMES = 10_000_000  # 92 hours at 30 Hz; a whole signal is then 80 MB, stil
 MAX_SIDE = 8192  # pixels, either side of a frame
 MAX_FRAME_PIXELS = 4096 * 4096  # a decoded frame stays under 50 MB
 MAX_MODES = 255  # mode indices are uint8
+MAX_ROOT_ATTRS = 256  # a simulated run has 14, an imported one a few more
+MAX_ROOT_ATTR_BYTES = 4 << 20
 MAX_NAME_CHARS = 64
 
 
@@ -108,10 +110,22 @@ def format_problems(f: h5py.File) -> list[str]:
 
 
 def root_attrs(f: h5py.File) -> dict[str, Any]:
-    """Every root attribute, JSON text decoded with limits; raises UnsafeFileError."""
-    out = {}
+    """Every root attribute, JSON text decoded with limits; raises UnsafeFileError.
+
+    At most MAX_ROOT_ATTRS of them and MAX_ROOT_ATTR_BYTES in all: the API sends them whole.
+    """
+    if len(f.attrs) > MAX_ROOT_ATTRS:
+        raise UnsafeFileError(
+            f"{len(f.attrs)} root attributes, more than the {MAX_ROOT_ATTRS} a reader accepts"
+        )
+    out, total = {}, 0
     for name in f.attrs:
         value = read_attr(f.attrs, name)
+        total += len(value) if isinstance(value, (str, list)) else 8  # list: of numbers, ~8 B
+        if total > MAX_ROOT_ATTR_BYTES:
+            raise UnsafeFileError(
+                f"root attributes hold more than the {MAX_ROOT_ATTR_BYTES} bytes a reader accepts"
+            )
         if isinstance(value, str) and value[:1] in "[{":
             try:
                 value = parse_json(value, what=f"root attribute {name!r}")

@@ -96,6 +96,23 @@ def test_attribute_bombs_are_refused_with_the_limit(tmp_path: Path, value: objec
     assert time.perf_counter() - t0 < 2
 
 
+def test_many_root_attributes_are_refused(tmp_path: Path) -> None:
+    def many(f: h5py.File, folder: Path) -> None:
+        for k in range(300):
+            f.attrs[f"a{k}"] = k
+
+    def heavy(f: h5py.File, folder: Path) -> None:
+        for k in range(6):
+            f.attrs[f"text{k}"] = "x" * 900_000
+
+    path = write_plain(tmp_path / "many.h5", edit=many)
+    assert validate(path) == ["305 root attributes, more than the 256 a reader accepts"]
+    with pytest.raises(RunFormatError, match="305 root attributes"):
+        Run(path)
+    assert any("more than the 4194304 bytes" in p
+               for p in validate(write_plain(tmp_path / "heavy.h5", edit=heavy)))
+
+
 def test_small_json_attributes_still_decode(tmp_path: Path) -> None:
     path = write_plain(tmp_path / "car.h5", edit=root_attr(json.dumps({"wheelbase": [0.26]})))
     with Run(path) as run:
