@@ -120,19 +120,26 @@ def root_attrs(f: h5py.File) -> dict[str, Any]:
         )
     out, total = {}, 0
     for name in f.attrs:
-        value = read_attr(f.attrs, name)
+        value = decoded_attr(f.attrs, name, f"root attribute {name!r}")
         total += len(value) if isinstance(value, (str, list)) else 8  # list: of numbers, ~8 B
         if total > MAX_ROOT_ATTR_BYTES:
             raise UnsafeFileError(
                 f"root attributes hold more than the {MAX_ROOT_ATTR_BYTES} bytes a reader accepts"
             )
-        if isinstance(value, str) and value[:1] in "[{":
-            try:
-                value = parse_json(value, what=f"root attribute {name!r}")
-            except InvalidJsonError:
-                pass  # text that merely starts with a bracket
         out[name] = value
     return out
+
+
+def decoded_attr(attrs: h5py.AttributeManager, name: str, what: str) -> Any:
+    """One attribute read with limits; text that looks like JSON is decoded (dicts and lists
+    are stored as JSON text), text that merely starts with a bracket stays text."""
+    value = read_attr(attrs, name)
+    if isinstance(value, str) and value[:1] in "[{":
+        try:
+            return parse_json(value, what=what)
+        except InvalidJsonError:
+            pass
+    return value
 
 
 def _check_root(f: h5py.File, layout: Layout) -> list[str]:
@@ -302,6 +309,7 @@ __all__ = [
     "MAX_FRAMES",
     "Layout",
     "check_layout",
+    "decoded_attr",
     "format_problems",
     "max_jpeg_bytes",
     "mode_names",

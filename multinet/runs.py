@@ -23,7 +23,7 @@ import numpy as np
 import simplejpeg
 
 from multinet.atomic import fsync_dir
-from multinet.h5_safety import InvalidJsonError, UnsafeFileError, parse_json, read_attr
+from multinet.h5_safety import UnsafeFileError
 from multinet.modes import (
     BEHAVIORAL_NAMES,
     OPERATION_NAMES,
@@ -39,6 +39,7 @@ from multinet.run_layout import (
     FORMAT_VERSION,
     attr,
     check_layout,
+    decoded_attr,
     max_jpeg_bytes,
     offset_problems,
 )
@@ -86,17 +87,6 @@ def _attr_value(value: Any) -> Any:
     """HDF5 attributes hold scalars, strings and arrays; dicts and lists go in as JSON text."""
     if isinstance(value, (dict, list, tuple)):
         return json.dumps(value)
-    return value
-
-
-def _read_attr(attrs: h5py.AttributeManager, name: str) -> Any:
-    """One attribute, read and JSON-decoded with limits: attributes are a stranger's data."""
-    value = read_attr(attrs, name)
-    if isinstance(value, str) and value[:1] in "[{":
-        try:
-            return parse_json(value, what=f"attribute {name!r}")
-        except InvalidJsonError:
-            pass  # text that merely starts with a bracket
     return value
 
 
@@ -564,7 +554,7 @@ class Run:
         if obj is None:
             return {}
         try:
-            return {k: _read_attr(obj.attrs, k) for k in obj.attrs}
+            return {k: decoded_attr(obj.attrs, k, f"attribute {k!r}") for k in obj.attrs}
         except UnsafeFileError as e:
             raise RunFormatError(f"{self.path}: /{name}: {e}") from None
 
