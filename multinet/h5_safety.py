@@ -23,6 +23,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+from h5py import h5d, h5g, h5l, h5o
 
 MAX_OBJECTS = 10_000  # links walked; a run holds about 15, a run with extras a few dozen
 MAX_CHUNK_BYTES = 64 << 20  # one chunk decompressed: bounds a compression bomb per read
@@ -50,7 +51,8 @@ def outside_references(f: h5py.File, *, max_objects: int = MAX_OBJECTS) -> list[
     Walks the tree with an explicit stack (no recursion, whatever the depth) and looks at each
     link before following it: only hard links are followed, each object once (hard links may
     form cycles). Soft links are refused too: a run file written by this project has none, and
-    a soft link can make one required dataset stand for another.
+    a soft link can make one required dataset stand for another. h5py's low-level API, because
+    its Group and Dataset objects cost ~0.3 ms each to make and a run is opened often.
     """
     problems = []
     if f.userblock_size:
@@ -59,63 +61,72 @@ def outside_references(f: h5py.File, *, max_objects: int = MAX_OBJECTS) -> list[
             "which can hold another file); a run file has none"
         )
     seen = {f.id}
-    stack: list[tuple[str, h5py.Group]] = [("", f)]
+    stack: list[tuple[str, h5g.GroupID]] = [("", f.id)]
     count = 0
     while stack:
-        prefix, group = stack.pop()
-        for name in group:
+        prefix, gid = stack.pop()
+        names: list[bytes] = []
+        gid.links.iterate(names.append)  # the callback's None return continues the iteration
+        for name in names:
             count += 1
             if count > max_objects:
                 problems.append(f"more than {max_objects} objects in the file; not walking further")
                 return problems
-            path = f"{prefix}/{name}"
-            found = _link_problem(group, name, path)
+            path = f"{prefix}/{name.decode('utf-8', 'replace')}"
+            found = _link_problem(gid, name, path)
             if found is not None:
                 problems.append(found)
                 continue
-            obj = group.get(name)
-            if obj.id in seen:
+            oid = h5o.open(gid, name)
+            if oid in seen:
                 continue
-            seen.add(obj.id)
-            if isinstance(obj, h5py.Group):
-                stack.append((path, obj))
-            elif isinstance(obj, h5py.Dataset):
-                problems += dataset_problems(obj, path)
+            seen.add(oid)
+            if isinstance(oid, h5g.GroupID):
+                stack.append((path, oid))
+            elif isinstance(oid, h5d.DatasetID):
+                problems += dataset_problems(oid, path)
     return problems
 
 
-def _link_problem(group: h5py.Group, name: str, path: str) -> str | None:
+def _link_problem(gid: h5g.GroupID, name: bytes, path: str) -> str | None:
     try:
-        link = group.get(name, getlink=True)
-    except (TypeError, KeyError, OSError, RuntimeError) as e:  # user-defined link classes
+        kind = gid.links.get_info(name).type
+        target = gid.links.get_val(name) if kind != h5l.TYPE_HARD else None
+    except (TypeError, KeyError, OSError, RuntimeError, ValueError) as e:  # user-defined links
         return f"{path}: a link of a kind this reader does not follow ({e})"
-    if isinstance(link, h5py.ExternalLink):
+    if kind == h5l.TYPE_EXTERNAL:
+        filename, obj = (t.decode("utf-8", "replace") for t in target)
+        return f"{path}: an external link to {filename!r}:{obj}; a run file must hold its own data"
+    if kind == h5l.TYPE_SOFT:
         return (
-            f"{path}: an external link to {link.filename!r}:{link.path}; "
-            "a run file must hold its own data"
+            f"{path}: a soft link to {target.decode('utf-8', 'replace')}; "
+            "a run file holds only hard links"
         )
-    if isinstance(link, h5py.SoftLink):
-        return f"{path}: a soft link to {link.path}; a run file holds only hard links"
-    if not isinstance(link, h5py.HardLink):
-        return f"{path}: a link of a kind this reader does not follow ({type(link).__name__})"
+    if kind != h5l.TYPE_HARD:
+        return f"{path}: a link of a kind this reader does not follow (class {kind})"
     return None
 
 
-def dataset_problems(ds: h5py.Dataset, path: str) -> list[str]:
+def dataset_problems(dsid: h5d.DatasetID, path: str) -> list[str]:
     """Storage that leaves the file (external, virtual) or chunks too large to decompress."""
+    plist = dsid.get_create_plist()
+    layout = plist.get_layout()
     problems = []
-    if ds.external:
-        files = ", ".join(repr(str(name)) for name, *_ in ds.external[:3])
+    if plist.get_external_count():
+        files = ", ".join(
+            repr(plist.get_external(i)[0].decode("utf-8", "replace"))
+            for i in range(min(plist.get_external_count(), 3))
+        )
         problems.append(
             f"{path}: stored in other files ({files}); a run file must hold its own data"
         )
-    if ds.is_virtual:
+    if layout == h5d.VIRTUAL:
         problems.append(
             f"{path}: a virtual dataset (its data is mapped from other datasets or files); "
             "a run file must hold its own data"
         )
-    if ds.chunks is not None:
-        chunk_bytes = int(np.prod(ds.chunks, dtype=np.float64)) * ds.dtype.itemsize
+    if layout == h5d.CHUNKED:
+        chunk_bytes = int(np.prod(plist.get_chunk(), dtype=np.float64)) * dsid.get_type().get_size()
         if chunk_bytes > MAX_CHUNK_BYTES:
             problems.append(
                 f"{path}: chunks of {chunk_bytes} bytes, more than the {MAX_CHUNK_BYTES} "
