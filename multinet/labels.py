@@ -10,8 +10,8 @@ The sidecar stays small however long a person edits: once more than `2 * UNDO_DE
 kept, the oldest are folded into `base`, the effective modes they left as run-length segments
 (only where they differ from the recording), and the newest `UNDO_DEPTH` stay undoable. An edit
 then costs about the same at the 10,000th as at the 1,000th (issue 19 measured 19 ms at 1 and
-239 ms at 3,900 through the API when every edit was kept; `benchmarks/labels_bench.py`). A sidecar with a base is format
-version 2, which an older reader refuses rather than mislabel.
+239 ms at 3,900 through the API when every edit was kept; `benchmarks/labels_bench.py`).
+A sidecar with a base is format version 2, which an older reader refuses rather than mislabel.
 """
 
 from __future__ import annotations
