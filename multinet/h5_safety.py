@@ -159,11 +159,20 @@ def read_attr(attrs: h5py.AttributeManager, name: str, *, max_bytes: int = MAX_A
         value = value.decode("utf-8", errors="replace")
     if isinstance(value, str) and len(value) > max_bytes:  # variable-length text: known only now
         raise UnsafeFileError(f"attribute {name!r} holds {len(value)} characters, over {max_bytes}")
-    if isinstance(value, np.generic):
-        return value.item()
     if isinstance(value, np.ndarray):
-        return [v.decode("utf-8", "replace") if isinstance(v, bytes) else v for v in value.tolist()]
-    return value
+        return [_plain(v) for v in value.tolist()]
+    return _plain(value.item() if isinstance(value, np.generic) else value)
+
+
+def _plain(value: Any) -> Any:
+    """A value JSON can carry: text, numbers and booleans as they are; bytes decoded; anything
+    else (object references, compound records) as its short repr, never as an object."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", "replace")
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return value
+    text = repr(value)
+    return text if len(text) <= 200 else f"{text[:200]}..."
 
 
 def json_depth(text: str) -> int:

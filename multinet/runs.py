@@ -397,7 +397,7 @@ class Run:
             raise RunFormatError(
                 f"{self.path}: not a multinet run (no format={FORMAT_NAME!r} attribute)"
             )
-        if version != FORMAT_VERSION:
+        if version != FORMAT_VERSION or isinstance(version, bool):  # True == 1 in Python
             raise RunFormatError(
                 f"{self.path}: format version {version}, this multinet-view reads {FORMAT_VERSION}"
             )
