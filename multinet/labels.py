@@ -37,7 +37,7 @@ LABELS_FORMAT = "multinet-labels"
 LABELS_VERSION = 2  # written when edits were folded into `base`; else version 1, as before
 READS = (1, 2)
 LABELS_SUFFIX = ".labels.json"
-UNDO_DEPTH = 200  # edits always undoable; up to twice as many are kept between folds
+UNDO_DEPTH = 100  # edits always undoable; up to twice as many are kept between folds
 MAX_SIDECAR_CHARS = 64 << 20  # a sidecar is a few KB; a larger one is not ours
 AS_RECORDED = 255  # a frame no folded edit changed (modes are uint8 indices below 255)
 
