@@ -34,6 +34,7 @@ class Settings:
     max_queued_jobs: int = 32  # jobs waiting to start; POST /jobs beyond answers 429
     predict_batch: int = 64  # moments per forward pass when predicting a whole run
     device: str = "auto"  # where the live model runs: auto (cuda when present), cpu, cuda, cuda:1
+    max_body_bytes: int = 1 << 20  # a request body; the largest the page sends is a few KB
 
     def __post_init__(self) -> None:
         for name in ("port", "rerun_web_port", "rerun_grpc_port", "viser_port"):
@@ -44,6 +45,8 @@ class Settings:
             raise ValueError("max_training_jobs and max_export_jobs must be at least 1")
         if self.max_queued_jobs < 1:
             raise ValueError(f"max_queued_jobs must be at least 1, not {self.max_queued_jobs}")
+        if self.max_body_bytes < 1:
+            raise ValueError(f"max_body_bytes must be at least 1, not {self.max_body_bytes}")
         if self.predict_batch < 1:
             raise ValueError(f"predict_batch must be at least 1, not {self.predict_batch}")
 

@@ -3,7 +3,8 @@
 Opening an HDF5 file costs about a millisecond and a frame read 15 us, so the frame endpoint keeps
 its runs open (a small LRU), and what derives from a run's labels (effective modes, summary) is
 recomputed only when the sidecar file changes. A run file is immutable once written; a replaced
-file (new inode or mtime) is reopened.
+file (new inode or mtime) is reopened. A file that is not a readable run is remembered with its
+reason until it changes, so a hostile file is examined once, not on every list request.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from multinet.labels import Labels, labels_path, load_labels
-from multinet.runs import Run, RunSummary
+from multinet.runs import Run, RunFormatError, RunSummary
 from viewer.workspace import Workspace
 
 MAX_OPEN = 32
@@ -86,6 +87,8 @@ class RunStore:
         self.workspace = workspace
         self._index: dict[str, Path] = {}
         self._open: OrderedDict[str, OpenRun] = OrderedDict()
+        self._refused: dict[Path, tuple[tuple[int, int], str]] = {}
+        self._opening: dict[str, threading.Lock] = {}  # one opener per run name
         self._lock = threading.Lock()
 
     def names(self) -> list[str]:
@@ -107,27 +110,60 @@ class RunStore:
         return path
 
     def get(self, name: str) -> OpenRun:
-        """The open run; raises RunNotFound, or RunFormatError for a file that is not a run."""
+        """The open run; raises RunNotFound, or RunFormatError for a file that is not a run.
+
+        Handlers run on the thread pool, so two requests may ask for a run not yet open: one
+        opens it while the other waits (per name), else the second would replace the first's
+        entry and close the file under its read.
+        """
+        entry = self._fresh(name)
+        if entry is not None:
+            return entry
+        with self._lock:
+            opening = self._opening.setdefault(name, threading.Lock())
+        with opening:
+            entry = self._fresh(name)
+            if entry is not None:
+                return entry
+            path = self.path_of(name)
+            stamp = _stamp(path)
+            if stamp is None:
+                raise RunNotFound(name)
+            entry = OpenRun(name, path, self._open_run(path, stamp), stamp)
+            with self._lock:
+                old = self._open.pop(name, None)
+                self._open[name] = entry
+                evicted = []
+                while len(self._open) > MAX_OPEN:
+                    evicted.append(self._open.popitem(last=False)[1])
+        for gone in ([old] if old is not None else []) + evicted:
+            gone.run.close()
+        return entry
+
+    def _fresh(self, name: str) -> OpenRun | None:
+        """The open entry when its file has not changed since it was opened."""
         with self._lock:
             entry = self._open.get(name)
             if entry is not None:
                 self._open.move_to_end(name)
         if entry is not None and _stamp(entry.path) == entry.stamp:
             return entry
-        path = self.path_of(name)
-        stamp = _stamp(path)
-        if stamp is None:
-            raise RunNotFound(name)
-        entry = OpenRun(name, path, Run(path), stamp)
+        return None
+
+    def _open_run(self, path: Path, stamp: tuple[int, int]) -> Run:
+        """`Run(path)`, or the RunFormatError it gave last time if the file has not changed."""
         with self._lock:
-            old = self._open.pop(name, None)
-            self._open[name] = entry
-            while len(self._open) > MAX_OPEN:
-                _, evicted = self._open.popitem(last=False)
-                evicted.run.close()
-        if old is not None:
-            old.run.close()
-        return entry
+            refused = self._refused.get(path)
+        if refused is not None and refused[0] == stamp:
+            raise RunFormatError(refused[1])
+        try:
+            return Run(path)
+        except RunFormatError as e:
+            with self._lock:
+                if len(self._refused) > 4 * MAX_OPEN:
+                    self._refused.clear()
+                self._refused[path] = (stamp, str(e))
+            raise
 
     def close(self) -> None:
         with self._lock:
