@@ -23,6 +23,7 @@ from multinet.runs import RunFormatError
 from viewer.jobs import JobNotFound
 from viewer.live import ModelError, ModelNotFound
 from viewer.routers import ROUTERS
+from viewer.routers.rerun import router as rerun_router
 from viewer.schemas import ErrorPublic
 from viewer.services import Services
 from viewer.settings import Settings
@@ -75,7 +76,7 @@ def create_app(settings: Settings, services: Services | None = None) -> FastAPI:
         app.add_middleware(
             TrustedHostMiddleware, allowed_hosts=["127.0.0.1", "localhost", "[::1]", "::1"]
         )
-    for router in ROUTERS:
+    for router in (*ROUTERS, rerun_router):  # rerun: the web viewer and its recordings
         app.include_router(router, prefix=API_PREFIX)
     _add_error_handlers(app)
     _use_one_error_shape(app)

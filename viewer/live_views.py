@@ -6,10 +6,10 @@ Per published frame it encodes the left camera as JPEG, computes the predicted 1
 (the one kinematic bicycle of `multinet.trajectory`, from the model's 10 steer and 10 motor
 values and the car's speed), projects it into the image, and
 - keeps `web`, the newest `(frame, message, jpeg)` the page's WebSocket senders pass on;
-- logs to a live Rerun recording served by its own gRPC server on 127.0.0.1 (the server's
-  Rerun web viewer opens it at `rerun_url`): both cameras with the predicted path, steer and
-  motor (actuated and predicted), the operation and behavioral modes as lanes, and a 3D world
-  with the car, its predicted path and the driven path;
+- logs to a live Rerun recording through the one recording writer of recorded runs
+  (`viewer.rerun_recording`: the same entities with the same meaning as a replay of the run
+  it records), which the API streams over HTTP on its own port to the web viewer at
+  `rerun_url`; the stream and its file end with the drive;
 - moves the car in viser (at most `VISER_HZ`), with the predicted path and the driven path.
 """
 
@@ -21,32 +21,30 @@ import math
 import threading
 import time
 import uuid
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from multinet.modes import BEHAVIORAL_NAMES, OPERATION_NAMES, OperationMode
-from multinet.runs import encode_jpeg
+from multinet.moments import N_STEPS, target_frames
+from multinet.runs import CAMERAS, encode_jpeg
 from multinet.sim import DT
 from multinet.trajectory import CarParams, predict_path, project_to_image
+from viewer import palette
 from viewer.live_drive import LiveFrame, LiveSession
-from viewer.paths import series_color
-from viewer.rerun_view import (
+from viewer.paths import STRIDE, image_strips, predict_paths, series_color
+from viewer.rerun_recording import (
     APP_ID,
-    BEHAVIORAL_COLORS,
     CORRECTION,
-    FRAME,
-    OPERATION_COLORS,
-    PATH_RADIUS,
-    TIME,
-    entity_part,
-    pick_port,
+    GROUND_TRUTH,
+    RecordingWriter,
+    first_prediction_frames,
 )
+from viewer.rerun_view import viewer_page
 
 log = logging.getLogger("multinet_view.live_views")
 VISER_HZ = 10.0  # viser scene updates per second (each goes to every open page)
@@ -92,130 +90,107 @@ def web_message(frame: LiveFrame, session: LiveSession, pixels: list | None) -> 
 
 
 class LiveRerun:
-    """A live recording of one session, served by its own gRPC server on `host` (the server's
-    Rerun web viewer, on `web_port`, opens it) and, with `save_to`, written to an .rrd too."""
+    """A live drive's Rerun recording, written through the one writer of recorded runs.
 
-    def __init__(self, model: str, *, host: str | None = None, web_port: int = 0,
-                 save_to: Path | None = None) -> None:
-        self.host, self.web_port, self.model = host, web_port, model
-        self.grpc_port = pick_port(host, 0, "Rerun gRPC (live drive)") if host else 0
+    Same entities, same meaning as `viewer.rerun_view.log_run` of the run the drive records:
+    frames, `steer/ground_truth` and `motor/ground_truth` (the actuated values), the model's
+    first predicted value at the frame it belongs to (t + stride), its path at the moment's
+    frame, the ground-truth path once the next 10 frames are known, and the mode lanes.
+    `files` are where it is written: the stream the API serves (`stream`, from
+    `RerunService.open_live`) and/or an .rrd to keep.
+    """
+
+    def __init__(self, model: str, *, files: list[Path], stream: Any = None, service: Any = None,
+                 stride: int = STRIDE, color: str | None = None) -> None:
+        self.model, self.stride, self.stream, self._service = model, stride, stream, service
+        self.color = color or palette.model_colors([model])[model]
         self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
-        sinks: list[Any] = []
-        if host:
-            origins = [f"http://{host}:{web_port}", f"http://localhost:{web_port}"]
-            sinks.append(rr.GrpcServerSink(bind_ip=host, port=self.grpc_port,
-                                           server_memory_limit="512MiB",
-                                           cors_allow_origin=origins))
-        if save_to is not None:
-            sinks.append(rr.FileSink(str(save_to)))
-        self.rec.set_sinks(*sinks)
+        self.rec.set_sinks(*(rr.FileSink(str(p)) for p in files))
+        self.writer = RecordingWriter(self.rec)
         self._last: tuple[str, str, bool] | None = None
+        self._history: deque[tuple[int, float, float, float]] = deque(
+            maxlen=N_STEPS * stride + 1)  # (frame, seconds, steer, motor) of recent frames
+        self._closed = False
 
     @property
     def url(self) -> str | None:
-        if not self.host:
-            return None
-        grpc = quote(f"rerun+http://{self.host}:{self.grpc_port}/proxy", safe="")
-        return f"http://{self.host}:{self.web_port}/?url={grpc}&persist=0&hide_welcome_screen"
+        return viewer_page(self.stream.url) if self.stream is not None else None
 
-    def log_world(self, session: LiveSession) -> None:
-        """What does not change: the blueprint, the lanes' names and colours, the world."""
-        rec, cam, w = self.rec, session.camera, session.world
-        rec.send_recording_name(f"live {session.name}")
-        rec.send_blueprint(live_blueprint(cam.width, cam.height))
-        for lane, names, colors in (("behavioral", BEHAVIORAL_NAMES, BEHAVIORAL_COLORS),
-                                    ("operation", OPERATION_NAMES, OPERATION_COLORS)):
-            rgba = np.array([colors.get(n, 0xBDBDBDFF) for n in names], dtype=np.uint32)
-            rec.log(f"modes/{lane}", rr.StateConfiguration(values=list(names), colors=rgba),
-                    static=True)
-        rec.log("modes/correction", rr.StateConfiguration(
-            values=[CORRECTION], colors=np.array([OPERATION_COLORS["correctional"]], np.uint32)),
-            static=True)
-        series = (("actuated", (230, 230, 230)), (entity_part(self.model), series_color(0)))
-        for part, color in series:
-            for signal in ("steer", "motor"):
-                rec.log(f"{signal}/{part}", rr.SeriesLines(colors=[color], names=[part]),
-                        static=True)
-        d = w.to_datasets()
-        c, hw = np.asarray(d["world/centerline"]), np.asarray(d["world/half_width"])
-        tangent = np.gradient(c, axis=0)
-        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
-        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
-        edges = [np.column_stack([c + sign * normal * hw[:, None], np.zeros(len(c))])
-                 for sign in (1, -1)]
-        rec.log("world/edges", rr.LineStrips3D(edges, colors=[EDGE_COLOR]), static=True)
-        shrubs, obstacles = np.asarray(d["world/shrubs"]), np.asarray(d["world/obstacles"])
-        rec.log("world/shrubs", rr.Points3D(np.column_stack([shrubs[:, :2], np.zeros(len(shrubs))]),
-                                            radii=shrubs[:, 2], colors=[SHRUB_COLOR]), static=True)
-        rec.log("world/obstacles", rr.Points3D(
-            np.column_stack([obstacles[:, :2], np.zeros(len(obstacles))]),
-            radii=obstacles[:, 2] / 2, colors=[OBSTACLE_COLOR]), static=True)
+    def log_layout(self, session: LiveSession) -> None:
+        """What does not change: the blueprint, the lanes' and series' names and colours."""
+        cam, w = session.camera, self.writer
+        w.log_layout(f"live {session.name}", cam.width, cam.height, live=True)
+        self.rec.send_property("run", rr.AnyValues(file=session.out_path.name, models=self.model))
+        w.log_lanes(BEHAVIORAL_NAMES, OPERATION_NAMES)
+        w.log_series_style(GROUND_TRUTH, palette.GROUND_TRUTH)
+        w.log_series_style(self.model, self.color)
 
-    def log_frame(self, frame: LiveFrame, jpegs: tuple[bytes, bytes], pixels: list[np.ndarray],
-                  world_path: np.ndarray | None, trace: np.ndarray | None,
-                  car: CarParams) -> None:
-        rec, t = self.rec, frame.tick
-        rec.set_time(FRAME, sequence=t.frame)
-        rec.set_time(TIME, duration=frame.t)
-        part = entity_part(self.model)
-        for side, jpeg, uv in zip(("left", "right"), jpegs, pixels, strict=True):
-            rec.log(f"camera/{side}", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
-            if len(uv) >= 2:
-                rec.log(f"camera/{side}/path/{part}",
-                        rr.LineStrips2D([uv], colors=[series_color(0)], radii=PATH_RADIUS))
-        rec.log("steer/actuated", rr.Scalars(t.steer))
-        rec.log("motor/actuated", rr.Scalars(t.motor))
+    def log_frame(self, frame: LiveFrame, jpegs: tuple[bytes, bytes], session: LiveSession) -> None:
+        """One frame's rows: columns of one row through the same writer as a replay."""
+        t, w = frame.tick, self.writer
+        f, sec = np.array([t.frame]), np.array([frame.t])
+        for side, jpeg in zip(CAMERAS, jpegs, strict=True):
+            w.log_images(side, f, sec, [jpeg])
+        w.log_scalars("steer", GROUND_TRUTH, f, sec, [t.steer])
+        w.log_scalars("motor", GROUND_TRUTH, f, sec, [t.motor])
         if t.prediction is not None:
-            rec.log(f"steer/{part}", rr.Scalars(float(t.prediction[9])))
-            rec.log(f"motor/{part}", rr.Scalars(float(t.prediction[19])))
-        self._log_modes(t.operation, t.behavioral.name.lower())
-        x, y, yaw = t.pose
-        rec.log("world/car", rr.Boxes3D(
-            centers=[[x, y, CAR_HEIGHT / 2]],
-            half_sizes=[[car.length_m / 2, car.width_m / 2, CAR_HEIGHT / 2]],
-            quaternions=[rr.Quaternion(xyzw=[0, 0, math.sin(yaw / 2), math.cos(yaw / 2)])],
-            colors=[CAR_COLOR]))
-        if world_path is not None:
-            rec.log("world/predicted", rr.LineStrips3D(
-                [np.column_stack([world_path, np.full(len(world_path), 0.03)])],
-                colors=[series_color(0)]))
-        if trace is not None and len(trace) >= 2:
-            rec.log("world/driven", rr.LineStrips3D(
-                [np.column_stack([trace, np.full(len(trace), 0.02)])], colors=[TRACE_COLOR]))
+            pred = np.asarray(t.prediction, dtype=np.float64)  # (20,) of the moment at t
+            at = first_prediction_frames(f, self.stride)  # the rule, k = 0
+            later = sec + self.stride * DT
+            w.log_scalars("steer", self.model, at, later, pred[:1])
+            w.log_scalars("motor", self.model, at, later, pred[N_STEPS:N_STEPS + 1])
+            self._log_path(self.model, f, sec, pred[None, :N_STEPS], pred[None, N_STEPS:],
+                           session)
+        self._log_modes(f, sec, t.operation, t.behavioral.name.lower())
+        self._log_ground_truth_path(t.frame, frame.t, t.steer, t.motor, session)
 
-    def _log_modes(self, operation: OperationMode, behavioral: str) -> None:
+    def _log_path(self, series: str, f: np.ndarray, sec: np.ndarray, steer: np.ndarray,
+                  motor: np.ndarray, session: LiveSession) -> None:
+        paths = predict_paths(steer, motor, car=session.car, dt=self.stride * DT)  # (1, 11, 2)
+        for side in CAMERAS:
+            uv, ok = image_strips(paths, session.camera, side)
+            self.writer.log_paths(side, series, f, sec, uv, ok)
+
+    def _log_ground_truth_path(self, frame: int, sec: float, steer: float, motor: float,
+                               session: LiveSession) -> None:
+        """The path the actuated next 10 values drove, for the moment 10 strides ago.
+
+        Views skip frames when busy; a moment whose targets were not all published gets none.
+        """
+        self._history.append((frame, sec, steer, motor))
+        m_frame, m_sec = self._history[0][0], self._history[0][1]
+        by_frame = {h[0]: h for h in self._history}
+        targets = target_frames(m_frame, self.stride)
+        if not all(int(k) in by_frame for k in targets):
+            return
+        rows = [by_frame[int(k)] for k in targets]
+        self._log_path(GROUND_TRUTH, np.array([m_frame]), np.array([m_sec]),
+                       np.array([[r[2] for r in rows]]), np.array([[r[3] for r in rows]]),
+                       session)
+
+    def _log_modes(self, f: np.ndarray, sec: np.ndarray, operation: OperationMode,
+                   behavioral: str) -> None:
         now = (operation.name.lower(), behavioral, operation == OperationMode.CORRECTIONAL)
         last = self._last or ("", "", None)
         if now[0] != last[0]:
-            self.rec.log("modes/operation", rr.StateChange(state=[now[0]]))
+            self.writer.log_states("operation", f, sec, [now[0]])
         if now[1] != last[1]:
-            self.rec.log("modes/behavioral", rr.StateChange(state=[now[1]]))
+            self.writer.log_states("behavioral", f, sec, [now[1]])
         if now[2] != last[2]:
-            self.rec.log("modes/correction", rr.StateChange(state=[CORRECTION if now[2] else ""]))
+            self.writer.log_states("correction", f, sec, [CORRECTION if now[2] else ""])
         self._last = now
 
     def close(self) -> None:
+        """Flush and close the files; the served stream ends (no listener, no file, remains)."""
+        if self._closed:
+            return
+        self._closed = True
         with contextlib.suppress(Exception):
             self.rec.flush(timeout_sec=2.0)
         with contextlib.suppress(Exception):
             self.rec.disconnect()
-
-
-def live_blueprint(width: int, height: int) -> rrb.Blueprint:
-    """Cameras with the predicted path; the world from above; steer, motor and mode lanes."""
-    bounds = rrb.VisualBounds2D(x_range=[0, width], y_range=[0, height])
-    cameras = rrb.Vertical(*(rrb.Spatial2DView(origin=f"camera/{side}", name=f"{side} camera",
-                                               visual_bounds=bounds) for side in ("left", "right")))
-    signals = rrb.Vertical(
-        rrb.TimeSeriesView(origin="steer", name="steer (0 left, 1 right)"),
-        rrb.TimeSeriesView(origin="motor", name="motor (0.5 stop)"),
-        rrb.StateTimelineView(origin="modes", name="who drives, behavioral mode"),
-        row_shares=[2, 2, 1])
-    return rrb.Blueprint(
-        rrb.Horizontal(cameras, rrb.Spatial3DView(origin="world", name="world"), signals,
-                       column_shares=[1, 2, 1]),
-        rrb.TimePanel(timeline=FRAME, state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"), rrb.BlueprintPanel(state="collapsed"))
+        if self._service is not None and self.stream is not None:
+            self._service.close_live(self.stream)
 
 
 class LiveViser:
@@ -319,15 +294,18 @@ class LiveViews:
         s, model = self.session, self.session.config.model or "person"
         self._find_services()
         r = self._rerun_service
-        served = r is not None and getattr(r, "web_port", 0)
-        if served or self.rerun_file is not None:
-            try:
-                self.rerun = LiveRerun(model, host=r.host if served else None,
-                                       web_port=r.web_port if served else 0,
-                                       save_to=self.rerun_file)
-                self.rerun.log_world(s)
-            except Exception as e:  # noqa: BLE001 - a view that fails leaves the drive running
-                self.rerun, self.reasons["rerun"] = None, f"Rerun: {e}"
+        stream = None
+        try:
+            if r is not None and hasattr(r, "open_live"):
+                stream = r.open_live()
+            files = [p for p in (stream.path if stream else None, self.rerun_file) if p]
+            if files:
+                self.rerun = LiveRerun(model, files=files, stream=stream, service=r)
+                self.rerun.log_layout(s)
+        except Exception as e:  # noqa: BLE001 - a view that fails leaves the drive running
+            if stream is not None:
+                r.close_live(stream)
+            self.rerun, self.reasons["rerun"] = None, f"Rerun: {e}"
         if self._viser_scene is not None and getattr(self._viser_scene, "server", None):
             try:
                 self.viser = LiveViser(self._viser_scene)
@@ -365,6 +343,8 @@ class LiveViews:
                 last_viser = self._publish(frame, last_viser)
             except Exception:  # noqa: BLE001 - never take the drive down with a view
                 log.exception("publishing live frame %d failed", shown)
+        if self.rerun is not None:  # the drive ended: its Rerun stream ends with it
+            self.rerun.close()
 
     def _publish(self, frame: LiveFrame, last_viser: float) -> float:
         s, t = self.session, frame.tick
@@ -389,8 +369,7 @@ class LiveViews:
         world_path = to_world(path, t.pose) if path is not None else None
         trace = np.asarray(self._trace) if t.frame % TRACE_EVERY == 0 else None
         if self.rerun is not None:
-            self.rerun.log_frame(frame, (jpeg_left, encode_jpeg(t.right, 80)), pixels,
-                                 world_path, trace, car)
+            self.rerun.log_frame(frame, (jpeg_left, encode_jpeg(t.right, 80)), s)
         now = time.monotonic()
         if self.viser is not None and now - last_viser >= 1.0 / VISER_HZ:
             self.viser.update(frame, world_path, trace, car)
@@ -399,5 +378,5 @@ class LiveViews:
         return last_viser
 
 
-__all__ = ["LiveRerun", "LiveViews", "LiveViser", "live_blueprint", "predicted_path",
+__all__ = ["LiveRerun", "LiveViews", "LiveViser", "predicted_path",
            "web_message"]

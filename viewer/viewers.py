@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from viewer.live import LiveModels, Ready
@@ -74,9 +75,9 @@ class ViewServices:
 
     def _start_viewers(self) -> None:
         s = self.settings
-        if s.rerun:
+        if s.rerun:  # served by the API itself: recordings in the workspace's cache, no port
             self.rerun = _start("viewer.rerun_view", "RerunService",
-                                (s.host, s.rerun_grpc, s.rerun_web))
+                                (Path(s.workspace) / ".cache" / "rerun",))
         else:
             self.rerun = Viewer(reason="disabled (--no-rerun)")
         if s.viser:
@@ -128,9 +129,11 @@ class ViewServices:
         predictions = self._ready_predictions(sel)
         key = (sel.run, entry.stamp, tuple(sorted(predictions)))
         if key != self._shown_run:
-            for viewer in (self.rerun, self.viser):
-                if viewer.service is not None and hasattr(viewer.service, "show_run"):
-                    viewer.service.show_run(entry.path, predictions=predictions)
+            if self.rerun.service is not None:  # each model in its palette colour, as on the page
+                self.rerun.service.show_run(entry.path, predictions=predictions,
+                                            colors=self._model_colors())
+            if self.viser.service is not None and hasattr(self.viser.service, "show_run"):
+                self.viser.service.show_run(entry.path, predictions=predictions)
             self._shown_run = key
         if self.viser.service is not None and hasattr(self.viser.service, "show_moment"):
             self.viser.service.show_moment(
@@ -138,6 +141,11 @@ class ViewServices:
             )
         if self.rerun.service is not None and hasattr(self.rerun.service, "show_moment"):
             self.rerun.service.show_moment(sel.frame)
+
+    def _model_colors(self) -> dict[str, str]:
+        from viewer.palette import model_colors
+
+        return model_colors(info.name for info in self.live.models())
 
     def _ready_predictions(self, sel: Selection) -> dict[str, Any]:
         """Predictions of the selected models that are ready; the others start computing."""

@@ -1,16 +1,20 @@
 // The embedded viewers: Rerun (the whole run, with predictions) and viser (the moment in 3D),
-// in iframes that follow the open run and, for viser, the playhead. They load only when their
-// panel is opened (Rerun's viewer is a 43 MB wasm), and the page tells the server what to show
-// at most a few times a second, the latest selection winning.
+// in iframes that follow the open run and the playhead. They load only when their panel is
+// opened (Rerun's viewer is a 43 MB wasm), and the page tells the server what to show at most a
+// few times a second, the latest selection winning.
+//
+// Rerun's pane is our own page (web/rerun/) on this server's origin, so the page drives it
+// directly: a new run is opened in the running viewer (no reload), the playhead moves Rerun's
+// time cursor at once, and a seek made in Rerun's time panel moves the playhead (one time cursor).
 
 import { getViews, selectView } from './api.js';
 import { showError } from './errors.js';
-import { state, subscribe } from './state.js';
+import { seek, state, subscribe } from './state.js';
 
 const SELECT_EVERY_MS = 300;
-// The server shows a new run in Rerun on a fresh gRPC stream (a new URL, `generation` bumped),
+// The server shows a new run in Rerun as a new recording (a new URL, `generation` bumped),
 // first without predictions and again once they are ready, in the background: so the page
-// re-reads where the viewer is and reloads the iframe when its URL changed.
+// re-reads where the recording is and opens it in the viewer when its URL changed.
 const FOLLOW_EVERY_MS = 2000;
 let following = null;
 let followFailed = false;
@@ -36,6 +40,33 @@ export function rerunUrl(url) {
   return u.toString();
 }
 
+/** The recording a Rerun pane URL points at (its `url` parameter), or null. */
+export function recordingOf(url) {
+  return new URL(url, window.location.href).searchParams.get('url');
+}
+
+/** The viewer inside the Rerun pane, once its page has loaded (same origin: a direct handle). */
+function rerunViewer() {
+  const frame = root && root.querySelector('[data-view="rerun"] iframe');
+  try {
+    return (frame && frame.contentWindow && frame.contentWindow.multinetRerun) || null;
+  } catch {
+    return null;
+  }
+}
+
+function followRerunSeeks(frame) {
+  frame.addEventListener('load', () => {
+    const viewer = rerunViewer();
+    if (!viewer) return;
+    viewer.onSeek((f) => {
+      root.dataset.rerunSeek = String(f);
+      seek(f);
+    });
+    viewer.ready.then(() => viewer.seek(state.frame), () => {});
+  });
+}
+
 function pane(name, viewer, url) {
   const box = root.querySelector(`[data-view="${name}"]`);
   const note = box.querySelector('[data-view-note]');
@@ -49,11 +80,19 @@ function pane(name, viewer, url) {
   box.dataset.available = 'true';
   note.textContent = '';
   if (frame && frame.dataset.src === url) return;
+  const running = name === 'rerun' && frame && rerunViewer();
+  const recording = name === 'rerun' && recordingOf(url);
+  if (running && recording) { // the same viewer, another recording: no 43 MB reload
+    frame.dataset.src = url;
+    running.open(recording).catch((err) => showError(err, 'opening the run in Rerun'));
+    return;
+  }
   // a new iframe, made while its panel is visible: the Rerun viewer sizes its canvas once, at start
   if (frame) frame.remove();
   frame = document.createElement('iframe');
   frame.title = name === 'rerun' ? 'Rerun viewer' : 'viser 3D scene';
   frame.dataset.src = url;
+  if (name === 'rerun') followRerunSeeks(frame);
   frame.src = url;
   box.append(frame);
 }
@@ -73,7 +112,7 @@ async function open() {
   if (!following) following = setInterval(followRerun, FOLLOW_EVERY_MS);
 }
 
-/** Reload the Rerun pane when the server moved it to another stream (another run shown). */
+/** Open the new recording when the server moved Rerun to another one (another run shown). */
 async function followRerun() {
   let views;
   try {
@@ -88,6 +127,12 @@ async function followRerun() {
     pane('rerun', views.rerun, rerunUrl(views.rerun.url));
     root.dataset.rerunGeneration = String(views.rerun.generation ?? '');
   }
+}
+
+/** The playhead moved: Rerun's time cursor follows at once (viser follows the selection). */
+function followPlayhead() {
+  const viewer = rerunViewer();
+  if (viewer) viewer.seek(state.frame);
 }
 
 function scheduleSelect() {
@@ -120,10 +165,11 @@ export function initViews(el) {
   const details = root.closest('details') || root;
   details.addEventListener('toggle', () => {
     if (!details.open) return;
-    // browsers pause off-screen cross-origin frames, and Rerun starts painting only when seen
+    // browsers pause off-screen frames, and Rerun starts painting only when seen
     details.scrollIntoView({ block: 'start', behavior: 'smooth' });
     if (!opened) open();
   });
   if (details.open) open();
   subscribe(['run', 'frame', 'chosen'], scheduleSelect);
+  subscribe('frame', followPlayhead);
 }

@@ -1,14 +1,13 @@
 """Live drives through a real server: REST to start, stop and switch the mode, a WebSocket to
 steer and watch. A takeover shows as a correction segment in the run; the behavioral mode is
 recorded as switched; a second tab cannot steer; a steering tab that goes away ends the drive
-and its run is valid; bad requests get reasons; the live Rerun view has its own gRPC server;
+and its run is valid; bad requests get reasons (the live Rerun view: test_rerun_live.py);
 the DAgger step starts a real training job whose model can drive the next session.
 """
 
 from __future__ import annotations
 
 import json
-import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -197,25 +196,6 @@ def test_bad_requests_get_reasons(api: httpx.Client) -> None:
     assert r.status_code == 404
 
 
-def test_live_rerun_view_has_its_own_grpc_server(server: Server, api: httpx.Client) -> None:
-    deadline = time.monotonic() + 60
-    while api.get("/views").json()["rerun"]["reason"] == "starting":
-        assert time.monotonic() < deadline, "the Rerun viewer did not start"
-        time.sleep(0.2)
-    token = start(api, model=MODEL, max_seconds=30)
-    with socket_to(server, token) as ws:
-        wait_for(ws, lambda m: m["type"] == "tick" and m["frame"] >= 5)
-        status = api.get("/drive").json()
-        assert status["views"] == {}, status["views"]
-        url = status["rerun_url"]
-        port = int(url.split("%3A")[-1].split("%2F")[0])
-        assert port != 0 and port != int(api.get("/views").json()["rerun"]["url"].split(":")[2]
-                                         .split("/")[0])
-        with socket.create_connection(("127.0.0.1", port), timeout=5):
-            pass  # the live recording is served
-        api.post("/drive/stop", json={"token": token})
-
-
 def test_cli_drive_refuses_an_unknown_model(tmp_path: Path, capsys) -> None:  # noqa: ANN001
     (tmp_path / "models").mkdir()
     write_model(tmp_path / "models")
@@ -248,40 +228,3 @@ def test_dagger_step_trains_on_the_corrections_and_the_new_model_drives(
     start(api, model=answer["model"], max_seconds=1)
     status = wait_ended(api)
     assert status["model"] == answer["model"] and status["frames"] == 30 and not status["error"]
-
-
-def test_live_views_stream_to_a_rerun_recording_read_back(tmp_path: Path) -> None:
-    from multinet.sim import ConstantPolicy
-    from tests.integration.test_rerun_view import verify
-    from viewer.live_drive import LiveConfig, LiveSession
-    from viewer.live_views import LiveViews
-
-    session = LiveSession(LiveConfig(model="const", start_s=5.0, max_seconds=1.5),
-                          ConstantPolicy(0.45, 0.6), tmp_path / "live.h5", name="live")
-    views = LiveViews(session, rerun_file=tmp_path / "live.rrd")
-    session.start()
-    views.start()
-    assert session.wait(60) and session.run_path is not None
-    views.stop()
-    assert views.web is not None and views.web[2][:2] == b"\xff\xd8"  # the page's JPEG
-    assert verify(tmp_path / "live.rrd").returncode == 0
-    rec = frames_by_entity(tmp_path / "live.rrd")
-    frames = rec["camera/left"]
-    assert len(frames) >= 10 and frames == sorted(frames) and len(frames) == views.published
-    assert rec["steer/actuated"] == frames and rec["world/car"] == frames
-    assert "camera/left/path/const" in rec and "world/predicted" in rec
-    assert rec["world/edges"] == []  # static only: logged once
-    assert rec["modes/operation"][0] == frames[0]
-
-
-def frames_by_entity(path: Path) -> dict[str, list]:
-    """entity -> the `frame` of each row logged on the timeline (static rows left out)."""
-    import rerun as rr
-
-    out: dict[str, list] = {}
-    for chunk in rr.chunk.RrdReader(path).stream():
-        rows = out.setdefault(chunk.entity_path.lstrip("/"), [])
-        batch = chunk.to_record_batch()
-        if not chunk.is_static and "frame" in batch.schema.names:
-            rows.extend(batch.column("frame").cast("int64").to_pylist())
-    return {k: sorted(v) for k, v in out.items()}

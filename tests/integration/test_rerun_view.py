@@ -1,11 +1,11 @@
 """Rerun: real recordings written, verified by `rerun rrd verify`, read back and checked; the
-live service on 127.0.0.1 (gRPC in process, web viewer from the wheel's binary)."""
+service that serves the shown run as a file (no port of its own) and the web viewer's files
+copied out of the wheel."""
 
 from __future__ import annotations
 
 import socket
 import subprocess
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from viewer.rerun_view import (
     pick_port,
     rerun_executable,
 )
+from viewer.rerun_web import extract_viewer_files, viewer_files_ready
 
 
 def read_back(path: Path) -> dict[str, dict[str, list]]:
@@ -134,36 +135,39 @@ def test_export_is_atomic(jpeg_run, tmp_path):
     assert verify(out).returncode == 0
 
 
-def _listening(pids: set[int]) -> set[tuple[str, int]]:
-    return {(c.laddr.ip, c.laddr.port) for c in psutil.net_connections(kind="inet")
-            if c.status == psutil.CONN_LISTEN and c.pid in pids}
-
-
-def test_service_binds_localhost_only_and_serves_each_run(jpeg_run, make_run):
+def test_service_opens_no_port_and_keeps_only_the_shown_run(jpeg_run, make_run, tmp_path):
     other = make_run(n=10, encoding="jpeg", name="other.h5")
-    with RerunService() as service:
-        pids = {psutil.Process().pid, service._proc.pid}
-        bound = _listening(pids)
-        assert ("127.0.0.1", service.web_port) in bound
-        assert ("127.0.0.1", service.grpc_port) in bound
-        assert all(ip == "127.0.0.1" for ip, port in bound
-                   if port in (service.web_port, service.grpc_port))
-        base = f"http://127.0.0.1:{service.web_port}"
-        with urllib.request.urlopen(base + "/", timeout=10) as r:
-            assert b"re_viewer.js" in r.read()  # the viewer's own page, from the wheel
-        with urllib.request.urlopen(base + "/re_viewer_bg.wasm", timeout=10) as r:
-            assert r.headers["Content-Type"] == "application/wasm"
-            assert r.read(4) == b"\0asm"
-        first = service.viewer_url
-        assert first.startswith(base + "/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A")
+    me = psutil.Process()
+    before = {c.laddr for c in me.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
+    with RerunService(tmp_path / "cache") as service:
+        assert service.viewer_url == "/rerun/" and service.recording_url is None
         service.show_run(jpeg_run)
+        first = service.recording_file(1)
+        assert first is not None and verify(first).returncode == 0
+        assert service.viewer_url == "/rerun/?url=%2Fapi%2Fv1%2Frerun%2Frecordings%2F1.rrd"
         service.show_run(other)
         assert service.generation == 2 and service.current_run == other
-        assert f"%3A{service.grpc_port}%2Fproxy" in service.viewer_url
-        with socket.create_connection(("127.0.0.1", service.grpc_port), timeout=2):
-            pass
-        proc = service._proc
-    assert proc.poll() is not None  # the web viewer host ended with the service
+        assert service.recording_file(1) is None and not first.exists()  # released
+        data = read_back(service.recording_file(2))
+        assert data["/camera/left"]["frame"] == list(range(10))
+        live = service.open_live()
+        assert live.url == f"/api/v1/rerun/live/{live.token}.rrd"
+        assert service.live_stream(live.token) is live
+        service.close_live(live)
+        assert live.ended.is_set() and service.live_stream(live.token) is None
+        now = {c.laddr for c in me.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
+        assert now == before, "Rerun must open no port"
+        folder = service.folder
+    assert folder is not None and not folder.exists()  # its files go with it
+
+
+def test_viewer_files_come_from_the_wheel(tmp_path):
+    target = tmp_path / "viewer"
+    extract_viewer_files(target)
+    assert viewer_files_ready(target)
+    assert (target / "re_viewer_bg.wasm").read_bytes()[:4] == b"\0asm"
+    assert b"WebHandle" in (target / "re_viewer.js").read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["viewer"]  # no partial folder left
 
 
 def test_taken_port_is_a_clear_error():
@@ -172,6 +176,4 @@ def test_taken_port_is_a_clear_error():
         s.listen()
         port = s.getsockname()[1]
         with pytest.raises(PortInUseError, match=f"port {port} on 127.0.0.1 is not available"):
-            RerunService(web_port=port).start()
-        with pytest.raises(OSError):
-            pick_port("127.0.0.1", port, "Rerun gRPC")
+            pick_port("127.0.0.1", port, "viser")

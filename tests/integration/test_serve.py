@@ -35,7 +35,7 @@ def taken_port():
     sock.close()
 
 
-@pytest.mark.parametrize("option", ["--port", "--viser-port", "--rerun-web-port"])
+@pytest.mark.parametrize("option", ["--port", "--viser-port"])
 def test_taken_port_is_one_line_and_exit_2(tmp_path, taken_port, option):
     args = [str(tmp_path), "--port", "0", option, str(taken_port)]
     if option == "--port":

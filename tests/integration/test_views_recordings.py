@@ -23,9 +23,10 @@ def test_views_are_served(client):
     views = wait_for_viewers(client)
     for name in ("rerun", "viser"):
         assert views[name]["available"], views[name]["reason"]
-        page = httpx.get(views[name]["url"], timeout=20)
+        page = httpx.get(client.base_url.join(views[name]["url"]), timeout=20)
         assert page.status_code == 200 and "<html" in page.text.lower()
-        assert views[name]["url"].startswith("http://127.0.0.1:")
+    assert views["rerun"]["url"].startswith("/rerun/")  # Rerun: on the API's own port
+    assert views["viser"]["url"].startswith("http://127.0.0.1:")
 
 
 def test_select_moves_the_viewers(client):

@@ -1,8 +1,9 @@
 """`multinet-view serve [WORKSPACE]`: the API and web page, with the Rerun and viser viewers.
 
-Everything binds 127.0.0.1 unless `--host` says otherwise. The viewers' ports follow the API's
-(`--port P`: Rerun web viewer P+1, Rerun gRPC P+2, viser P+3) or are given; a taken port is a
-one-line error. `--port 0` picks free ports for all of them. Without a workspace the server uses
+Everything binds 127.0.0.1 unless `--host` says otherwise. Rerun has no port of its own: its web
+viewer and recordings are served by the API on `--port`, behind the same Host and Origin checks.
+viser's port follows the API's (`--port P`: viser P+3) or is given; a taken port is a one-line
+error. `--port 0` picks free ports for both. Without a workspace the server uses
 a copy of sample_data/ in the user's data folder, made on the first run.
 """
 
@@ -37,8 +38,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=DEFAULT_PORT,
         help=f"the API and web page port (default {DEFAULT_PORT}; 0 picks free ports)",
     )
-    p.add_argument("--rerun-web-port", type=int, help="Rerun web viewer port (default PORT+1)")
-    p.add_argument("--rerun-grpc-port", type=int, help="Rerun gRPC port (default PORT+2)")
     p.add_argument("--viser-port", type=int, help="viser port (default PORT+3)")
     p.add_argument("--no-rerun", action="store_true", help="do not start the Rerun viewer")
     p.add_argument("--no-viser", action="store_true", help="do not start viser")
@@ -90,8 +89,6 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
             workspace=workspace,
             host=args.host,
             port=args.port,
-            rerun_web_port=args.rerun_web_port,
-            rerun_grpc_port=args.rerun_grpc_port,
             viser_port=args.viser_port,
             rerun=not args.no_rerun,
             viser=not args.no_viser,
@@ -103,14 +100,7 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
     sock = bind(settings.host, settings.port, "the API, --port")
     sock.listen(128)
     try:
-        rerun_web = rerun_grpc = viser = None
-        if settings.rerun:
-            rerun_web = free_port(
-                settings.host, settings.rerun_web, "Rerun web viewer, --rerun-web-port"
-            )
-            rerun_grpc = free_port(
-                settings.host, settings.rerun_grpc, "Rerun gRPC, --rerun-grpc-port"
-            )
+        viser = None
         if settings.viser:
             viser = free_port(settings.host, settings.viser_port_effective, "viser, --viser-port")
     except CommandError:
@@ -119,8 +109,6 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
     settings = replace(
         settings,
         port=sock.getsockname()[1],
-        rerun_web_port=rerun_web,
-        rerun_grpc_port=rerun_grpc,
         viser_port=viser,
     )
     return settings, sock
@@ -152,7 +140,7 @@ def run(args: argparse.Namespace, prepare=None) -> int:  # noqa: ANN001 - prepar
     host = f"[{settings.host}]" if ":" in settings.host else settings.host
     views = []
     if settings.rerun:
-        views.append(f"Rerun viewer :{settings.rerun_web}, gRPC :{settings.rerun_grpc}")
+        views.append(f"Rerun at /rerun/ on :{settings.port}")
     if settings.viser:
         views.append(f"viser :{settings.viser_port_effective}")
     print(

@@ -1,0 +1,207 @@
+"""The one Rerun recording writer: what a recording of a run holds, for replays and live drives.
+
+A recorded run (`viewer.rerun_view.log_run`, whole columns at once) and a live drive
+(`viewer.live_views.LiveRerun`, one row per frame) write through this class, so both have the
+same entity paths with the same meaning. That is Rerun's own rule: `send_columns` of N rows and
+N single-row writes store the same thing. Every write here is a `send_columns` call; the live
+drive sends columns of one row.
+
+Entities, on the timelines `frame` (frame index) and `time` (seconds since the first frame):
+- `camera/left`, `camera/right`: the stereo frames as JPEG (`EncodedImage`);
+- `camera/<side>/path/<series>`: the path the series' 10 steer/motor values drive from the
+  moment at that frame, projected into the image (`LineStrips2D`);
+- `steer/<series>`, `motor/<series>`: `Scalars`. `ground_truth` is the recorded (actuated)
+  value; a model's series is its first predicted value placed by the one alignment rule
+  (prediction k of the moment at t belongs to frame t + (k+1)*stride,
+  `multinet.moments.target_frames`), so it lies over the truth it should match;
+- `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`).
+`<series>` is `ground_truth` or a model name (escaped as one path part). Colours come from
+`viewer.palette`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+from multinet.moments import N_STEPS, target_frames
+from multinet.runs import CAMERAS
+from viewer import palette
+
+APP_ID = "multinet-view"
+FRAME = "frame"  # timeline: frame index, what the web page's timeline shows
+TIME = "time"  # timeline: seconds since the run's first frame
+GROUND_TRUTH = "ground_truth"
+CORRECTION = "correction"
+LANES = ("behavioral", "operation")
+SIGNALS = ("steer", "motor")
+PATH_RADIUS = rr.Radius.ui_points(1.5)
+BLOB_TYPE = pa.list_(pa.field("item", pa.uint8(), nullable=False))  # rerun.components.Blob
+VEC2_TYPE = pa.list_(pa.field("item", pa.float32(), nullable=False), 2)
+STRIP_TYPE = pa.list_(pa.field("item", VEC2_TYPE, nullable=False))  # components.LineStrip2D
+
+
+def entity_part(name: str) -> str:
+    """A model name as one entity path part (names may hold characters Rerun reserves)."""
+    return rr.escape_entity_path_part(name)
+
+
+def series_entity(signal: str, series: str) -> str:
+    return f"{signal}/{entity_part(series)}"
+
+
+def path_entity(side: str, series: str) -> str:
+    return f"camera/{side}/path/{entity_part(series)}"
+
+
+def first_prediction_frames(moments: np.ndarray, stride: int) -> np.ndarray:
+    """Where a moment's first predicted value belongs: t + 1*stride (the alignment rule, k=0)."""
+    return target_frames(np.asarray(moments, dtype=np.int64), stride)[..., 0]
+
+
+def make_blueprint(width: int = 168, height: int = 94, *, live: bool = False) -> rrb.Blueprint:
+    """Stereo frames with paths on the left; steer, motor and the mode lanes on the right.
+
+    The camera views are bounded to the image: a path starts under the car, below the frame's
+    bottom edge, and without bounds the view would zoom out to show all of it. A replay opens
+    paused (the page's playhead drives the time cursor); a live drive follows the newest frame.
+    """
+    bounds = rrb.VisualBounds2D(x_range=[0, width], y_range=[0, height])
+    cameras = rrb.Vertical(*(
+        rrb.Spatial2DView(origin=f"camera/{side}", name=f"{side} camera, paths",
+                          visual_bounds=bounds)
+        for side in CAMERAS
+    ))
+    signals = rrb.Vertical(
+        rrb.TimeSeriesView(origin="steer", name="steer (0 left, 1 right)"),
+        rrb.TimeSeriesView(origin="motor", name="motor (0.5 stop)"),
+        rrb.StateTimelineView(origin="modes", name="modes and corrections"),
+        row_shares=[2, 2, 1],
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(cameras, signals, column_shares=[1, 1]),
+        rrb.TimePanel(timeline=FRAME, play_state="following" if live else "paused"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+    )
+
+
+def strip_column(uv: np.ndarray, ok: np.ndarray) -> tuple[pa.Array, np.ndarray]:
+    """Pixel paths (F, P, 2) with masks (F, P) -> one arrow array of strips, and per-frame counts.
+
+    Built in arrow directly (one strip per frame, its visible points): the SDK's converter
+    takes about 80 us a strip, which is most of an export's time at 10,000 frames per series.
+    A frame with fewer than two visible points gets no strip (count 0), so it draws nothing.
+    """
+    counts = ok.sum(axis=1)  # (F,)
+    drawn = counts >= 2
+    points = uv[drawn][ok[drawn]].astype(np.float32)  # (K, 2) in frame order
+    offsets = np.concatenate(([0], np.cumsum(counts[drawn]))).astype(np.int32)
+    xy = pa.FixedSizeListArray.from_arrays(pa.array(points.reshape(-1)), type=VEC2_TYPE)
+    strips = pa.ListArray.from_arrays(pa.array(offsets), xy, type=STRIP_TYPE)
+    return strips, drawn.astype(np.int64)
+
+
+class RecordingWriter:
+    """Writes a run's streams into one `rr.RecordingStream`, column-wise, row counts free.
+
+    `frames` are frame indices and `seconds` the matching times since the run's first frame;
+    every method takes them as arrays of the rows it writes (one row for a live frame).
+    """
+
+    def __init__(self, rec: rr.RecordingStream) -> None:
+        self.rec = rec
+
+    def _indexes(self, frames: np.ndarray, seconds: np.ndarray) -> list[rr.TimeColumn]:
+        return [rr.TimeColumn(FRAME, sequence=np.asarray(frames, dtype=np.int64)),
+                rr.TimeColumn(TIME, duration=np.asarray(seconds, dtype=np.float64))]
+
+    # ---- what does not change -------------------------------------------------------------
+
+    def log_layout(self, name: str, width: int, height: int, *, live: bool = False) -> None:
+        self.rec.send_recording_name(name)
+        self.rec.send_blueprint(make_blueprint(width, height, live=live))
+        for side in CAMERAS:
+            self.rec.log(f"camera/{side}", rr.EncodedImage.from_fields(media_type="image/jpeg"),
+                         static=True)
+
+    def log_series_style(self, series: str, color: str) -> None:
+        """A series' name and colour on its steer and motor plots and its camera paths."""
+        rgb = palette.rgb(color)
+        for signal in SIGNALS:
+            self.rec.log(series_entity(signal, series),
+                         rr.SeriesLines(colors=[rgb], names=[series], widths=[1.5]), static=True)
+        for side in CAMERAS:
+            self.rec.log(path_entity(side, series),
+                         rr.LineStrips2D.from_fields(colors=[rgb], radii=PATH_RADIUS), static=True)
+
+    def log_lanes(self, behavioral_names: Sequence[str], operation_names: Sequence[str]) -> None:
+        """The lanes' states and their palette colours."""
+        for lane, names, color in (("behavioral", behavioral_names, palette.behavioral_color),
+                                   ("operation", operation_names, palette.operation_color)):
+            rgba = np.array([palette.rgba32(color(n)) for n in names], dtype=np.uint32)
+            self.rec.log(f"modes/{lane}", rr.StateConfiguration(values=list(names), colors=rgba),
+                         static=True)
+        rgba = np.array([palette.rgba32(palette.operation_color("correctional"))], np.uint32)
+        self.rec.log("modes/correction", rr.StateConfiguration(values=[CORRECTION], colors=rgba),
+                     static=True)
+
+    # ---- rows -----------------------------------------------------------------------------
+
+    def log_images(self, side: str, frames: np.ndarray, seconds: np.ndarray,
+                   jpegs: Sequence[bytes]) -> None:
+        sizes = np.fromiter(map(len, jpegs), dtype=np.int32, count=len(jpegs))
+        offsets = np.concatenate(([0], np.cumsum(sizes, dtype=np.int64))).astype(np.int32)
+        values = pa.array(np.frombuffer(b"".join(jpegs), dtype=np.uint8))
+        blobs = pa.ListArray.from_arrays(pa.array(offsets), values, type=BLOB_TYPE)
+        self.rec.send_columns(f"camera/{side}", indexes=self._indexes(frames, seconds),
+                              columns=rr.EncodedImage.columns(blob=blobs), strict=True)
+
+    def log_scalars(self, signal: str, series: str, frames: np.ndarray, seconds: np.ndarray,
+                    values: np.ndarray) -> None:
+        self.rec.send_columns(
+            series_entity(signal, series), indexes=self._indexes(frames, seconds),
+            columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), strict=True)
+
+    def log_paths(self, side: str, series: str, frames: np.ndarray, seconds: np.ndarray,
+                  uv: np.ndarray, ok: np.ndarray) -> None:
+        """Pixel paths (F, P, 2) with visibility (F, P), one per frame (moment)."""
+        strips, lengths = strip_column(uv, ok)
+        cols = rr.LineStrips2D.columns(strips=strips)
+        self.rec.send_columns(path_entity(side, series), indexes=self._indexes(frames, seconds),
+                              columns=cols.partition(lengths), strict=True)
+
+    def log_states(self, lane: str, frames: np.ndarray, seconds: np.ndarray,
+                   states: Sequence[str]) -> None:
+        """Lane `lane` ("behavioral", "operation", "correction") changes to these states."""
+        self.rec.send_columns(f"modes/{lane}", indexes=self._indexes(frames, seconds),
+                              columns=rr.StateChange.columns(state=list(states)), strict=True)
+
+
+def model_series_colors(models: Sequence[str],
+                        colors: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Each model's palette colour: `colors` (the workspace's, by sorted name) or these names'."""
+    own = palette.model_colors(models)
+    return {m: (colors or {}).get(m, own[m]) for m in models}
+
+
+__all__ = [
+    "APP_ID",
+    "CORRECTION",
+    "FRAME",
+    "GROUND_TRUTH",
+    "N_STEPS",
+    "TIME",
+    "RecordingWriter",
+    "entity_part",
+    "first_prediction_frames",
+    "make_blueprint",
+    "model_series_colors",
+    "path_entity",
+    "series_entity",
+    "strip_column",
+]
