@@ -20,6 +20,7 @@ import shutil
 import socket
 import tempfile
 import threading
+import time
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -60,6 +61,9 @@ API_PREFIX = "/api/v1"
 # Frames per images chunk: about 3 MB of 94x168 JPEG, so the viewer shows the first frames while
 # the rest arrive, and progress can be reported per block.
 IMAGE_BLOCK = 512
+# A shown run's file is kept this long after another replaced it: a page told of it a moment
+# before may still be about to open it (it polls every 2 s), and a 404 there is an error.
+RETIRE_S = 30.0
 
 Predictions = Mapping[str, np.ndarray]
 
@@ -277,14 +281,17 @@ class RerunService:
 
     `show_run` exports the run (and predictions) to `folder/<generation>.rrd` and bumps
     `generation`; `viewer_url` (the page's Rerun pane) and `recording_url` then point at it.
-    Only the newest file is kept: the previous one is unlinked, which on POSIX leaves a viewer
-    still streaming it unharmed, and no recording stream, thread or buffer stays alive between
-    runs. `open_live` gives a live drive its growing recording file and URL; `close_live` ends
-    its stream (readers see the end of the file) and removes the file.
+    A replaced file is kept for `retire_s` seconds (a page told of it just before may be about
+    to open it), then unlinked at the next `show_run`, which on POSIX leaves a viewer still
+    streaming it unharmed. No recording stream, thread or buffer stays alive between runs:
+    the export closes its recording. `open_live` gives a live drive its growing recording file
+    and URL; `close_live` ends its stream (readers see the end of the file) and removes it.
     """
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, *, retire_s: float = RETIRE_S) -> None:
         self.root = Path(folder)
+        self.retire_s = retire_s
+        self._retired: dict[int, float] = {}  # generation -> when another replaced it
         self.folder: Path | None = None
         self.generation = 0  # bumped by every show_run
         self.current_run: Path | None = None
@@ -329,11 +336,17 @@ class RerunService:
         # exported first: the previous run stays on show meanwhile
         export_rrd(run_path, out, predictions=predictions, behavioral=behavioral,
                    stride=stride, colors=colors, overwrite=True)
+        now = time.monotonic()
         with self._lock:
-            old = dict(self._files)
-            self._files = {generation: out}
+            if self._files:
+                self._retired[self.generation] = now
+            self._files[generation] = out
+            old = [g for g, at in self._retired.items() if now - at >= self.retire_s]
+            gone = [self._files.pop(g) for g in old]
+            for g in old:
+                del self._retired[g]
             self.generation, self.current_run = generation, Path(run_path)
-        for path in old.values():
+        for path in gone:
             path.unlink(missing_ok=True)
 
     def recording_file(self, generation: int) -> Path | None:

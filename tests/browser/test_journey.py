@@ -307,10 +307,7 @@ def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
     # the 43 MB wasm takes ~25 s headless; the app sizes its canvas (300x150 before) once it runs
     canvas = page.frame_locator("[data-view='rerun'] iframe").locator("canvas").first
     canvas.wait_for(timeout=40_000)
-    with server.api() as api:
-        rerun_url = api.get("/views").json()["rerun"]["url"]
-    port = re.search(r"//127\.0\.0\.1:(\d+)/", rerun_url).group(1)
-    viewer = next(f for f in page.frames if f"127.0.0.1:{port}" in f.url)
+    viewer = next(f for f in page.frames if "/rerun/" in f.url)  # on the page's own origin
     viewer.wait_for_function(
         "() => { const c = document.querySelector('canvas'); return c && c.width !== 300; }",
         timeout=40_000)
@@ -318,7 +315,7 @@ def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
     expect(page.locator("[data-view='viser']")).to_have_attribute("data-available", "true")
     page.locator("details.views-box").scroll_into_view_if_needed()
     screenshot(page, "09-views")
-    # another run: the server shows it on a new Rerun stream, and the pane follows to its URL
+    # another run: the server shows it as a new recording, and the pane opens it
     page.click("li[data-run='sidewalk_001'] button")
     page.wait_for_selector("#views[data-selected*='sidewalk_001']")
     page.wait_for_function(

@@ -1,28 +1,106 @@
-"""The Rerun web viewer, served offline on 127.0.0.1, opens the gRPC stream of the shown run."""
+"""Rerun's data is for the workbench's own page only: a page served from another loopback port
+(browsers reach every 127.x port, so any local web page could be one) cannot read the web
+viewer's files, the shown run or a live stream, and a foreign Host is refused on every route."""
 
 from __future__ import annotations
 
-import numpy as np
+import http.server
+import threading
+import time
+from collections.abc import Iterator
+
+import httpx
 import pytest
 
-from viewer.rerun_view import RerunService
+from tests.browser.conftest import Server
+
+ATTACK = """async (target) => {
+  const out = {};
+  for (const path of target.paths) {
+    try {
+      const r = await fetch(target.api + path, { credentials: 'include' });
+      out[path] = 'read ' + (await r.arrayBuffer()).byteLength + ' bytes';
+    } catch (err) {
+      out[path] = 'refused';
+    }
+    const opaque = await fetch(target.api + path, { mode: 'no-cors' });
+    out[path + ' no-cors'] = (await opaque.arrayBuffer()).byteLength;
+  }
+  return out;
+}"""
 
 
-@pytest.mark.slow
-@pytest.mark.browser
-def test_web_viewer_streams_the_run_in_chromium(browser, make_run):
-    n = 48
-    run = make_run(n=n, behavioral=np.array([0] * 20 + [2] * 16 + [1] * 12),
-                   operation=np.array([1] * 30 + [2] * 6 + [1] * 12),
-                   steer=0.5 + 0.2 * np.sin(np.arange(n) / 6), encoding="jpeg", name="jpeg.h5")
-    with RerunService() as service:
-        service.show_run(run)
-        page = browser.new_page()
-        try:
-            with page.expect_response(lambda r: "MessageProxyService/ReadMessages" in r.url
-                                      and f":{service.grpc_port}/" in r.url,
-                                      timeout=120_000) as info:
-                page.goto(service.viewer_url + "&renderer=webgl")
-            assert info.value.status == 200
-        finally:
-            page.close()
+class _Page(http.server.BaseHTTPRequestHandler):
+    def do_GET(self) -> None:  # noqa: N802 - http.server's name
+        body = b"<!doctype html><title>another local page</title><p>hello"
+        self.send_response(200)
+        self.send_header("Content-Type", "text/html")
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
+
+    def log_message(self, *args: object) -> None:
+        pass
+
+
+@pytest.fixture
+def other_origin() -> Iterator[str]:
+    """A web page on another loopback port, as any local program could serve."""
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _Page)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    yield f"http://127.0.0.1:{httpd.server_address[1]}"
+    httpd.shutdown()
+    httpd.server_close()
+
+
+def _shown_generation(server: Server) -> int:
+    with server.api() as api:
+        deadline = time.monotonic() + 90
+        while api.get("/views").json()["rerun"]["reason"] == "starting":
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        api.post("/views/select", json={"run": "sidewalk_000", "frame": 3, "models": []})
+        while not (g := api.get("/views").json()["rerun"]["generation"]):
+            assert time.monotonic() < deadline, "no run was shown in Rerun"
+            time.sleep(0.2)
+        return int(g)
+
+
+def test_a_page_on_another_local_port_cannot_read_rerun(browser, server: Server,
+                                                        other_origin: str) -> None:
+    generation = _shown_generation(server)
+    version = httpx.get(f"{server.url}/api/v1/rerun/viewer").json()["version"]
+    paths = ["/api/v1/rerun/viewer", f"/api/v1/rerun/recordings/{generation}.rrd",
+             f"/api/v1/rerun/viewer/{version}/re_viewer.js"]
+    # from this machine's own tools, with the page's Host, the data is there
+    assert httpx.get(server.url + paths[1]).content[:4] == b"RRF2"
+    context = browser.new_context()
+    page = context.new_page()
+    statuses: dict[str, int] = {}
+    page.on("response", lambda r: statuses.__setitem__(r.url, r.status))
+    try:
+        page.goto(other_origin)
+        result = page.evaluate(ATTACK, {"api": server.url, "paths": paths})
+    finally:
+        context.close()
+    for path in paths:
+        assert result[path] == "refused", result
+        assert result[path + " no-cors"] == 0, result  # opaque: nothing readable
+        assert statuses[server.url + path] == 403, statuses  # refused by the server too
+
+
+def test_a_foreign_host_is_refused_on_every_rerun_route(server: Server) -> None:
+    generation = _shown_generation(server)
+    version = httpx.get(f"{server.url}/api/v1/rerun/viewer").json()["version"]
+    for path in ("/rerun/", "/api/v1/rerun/viewer", f"/api/v1/rerun/viewer/{version}/re_viewer.js",
+                 f"/api/v1/rerun/recordings/{generation}.rrd", "/api/v1/rerun/live/abc.rrd"):
+        r = httpx.get(server.url + path, headers={"Host": "evil.example"})
+        assert r.status_code in (400, 403), (path, r.status_code)
+        assert b"RRF2" not in r.content and b"WebHandle" not in r.content
+        if path == "/rerun/":  # the viewer's static page: code, no data
+            continue
+        for origin in ("http://127.0.0.1:1", "http://localhost:9", "http://evil.example"):
+            r = httpx.get(server.url + path, headers={"Origin": origin})
+            assert r.status_code == 403, (path, origin, r.status_code)
+        r = httpx.get(server.url + path, headers={"Sec-Fetch-Site": "same-site"})
+        assert r.status_code == 403, (path, r.status_code)

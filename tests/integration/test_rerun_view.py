@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import socket
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -139,7 +140,7 @@ def test_service_opens_no_port_and_keeps_only_the_shown_run(jpeg_run, make_run, 
     other = make_run(n=10, encoding="jpeg", name="other.h5")
     me = psutil.Process()
     before = {c.laddr for c in me.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
-    with RerunService(tmp_path / "cache") as service:
+    with RerunService(tmp_path / "cache", retire_s=0.5) as service:
         assert service.viewer_url == "/rerun/" and service.recording_url is None
         service.show_run(jpeg_run)
         first = service.recording_file(1)
@@ -147,9 +148,13 @@ def test_service_opens_no_port_and_keeps_only_the_shown_run(jpeg_run, make_run, 
         assert service.viewer_url == "/rerun/?url=%2Fapi%2Fv1%2Frerun%2Frecordings%2F1.rrd"
         service.show_run(other)
         assert service.generation == 2 and service.current_run == other
+        assert service.recording_file(1) == first  # kept: a page may just have been told of it
+        time.sleep(0.5)
+        service.show_run(jpeg_run)
         assert service.recording_file(1) is None and not first.exists()  # released
         data = read_back(service.recording_file(2))
         assert data["/camera/left"]["frame"] == list(range(10))
+        assert sorted(p.name for p in service.folder.iterdir()) == ["2.rrd", "3.rrd"]
         live = service.open_live()
         assert live.url == f"/api/v1/rerun/live/{live.token}.rrd"
         assert service.live_stream(live.token) is live

@@ -108,7 +108,8 @@ export function activeTime(stateBytes) {
     const cursor = first(r, 3) && readFields(first(r, 3)); // TimeCursor
     if (!cursor) return { storeId, timeline: null, time: null, playState: Number(first(r, 5) || 0) };
     const timeline = first(cursor, 1) && text.decode(first(readFields(first(cursor, 1)), 1) || new Uint8Array());
-    const t = first(cursor, 3) && first(readFields(first(cursor, 3)), 1);
+    const tt = first(cursor, 3); // TimelineTime; proto3 leaves a 0 time out
+    const t = tt === undefined ? undefined : (first(readFields(tt), 1) ?? 0n);
     return {
       storeId,
       timeline: timeline || null,

@@ -17,6 +17,9 @@ let handle = null;
 let timeline = TIMELINE;
 let wanted = null; // the frame the page last asked for
 let sent = { frame: null, at: 0 };
+// A recording opens at its own first frame, and Rerun reports that as a time update; until the
+// page's frame is applied to it, time updates are Rerun's start, not a person's seek.
+let accepting = true;
 
 /**
  * Send no request to another origin: the viewer's usage analytics (tel.rerun.io, which the
@@ -47,20 +50,28 @@ function control(bytes) {
   }
 }
 
-function applySeek() {
+async function applySeek() {
   if (wanted === null || !handle) return;
   sent = { frame: wanted, at: performance.now() };
-  control(setTimeCursor(TIMELINE, wanted, PAUSED));
+  const done = await control(setTimeCursor(TIMELINE, wanted, PAUSED));
+  if (done === null && !accepting) setTimeout(applySeek, 200); // its data has not come yet
 }
 
 function onViewerEvent(json) {
   let e;
   try { e = JSON.parse(json); } catch { return; }
   if (e.type === 'timeline_change') timeline = e.timeline;
-  if (e.type === 'recording_open') applySeek(); // a new recording starts where the page is
+  if (e.type === 'recording_open') { // a new recording starts where the page is
+    accepting = wanted === null;
+    applySeek();
+  }
   if (e.type !== 'time_update' || timeline !== TIMELINE) return;
   const frame = Math.round(Number(e.time));
   if (!Number.isFinite(frame)) return;
+  if (!accepting) {
+    accepting = frame === wanted;
+    return;
+  }
   if (frame === sent.frame && performance.now() - sent.at < ECHO_MS) return;
   for (const fn of listeners) fn(frame);
 }
@@ -109,6 +120,7 @@ window.multinetRerun = {
   /** Show another recording (closing what is shown) without reloading the viewer. */
   async open(url) {
     await ready;
+    accepting = wanted === null;
     await control(closeAll());
     handle.add_receiver(absolute(url));
   },
