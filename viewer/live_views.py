@@ -43,6 +43,7 @@ from viewer.rerun_recording import (
     GROUND_TRUTH,
     RecordingWriter,
     first_prediction_frames,
+    release_closed_recordings,
 )
 from viewer.rerun_view import viewer_page
 
@@ -189,6 +190,8 @@ class LiveRerun:
             self.rec.flush(timeout_sec=2.0)
         with contextlib.suppress(Exception):
             self.rec.disconnect()
+        self.rec = self.writer = None  # type: ignore[assignment] - closed for good
+        release_closed_recordings()  # its threads end now, not with the server
         if self._service is not None and self.stream is not None:
             self._service.close_live(self.stream)
 

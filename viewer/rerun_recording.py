@@ -90,6 +90,40 @@ def make_blueprint(width: int = 168, height: int = 94, *, live: bool = False) ->
     )
 
 
+def send_blueprint(rec: rr.RecordingStream, blueprint: rrb.Blueprint) -> None:
+    """`rec.send_blueprint(blueprint)`, without its leak.
+
+    In rerun 0.41, `RecordingStream.send_blueprint` logs the blueprint into an in-memory
+    blueprint stream that it never closes: each call leaves a RecordingStream and a
+    ChunkBatcher thread behind for good (measured: 2 threads per call, 703 of each after five
+    minutes of run switches). This does the same steps and closes that stream afterwards.
+    """
+    import rerun_bindings as bindings
+
+    stream = rr.RecordingStream._from_native(bindings.new_blueprint(
+        application_id=APP_ID, make_default=False, make_thread_default=False,
+        default_enabled=True))
+    try:
+        stream.set_time("blueprint", sequence=0)
+        blueprint.to_blueprint()._log_to_stream(stream)
+        memory = stream.memory_recording()
+        bindings.send_blueprint(memory.storage, True, True, recording=rec.to_native())
+    finally:
+        stream.disconnect()
+
+
+def release_closed_recordings() -> None:
+    """End the threads of recordings nothing refers to any more.
+
+    A disconnected `RecordingStream` that Python has dropped keeps its RecordingStream and
+    ChunkBatcher threads in rerun 0.41 until this sweep (`__del__` only disconnects); call it
+    after dropping the last reference to a recording.
+    """
+    import rerun_bindings as bindings
+
+    bindings.flush_and_cleanup_orphaned_recordings()
+
+
 def strip_column(uv: np.ndarray, ok: np.ndarray) -> tuple[pa.Array, np.ndarray]:
     """Pixel paths (F, P, 2) with masks (F, P) -> one arrow array of strips, and per-frame counts.
 
@@ -124,7 +158,7 @@ class RecordingWriter:
 
     def log_layout(self, name: str, width: int, height: int, *, live: bool = False) -> None:
         self.rec.send_recording_name(name)
-        self.rec.send_blueprint(make_blueprint(width, height, live=live))
+        send_blueprint(self.rec, make_blueprint(width, height, live=live))
         for side in CAMERAS:
             self.rec.log(f"camera/{side}", rr.EncodedImage.from_fields(media_type="image/jpeg"),
                          static=True)
@@ -202,6 +236,8 @@ __all__ = [
     "make_blueprint",
     "model_series_colors",
     "path_entity",
+    "release_closed_recordings",
+    "send_blueprint",
     "series_entity",
     "strip_column",
 ]

@@ -54,6 +54,7 @@ from viewer.rerun_recording import (
     first_prediction_frames,
     make_blueprint,
     model_series_colors,
+    release_closed_recordings,
 )
 from viewer.rerun_web import rerun_executable
 
@@ -251,6 +252,9 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
             rec.disconnect()
         tmp.unlink(missing_ok=True)
         raise
+    finally:
+        del rec  # the last reference: its threads end in the sweep
+        release_closed_recordings()
     fsync_dir(out.parent)
     return out
 
