@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
                                    args.batch_size) if args.models else {}
         with tqdm(total=100, desc="export", unit="%") as bar:
             path = export_rrd(run_file, out, predictions=predictions, overwrite=True,
-                              stride=args.stride,
+                              stride=args.stride, colors=_workspace_colors(workspace),
                               progress=lambda f: bar.update(round(f * 100) - bar.n))
     except RunFormatError as e:
         raise CommandError(str(e)) from None
@@ -141,6 +141,19 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"could not write {out}: {e.strerror or e}") from None
     _report(path, run_file, predictions)
     return 0
+
+
+def _workspace_colors(workspace: Path | None) -> dict[str, str] | None:
+    """Each model's palette colour among all the workspace's models, as the page shows it."""
+    if workspace is None or not (workspace / "models").is_dir():
+        return None
+    from multinet.checkpoints import list_models
+    from viewer.palette import model_colors
+
+    try:
+        return model_colors(info.name for info in list_models(workspace / "models"))
+    except Exception:  # noqa: BLE001 - a bad checkpoint costs the colours, not the export
+        return None
 
 
 def _report(path: Path, run_file: Path, predictions: dict) -> None:
