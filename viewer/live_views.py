@@ -107,7 +107,7 @@ class LiveRerun:
         self.color = color or palette.model_colors([model])[model]
         self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
         self.rec.set_sinks(*(rr.FileSink(str(p)) for p in files))
-        self.writer = RecordingWriter(self.rec)
+        self.writer = RecordingWriter(self.rec, rows=True)  # batched by rr.log
         self._last: tuple[str, str, bool] | None = None
         self._history: deque[tuple[int, float, float, float]] = deque(
             maxlen=N_STEPS * stride + 1)  # (frame, seconds, steer, motor) of recent frames

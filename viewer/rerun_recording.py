@@ -3,8 +3,11 @@
 A recorded run (`viewer.rerun_view.log_run`, whole columns at once) and a live drive
 (`viewer.live_views.LiveRerun`, one row per frame) write through this class, so both have the
 same entity paths with the same meaning. That is Rerun's own rule: `send_columns` of N rows and
-N single-row writes store the same thing. Every write here is a `send_columns` call; the live
-drive sends columns of one row.
+N `rr.log` calls store the same thing. A replay writes each series in one `send_columns`;
+a live drive's writer (`rows=True`) writes each row with `rr.log`, whose batcher merges rows into
+a few chunks a second (one `send_columns` chunk per entity and frame made the web viewer ingest
+a live stream at a few frames a second). `rr.log` adds Rerun's own `log_time` and `log_tick`
+timelines to those rows; `frame` and `time` are the same in both.
 
 Entities, on the timelines `frame` (frame index) and `time` (seconds since the first frame):
 - `camera/left`, `camera/right`: the stereo frames as JPEG (`EncodedImage`);
@@ -147,12 +150,21 @@ class RecordingWriter:
     every method takes them as arrays of the rows it writes (one row for a live frame).
     """
 
-    def __init__(self, rec: rr.RecordingStream) -> None:
+    def __init__(self, rec: rr.RecordingStream, *, rows: bool = False) -> None:
         self.rec = rec
+        self.rows = rows  # single rows through rr.log (live), not one chunk each
 
     def _indexes(self, frames: np.ndarray, seconds: np.ndarray) -> list[rr.TimeColumn]:
         return [rr.TimeColumn(FRAME, sequence=np.asarray(frames, dtype=np.int64)),
                 rr.TimeColumn(TIME, duration=np.asarray(seconds, dtype=np.float64))]
+
+    def _one_row(self, frames: np.ndarray, seconds: np.ndarray) -> bool:
+        """True (and the time set on the stream) when there is a single row to write."""
+        if not self.rows or len(frames) != 1:
+            return False
+        self.rec.set_time(FRAME, sequence=int(np.asarray(frames)[0]))
+        self.rec.set_time(TIME, duration=float(np.asarray(seconds)[0]))
+        return True
 
     # ---- what does not change -------------------------------------------------------------
 
@@ -188,6 +200,10 @@ class RecordingWriter:
 
     def log_images(self, side: str, frames: np.ndarray, seconds: np.ndarray,
                    jpegs: Sequence[bytes]) -> None:
+        if self._one_row(frames, seconds):
+            self.rec.log(f"camera/{side}", rr.EncodedImage(contents=jpegs[0],
+                                                           media_type="image/jpeg"))
+            return
         sizes = np.fromiter(map(len, jpegs), dtype=np.int32, count=len(jpegs))
         offsets = np.concatenate(([0], np.cumsum(sizes, dtype=np.int64))).astype(np.int32)
         values = pa.array(np.frombuffer(b"".join(jpegs), dtype=np.uint8))
@@ -197,6 +213,9 @@ class RecordingWriter:
 
     def log_scalars(self, signal: str, series: str, frames: np.ndarray, seconds: np.ndarray,
                     values: np.ndarray) -> None:
+        if self._one_row(frames, seconds):
+            self.rec.log(series_entity(signal, series), rr.Scalars(float(np.asarray(values)[0])))
+            return
         self.rec.send_columns(
             series_entity(signal, series), indexes=self._indexes(frames, seconds),
             columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), strict=True)
@@ -204,6 +223,11 @@ class RecordingWriter:
     def log_paths(self, side: str, series: str, frames: np.ndarray, seconds: np.ndarray,
                   uv: np.ndarray, ok: np.ndarray) -> None:
         """Pixel paths (F, P, 2) with visibility (F, P), one per frame (moment)."""
+        if self._one_row(frames, seconds):
+            visible = np.asarray(uv)[0][np.asarray(ok)[0]].astype(np.float32)  # (K, 2)
+            self.rec.log(path_entity(side, series),
+                         rr.LineStrips2D([visible] if len(visible) >= 2 else []))
+            return
         strips, lengths = strip_column(uv, ok)
         cols = rr.LineStrips2D.columns(strips=strips)
         self.rec.send_columns(path_entity(side, series), indexes=self._indexes(frames, seconds),
@@ -212,6 +236,9 @@ class RecordingWriter:
     def log_states(self, lane: str, frames: np.ndarray, seconds: np.ndarray,
                    states: Sequence[str]) -> None:
         """Lane `lane` ("behavioral", "operation", "correction") changes to these states."""
+        if self._one_row(frames, seconds):
+            self.rec.log(f"modes/{lane}", rr.StateChange(state=list(states)))
+            return
         self.rec.send_columns(f"modes/{lane}", indexes=self._indexes(frames, seconds),
                               columns=rr.StateChange.columns(state=list(states)), strict=True)
 

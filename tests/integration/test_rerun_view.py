@@ -33,6 +33,8 @@ def read_back(path: Path) -> dict[str, dict[str, list]]:
         batch = chunk.to_record_batch()
         cols = out.setdefault(chunk.entity_path, {})
         for name in batch.schema.names:
+            if name in ("log_time", "log_tick"):  # rr.log's own timelines (live rows)
+                continue
             if name == "rerun.controls.RowId" or (chunk.is_static and name != "static"):
                 if chunk.is_static:
                     cols.setdefault("static:" + name, []).extend(batch.column(name).to_pylist())
