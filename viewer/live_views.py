@@ -353,12 +353,8 @@ class LiveViews:
         s, t = self.session, frame.tick
         car = s.car
         path = predicted_path(t.prediction, t.speed, car)
-        pixels: list[np.ndarray] = [np.zeros((0, 2)), np.zeros((0, 2))]
-        shown_pixels = None
+        shown_pixels = None  # the page's overlay (Rerun draws its own paths: LiveRerun)
         if path is not None:
-            for i, side in enumerate(("left", "right")):
-                uv, ok = project_to_image(path, s.camera, side)
-                pixels[i] = uv[ok]
             uv, ok = project_to_image(path, s.camera, "left")
             shown_pixels = [[round(float(u), 1), round(float(v), 1)] if good else None
                             for (u, v), good in zip(uv, ok, strict=True)]
