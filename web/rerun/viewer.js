@@ -20,6 +20,13 @@ let sent = { frame: null, at: 0 };
 // A recording opens at its own first frame, and Rerun reports that as a time update; until the
 // page's frame is applied to it, time updates are Rerun's start, not a person's seek.
 let accepting = true;
+let acceptBy = 0; // ...or, should the page's frame never be reached (out of range), after this
+const ACCEPT_WITHIN_MS = 5000;
+
+function holdSeeks() {
+  accepting = wanted === null;
+  acceptBy = performance.now() + ACCEPT_WITHIN_MS;
+}
 
 /**
  * Send no request to another origin: the viewer's usage analytics (tel.rerun.io, which the
@@ -54,7 +61,9 @@ async function applySeek() {
   if (wanted === null || !handle) return;
   sent = { frame: wanted, at: performance.now() };
   const done = await control(setTimeCursor(TIMELINE, wanted, PAUSED));
-  if (done === null && !accepting) setTimeout(applySeek, 200); // its data has not come yet
+  if (done === null && !accepting && performance.now() < acceptBy) {
+    setTimeout(applySeek, 200); // its data has not come yet
+  }
 }
 
 function onViewerEvent(json) {
@@ -62,14 +71,14 @@ function onViewerEvent(json) {
   try { e = JSON.parse(json); } catch { return; }
   if (e.type === 'timeline_change') timeline = e.timeline;
   if (e.type === 'recording_open') { // a new recording starts where the page is
-    accepting = wanted === null;
+    holdSeeks();
     applySeek();
   }
   if (e.type !== 'time_update' || timeline !== TIMELINE) return;
   const frame = Math.round(Number(e.time));
   if (!Number.isFinite(frame)) return;
   if (!accepting) {
-    accepting = frame === wanted;
+    accepting = frame === wanted || performance.now() > acceptBy;
     return;
   }
   if (frame === sent.frame && performance.now() - sent.at < ECHO_MS) return;
@@ -120,7 +129,7 @@ window.multinetRerun = {
   /** Show another recording (closing what is shown) without reloading the viewer. */
   async open(url) {
     await ready;
-    accepting = wanted === null;
+    holdSeeks();
     await control(closeAll());
     handle.add_receiver(absolute(url));
   },
