@@ -24,8 +24,6 @@ class Settings:
     workspace: Path
     host: str = "127.0.0.1"  # loopback only unless asked: the API can start jobs
     port: int = DEFAULT_PORT
-    rerun_web_port: int | None = None
-    rerun_grpc_port: int | None = None
     viser_port: int | None = None
     rerun: bool = True
     viser: bool = True
@@ -37,7 +35,7 @@ class Settings:
     max_body_bytes: int = 1 << 20  # a request body; the largest the page sends is a few KB
 
     def __post_init__(self) -> None:
-        for name in ("port", "rerun_web_port", "rerun_grpc_port", "viser_port"):
+        for name in ("port", "viser_port"):
             value = getattr(self, name)
             if value is not None and not 0 <= value <= 65535:
                 raise ValueError(f"{name} must be in 0..65535, not {value}")
@@ -55,14 +53,6 @@ class Settings:
         if given is not None:
             return given
         return 0 if self.port == 0 else self.port + offset
-
-    @property
-    def rerun_web(self) -> int:
-        return self.follow_port(1, self.rerun_web_port)
-
-    @property
-    def rerun_grpc(self) -> int:
-        return self.follow_port(2, self.rerun_grpc_port)
 
     @property
     def viser_port_effective(self) -> int:
