@@ -34,7 +34,7 @@ from multinet.modes import BEHAVIORAL_NAMES, OPERATION_NAMES, OperationMode
 from multinet.runs import encode_jpeg
 from multinet.sim import DT
 from multinet.trajectory import CarParams, predict_path, project_to_image
-from viewer.live_drive import LiveFrame, LiveSession
+from viewer.live_drive import PERSON, LiveFrame, LiveSession
 from viewer.paths import series_color
 from viewer.rerun_view import (
     APP_ID,
@@ -219,54 +219,37 @@ def live_blueprint(width: int, height: int) -> rrb.Blueprint:
 
 
 class LiveViser:
-    """The session in the server's viser scene: the world once, then the car as it moves."""
+    """The session in the server's viser scene, through the scene builder a recorded run
+    uses (`viewer.viser_view.ViserScene`): the same nodes, colours and camera follow.
 
-    def __init__(self, scene: Any) -> None:
-        self.server = scene.server  # viewer.viser_view.ViserScene: its viser.ViserServer
-        self._car: Any = None
+    The drive holds the scene while it runs (`ViserScene.hold`), so a selection made on the
+    page meanwhile waits instead of removing the live car; `close` lets go.
+    """
+
+    def __init__(self, scene: Any, colors: dict[str, str] | None = None) -> None:
+        self.scene = scene  # viewer.viser_view.ViserScene
+        self.colors = colors or {}
 
     def draw_world(self, session: LiveSession) -> None:
-        from viewer.viser_view import path_surface
+        self.scene.hold(self)
+        world = {k.removeprefix("world/"): np.asarray(v)
+                 for k, v in session.world.to_datasets().items()}
+        self.scene.show_live_world(self, world, world["centerline"][0], car=session.car,
+                                   colors=self.colors)
 
-        s, d = self.server.scene, session.world.to_datasets()
-        s.reset()
-        s.set_up_direction("+z")
-        v, f = path_surface(d["world/centerline"], d["world/half_width"])
-        s.add_mesh_simple("/live/world/path", v, f, color=(185, 180, 170), side="double")
-        shrubs = np.asarray(d["world/shrubs"])
-        s.add_point_cloud("/live/world/shrubs", np.column_stack(
-            [shrubs[:, :2], np.full(len(shrubs), 0.2)]).astype(np.float32), SHRUB_COLOR,
-            point_size=0.5, point_shape="circle")
-        obstacles = np.asarray(d["world/obstacles"])
-        if len(obstacles):
-            s.add_point_cloud("/live/world/obstacles", np.column_stack(
-                [obstacles[:, :2], np.full(len(obstacles), 0.1)]).astype(np.float32),
-                OBSTACLE_COLOR, point_size=0.25, point_shape="circle")
+    def update(self, frame: LiveFrame, path: np.ndarray | None, trace: np.ndarray | None,
+               model: str | None) -> None:
+        """The car at this frame; `path`: the model's predicted path in the car's frame."""
+        from viewer.viser_view import MomentPaths
 
-    def update(self, frame: LiveFrame, world_path: np.ndarray | None, trace: np.ndarray | None,
-               car: CarParams) -> None:
-        s, (x, y, yaw) = self.server.scene, frame.tick.pose
-        wxyz = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        if self._car is None:
-            self._car = s.add_box("/live/car", color=CAR_COLOR,
-                                  dimensions=(car.length_m, car.width_m, CAR_HEIGHT))
-        self._car.position, self._car.wxyz = (x, y, CAR_HEIGHT / 2), wxyz
-        if world_path is not None:
-            s.add_line_segments("/live/predicted", _segments(world_path, 0.04), series_color(0),
-                                thickness=0.04)
-        if trace is not None and len(trace) >= 2:
-            s.add_line_segments("/live/driven", _segments(trace, 0.03), TRACE_COLOR,
-                                thickness=0.03)
-        target = np.array([x, y, 0.0])
-        behind = target + np.array([-4 * math.cos(yaw), -4 * math.sin(yaw), 3.0])
-        for client in self.server.get_clients().values():
-            with client.atomic():
-                client.camera.position, client.camera.look_at = behind, target
+        t = frame.tick
+        predicted = {model or PERSON: path} if path is not None else {}
+        lead = None if t.lead is None else np.asarray(t.lead, dtype=np.float64)
+        self.scene.show_live_moment(self, MomentPaths(np.asarray(t.pose, dtype=np.float64),
+                                                      None, predicted, lead), trace)
 
-
-def _segments(xy: np.ndarray, z: float) -> np.ndarray:
-    pts = np.column_stack([xy, np.full(len(xy), z)])
-    return np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)  # (P - 1, 2, 3)
+    def close(self) -> None:
+        self.scene.release(self)
 
 
 class LiveViews:
@@ -287,8 +270,10 @@ class LiveViews:
         self.reasons: dict[str, str] = {}
         self._rerun_service, self._viser_scene = rerun, viser
         self._trace: list[tuple[float, float]] = []
+        self._viser_trace_at = -TRACE_EVERY  # the frame the driven path was last drawn in viser
         self._listeners: set[Callable[[], None]] = set()  # told of each new `web` frame
         self._stop = threading.Event()
+        self._close_lock, self._closed = threading.Lock(), False
         self._thread = threading.Thread(target=self._run, name="live-views", daemon=True)
 
     @property
@@ -311,8 +296,7 @@ class LiveViews:
         self.session.new_frame.set()
         if self._thread.is_alive():
             self._thread.join(timeout)
-        if self.rerun is not None:
-            self.rerun.close()
+        self._close_views()
 
     def _attach(self) -> None:
         """Open the Rerun recording and draw the world, once the session has generated it."""
@@ -329,11 +313,13 @@ class LiveViews:
             except Exception as e:  # noqa: BLE001 - a view that fails leaves the drive running
                 self.rerun, self.reasons["rerun"] = None, f"Rerun: {e}"
         if self._viser_scene is not None and getattr(self._viser_scene, "server", None):
+            colors = self._services.model_colors() if self._services is not None else None
             try:
-                self.viser = LiveViser(self._viser_scene)
+                self.viser = LiveViser(self._viser_scene, colors)
                 self.viser.draw_world(s)
             except Exception as e:  # noqa: BLE001
-                self.viser, self.reasons["viser"] = None, f"viser: {e}"
+                self._close_viser()
+                self.reasons["viser"] = f"viser: {e}"
 
     def _find_services(self, timeout: float = 30.0) -> None:
         """The server's viewers, waiting (here, not in the drive) while they still start."""
@@ -365,6 +351,28 @@ class LiveViews:
                 last_viser = self._publish(frame, last_viser)
             except Exception:  # noqa: BLE001 - never take the drive down with a view
                 log.exception("publishing live frame %d failed", shown)
+        self._close_views()
+
+    def _close_views(self) -> None:
+        """The drive ended (or the views stop): every listener the views opened is closed,
+        and viser goes back to the page's selection. Once: the thread and `stop` both call it."""
+        with self._close_lock:
+            if self._closed:
+                return
+            self._closed = True
+        if self.rerun is not None:
+            self.rerun.close()
+        self._close_viser()
+
+    def _close_viser(self) -> None:
+        if self.viser is None:
+            return
+        try:
+            self.viser.close()
+        finally:
+            self.viser = None
+            if self._services is not None:
+                self._services.refresh()
 
     def _publish(self, frame: LiveFrame, last_viser: float) -> float:
         s, t = self.session, frame.tick
@@ -393,7 +401,11 @@ class LiveViews:
                                  world_path, trace, car)
         now = time.monotonic()
         if self.viser is not None and now - last_viser >= 1.0 / VISER_HZ:
-            self.viser.update(frame, world_path, trace, car)
+            viser_trace = np.asarray(self._trace) if t.frame - self._viser_trace_at >= \
+                TRACE_EVERY else None
+            if viser_trace is not None:
+                self._viser_trace_at = t.frame
+            self.viser.update(frame, path, viser_trace, s.config.model)
             last_viser = now
         self.published += 1
         return last_viser

@@ -56,6 +56,7 @@ class ViewServices:
     selection: Selection | None = None
     _wanted: Selection | None = None
     _shown_run: tuple[Any, ...] | None = None
+    _viser_shown: tuple[Any, ...] | None = None
     _wake: threading.Event = field(default_factory=threading.Event)
     _stop: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
@@ -80,7 +81,8 @@ class ViewServices:
         else:
             self.rerun = Viewer(reason="disabled (--no-rerun)")
         if s.viser:
-            self.viser = _start("viewer.viser_view", "ViserScene", (s.host, s.viser_port_effective))
+            self.viser = _start("viewer.viser_view", "ViserScene",
+                                (s.host, s.viser_port_effective, page_origins(s)))
         else:
             self.viser = Viewer(reason="disabled (--no-viser)")
 
@@ -128,16 +130,45 @@ class ViewServices:
         predictions = self._ready_predictions(sel)
         key = (sel.run, entry.stamp, tuple(sorted(predictions)))
         if key != self._shown_run:
-            for viewer in (self.rerun, self.viser):
-                if viewer.service is not None and hasattr(viewer.service, "show_run"):
-                    viewer.service.show_run(entry.path, predictions=predictions)
+            if self.rerun.service is not None and hasattr(self.rerun.service, "show_run"):
+                self.rerun.service.show_run(entry.path, predictions=predictions)
             self._shown_run = key
-        if self.viser.service is not None and hasattr(self.viser.service, "show_moment"):
-            self.viser.service.show_moment(
-                sel.frame, {m: v[sel.frame] for m, v in predictions.items()}
-            )
+        self._apply_viser(sel, entry.path, predictions, key)
         if self.rerun.service is not None and hasattr(self.rerun.service, "show_moment"):
             self.rerun.service.show_moment(sel.frame)
+
+    def _apply_viser(self, sel: Selection, path: Any, predictions: dict[str, Any],
+                     key: tuple[Any, ...]) -> None:
+        """The moment in viser, unless a live drive holds the scene: then the selection
+        waits, and `refresh` (called when the drive lets go) shows it."""
+        from viewer.viser_view import SceneHeld
+
+        scene = self.viser.service
+        if scene is None or not hasattr(scene, "show_moment"):
+            return
+        try:
+            if key != self._viser_shown:
+                self._viser_shown = None
+                scene.show_run(path, predictions=predictions, colors=self.model_colors())
+                self._viser_shown = key
+            scene.show_moment(sel.frame, {m: v[sel.frame] for m, v in predictions.items()})
+        except SceneHeld:
+            self._viser_shown = None  # drawn again from scratch once the drive ends
+
+    def refresh(self) -> None:
+        """Show the current selection in viser again (a live drive let go of the scene)."""
+        self._viser_shown = None
+        self._wake.set()
+
+    def model_colors(self) -> dict[str, str]:
+        """Each workspace model's colour, as the page has it (`viewer.palette`)."""
+        from viewer.palette import model_colors
+
+        try:
+            return model_colors(m.name for m in self.live.models())
+        except Exception:  # noqa: BLE001 - a colour lookup never stops a view
+            log.exception("listing the models for their colours failed")
+            return {}
 
     def _ready_predictions(self, sel: Selection) -> dict[str, Any]:
         """Predictions of the selected models that are ready; the others start computing."""
@@ -156,8 +187,20 @@ class ViewServices:
 
     def _retry(self, sel: Selection) -> None:
         if self._wanted == sel:
-            self._shown_run = None
+            self._shown_run = self._viser_shown = None
             self._wake.set()
+
+
+def page_origins(s: Settings) -> tuple[str, ...]:
+    """The API page's origins, the only pages besides viser's own that may use viser."""
+    from viewer.viser_guard import LOOPBACK_NAMES, loopback_origins
+
+    if not s.port:  # an app made in-process on port 0: its page's port is not known here
+        return ()
+    host = s.host.strip("[]")
+    extra = () if host in LOOPBACK_NAMES or host in ("0.0.0.0", "::", "") else (
+        f"http://[{host}]:{s.port}" if ":" in host else f"http://{host}:{s.port}",)
+    return (*loopback_origins(s.port), *extra)
 
 
 def _start(module: str, cls: str, args: tuple[Any, ...]) -> Viewer:

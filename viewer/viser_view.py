@@ -17,32 +17,33 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import viser
 
 from multinet.runs import Run
+from multinet.trajectory import CarParams
+from viewer.palette import GROUND_TRUTH, model_colors, rgb
 from viewer.paths import (
-    GT_COLOR,
     STRIDE,
     RunGeometry,
     future_controls,
     predict_paths,
     run_geometry,
-    series_color,
     split_prediction,
 )
 from viewer.rerun_view import PortInUseError, pick_port
+from viewer.viser_guard import GuardError, PortGuard, guarding
 
 GROUND_COLOR = (120, 150, 95)
 PATH_COLOR = (185, 180, 170)
 EDGE_COLOR = (90, 90, 90)
 SHRUB_COLOR = (50, 120, 50)
 OBSTACLE_COLORS = {0: (255, 120, 0), 1: (150, 110, 70)}  # cone, box (multinet.sim.world)
-CAR_COLOR = (200, 40, 40)
+CAR_COLOR = (200, 40, 40)  # the car and the world: the 3D view's own, not series colours
 LEAD_COLOR = (60, 60, 200)
 TRACE_COLOR = (255, 255, 255)
 LINE_Z = 0.03  # paths float this far above the ground, so the path surface does not hide them
@@ -167,15 +168,51 @@ def path_surface(centerline: np.ndarray, half_width: np.ndarray) -> tuple[np.nda
     return v, faces.astype(np.uint32)
 
 
-class ViserScene:
-    """A viser server in this process, on `host` only, showing one run and one moment."""
+class SceneHeld(ViserViewError):
+    """A live drive holds the scene; a recorded run is shown again once it ends."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+
+@dataclass(frozen=True)
+class MomentPaths:
+    """What a moment shows, in the car's frame at `pose`: the same for replay and live.
+
+    `ground_truth`: the recorded future path (11, 2), None live (the future is not known yet);
+    `predicted`: model name -> its predicted path (11, 2); `lead`: the lead car's x, y (world).
+    """
+
+    pose: np.ndarray  # (3,) x, y, yaw
+    ground_truth: np.ndarray | None = None
+    predicted: Mapping[str, np.ndarray] = field(default_factory=dict)
+    lead: np.ndarray | None = None
+
+
+class ViserScene:
+    """A viser server in this process, on `host` only, showing one run and one moment.
+
+    The one scene builder of the 3D view: a recorded run (`show_run`, `show_moment`) and a
+    live drive (`hold`, `show_live_world`, `show_live_moment`, `release`) draw the same nodes
+    (`/world/*`, `/run/trace`, `/moment/car`, `/moment/lead`, `/moment/ground_truth`,
+    `/moment/predicted/<model>`) through the same functions. While a live drive holds the
+    scene, a recorded run's `show_*` raises `SceneHeld` instead of pulling the world from under
+    the drive; `viewer.viewers` shows the selection again when the drive lets go.
+
+    `origins`: pages besides viser's own that may use it (the API's page); see
+    `viewer.viser_guard`: every request to the port is checked in viser's own listener.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0,
+                 origins: Iterable[str] = ()) -> None:
         self.host, self.port = host, port
+        self.guard = PortGuard.for_server(host, origins)
         self.server: viser.ViserServer | None = None
         self.frame: int | None = None
         self._run: _RunState | None = None
-        self._lock = threading.Lock()
+        self._owner: object | None = None  # the live drive holding the scene, if any
+        self._car = CarParams()
+        self._colors: dict[str, str] = {}
+        self._predicted: set[str] = set()  # models with a path drawn
+        self._pose: np.ndarray | None = None  # where the car was last drawn
+        self._lock = threading.RLock()
 
     @property
     def url(self) -> str:
@@ -186,13 +223,21 @@ class ViserScene:
         return f"http://{host}:{self.server.get_port()}"
 
     def start(self) -> None:
-        """Start serving; an explicit port that is taken raises PortInUseError."""
+        """Start serving, guarded; an explicit port that is taken raises PortInUseError."""
         with self._lock:
             if self.server is not None:
                 return
             if self.port:  # viser would quietly move to the next port; say so instead
                 pick_port(self.host, self.port, "viser")
-            self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+            try:
+                with guarding(self.guard):
+                    self.server = viser.ViserServer(host=self.host, port=self.port,
+                                                    verbose=False)
+            except GuardError as e:
+                if self.server is not None:
+                    self.server.stop()
+                    self.server = None
+                raise ViserViewError(str(e)) from None
             self.server.scene.set_up_direction("+z")
             self._draw_ground(np.array([[-10.0, -10.0], [10.0, 10.0]]))
 
@@ -214,12 +259,37 @@ class ViserScene:
             raise ViserViewError("the 3D scene is not started; call start() first")
         return self.server.scene
 
+    # ------------------------------------------------------------------------- who draws
+
+    def hold(self, owner: object) -> None:
+        """A live drive takes the scene; recorded runs wait (SceneHeld) until `release`."""
+        with self._lock:
+            if self._owner is not None and self._owner is not owner:
+                raise SceneHeld("another live drive holds the 3D scene")
+            self._owner = owner
+
+    def release(self, owner: object) -> None:
+        with self._lock:
+            if self._owner is owner:
+                self._owner, self._run, self.frame = None, None, None
+
+    @property
+    def held(self) -> bool:
+        return self._owner is not None
+
+    def _check_owner(self, owner: object | None) -> None:
+        if self._owner is not owner:
+            raise SceneHeld("a live drive holds the 3D scene; the run is shown when it ends"
+                            if owner is None else "this drive does not hold the 3D scene")
+
     # ------------------------------------------------------------------------------ the run
 
     def show_run(self, run_path: Path, *, predictions: Mapping[str, np.ndarray] | None = None,
-                 stride: int = STRIDE) -> None:
+                 colors: Mapping[str, str] | None = None, stride: int = STRIDE) -> None:
         """Draw a run's world and trajectory; `predictions` (N, 20) per model are kept for
-        `show_moment` calls that give none."""
+        `show_moment` calls that give none. `colors`: model name -> '#rrggbb' (the page's,
+        `viewer.palette.model_colors` over the workspace's models); others get theirs from
+        the names shown."""
         with Run(run_path) as run:
             geometry = run_geometry(run, stride)
             steer, motor = future_controls(run.steer, run.motor, stride)  # (N, 10) each
@@ -227,20 +297,30 @@ class ViserScene:
             poses = (np.asarray(pose, dtype=np.float64)[:, :3] if pose is not None
                      else dead_reckon(run.steer, run.motor, geometry))
             lead = run.dataset("sim/lead")
-            world = {k: run.dataset(f"world/{k}") for k in
-                     ("centerline", "half_width", "shrubs", "shrub_height", "obstacles")}
+            world = {k: run.dataset(f"world/{k}") for k in WORLD_KEYS}
             state = _RunState(Path(run_path), poses, lead, steer, motor, geometry,
                               {k: np.asarray(v, dtype=np.float64)
                                for k, v in (predictions or {}).items()})
         with self._lock:
-            scene = self._scene()
-            scene.reset()
-            scene.set_up_direction("+z")
-            self._draw_world(world, poses)
-            scene.add_line_segments("/run/trace", _segments(poses[:, :2], z=0.01),
-                                    TRACE_COLOR, thickness=0.02)
-            self._run, self.frame = state, None
+            self._check_owner(None)
+            self._new_scene(world, poses[:, :2], geometry.car, colors)
+            self._draw_trace(poses[:, :2])
+            self._run = state
         self.show_moment(0)
+
+    def _new_scene(self, world: Mapping[str, np.ndarray | None], points: np.ndarray,
+                   car: CarParams, colors: Mapping[str, str] | None) -> None:
+        scene = self._scene()
+        scene.reset()
+        scene.set_up_direction("+z")
+        self._predicted, self._pose, self.frame = set(), None, None
+        self._car, self._colors = car, dict(colors or {})
+        self._draw_world(world, points)
+
+    def _draw_trace(self, xy: np.ndarray) -> None:
+        if len(xy) >= 2:
+            self._scene().add_line_segments("/run/trace", _segments(xy, z=0.01),
+                                            TRACE_COLOR, thickness=0.02)
 
     def _draw_ground(self, bounds: np.ndarray) -> None:
         lo, hi = bounds
@@ -250,10 +330,12 @@ class ViserScene:
                                section_size=10.0, plane_color=GROUND_COLOR, plane_opacity=1.0,
                                position=(float(centre[0]), float(centre[1]), 0.0))
 
-    def _draw_world(self, world: dict[str, np.ndarray | None], poses: np.ndarray) -> None:
+    def _draw_world(self, world: Mapping[str, np.ndarray | None], points: np.ndarray) -> None:
+        """Ground, path surface and edges, shrubs and obstacles; `points` (P, 2) must be on
+        the ground too (the driven path)."""
         scene = self._scene()
-        c, hw = world["centerline"], world["half_width"]
-        points = poses[:, :2] if c is None else np.vstack([c, poses[:, :2]])
+        c, hw = world.get("centerline"), world.get("half_width")
+        points = points if c is None else np.vstack([c, points])
         self._draw_ground(np.array([points.min(axis=0), points.max(axis=0)]))
         if c is not None and len(c) > 1:
             hw = np.full(len(c), 1.0) if hw is None or len(hw) != len(c) else hw
@@ -263,9 +345,9 @@ class ViserScene:
             for side, edge in (("left", v[:m, :2]), ("right", v[m:, :2])):
                 scene.add_line_segments(f"/world/edge_{side}", _segments(edge, z=0.01),
                                         EDGE_COLOR, thickness=0.03)
-        shrubs = world["shrubs"]
+        shrubs = world.get("shrubs")
         if shrubs is not None and len(shrubs):
-            h = world["shrub_height"]
+            h = world.get("shrub_height")
             h = shrubs[:, 2] * 1.5 if h is None or len(h) != len(shrubs) else h
             v, f = _unit_sphere()
             scales = np.column_stack([shrubs[:, 2], shrubs[:, 2], h / 2]).astype(np.float32)
@@ -273,7 +355,7 @@ class ViserScene:
             scene.add_batched_meshes_simple(
                 "/world/shrubs", v, f, batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(pos), 1)),
                 batched_positions=pos, batched_scales=scales, batched_colors=SHRUB_COLOR)
-        obstacles = world["obstacles"]
+        obstacles = world.get("obstacles")
         if obstacles is not None and len(obstacles):
             for kind, (v, f) in ((0, _unit_cone()), (1, _unit_box())):
                 sel = obstacles[obstacles[:, 3].astype(int) == kind]
@@ -298,36 +380,23 @@ class ViserScene:
         angle and distance, so the page follows the moment the web UI selects.
         """
         with self._lock:
+            self._check_owner(None)
             run = self._run
             if run is None:
                 raise ViserViewError("no run is shown; call show_run(run) before show_moment")
             n = len(run.poses)
             if not 0 <= frame < n:
                 raise IndexError(f"frame {frame} out of range for a run of {n} frames")
-            pose = run.poses[frame]
-            rows = self._moment_rows(run, frame, predictions)
-            scene = self._scene()
-            self._draw_car(run, frame, pose)
+            car, dt = run.geometry.car, run.geometry.dt
             gt = predict_paths(run.steer[frame][None], run.motor[frame][None],
-                               car=run.geometry.car, dt=run.geometry.dt)[0]  # (11, 2)
-            scene.add_line_segments("/moment/ground_truth", _segments(to_world(gt, pose)),
-                                    GT_COLOR, thickness=PATH_THICKNESS)
-            for i, (name, row) in enumerate(rows.items()):
-                node = f"/moment/predicted/{i}"
-                if not np.isfinite(row).all():
-                    if node in _names(scene):
-                        scene.remove_by_name(node)
-                    continue
-                steer, motor = split_prediction(row[None])  # (1, 10) each
-                path = predict_paths(steer, motor, car=run.geometry.car, dt=run.geometry.dt)[0]
-                scene.add_line_segments(node, _segments(to_world(path, pose), z=LINE_Z + 0.005),
-                                        series_color(i), thickness=PATH_THICKNESS)
-                scene.add_label(f"{node}/label", name, position=(
-                    *to_world(path[-1], pose), 0.15))
-            for stale in range(len(rows), 16):
-                if f"/moment/predicted/{stale}" in _names(scene):
-                    scene.remove_by_name(f"/moment/predicted/{stale}")
-            self._follow(pose, None if self.frame is None else run.poses[self.frame])
+                               car=car, dt=dt)[0]  # (11, 2)
+            predicted = {}
+            for name, row in self._moment_rows(run, frame, predictions).items():
+                if np.isfinite(row).all():
+                    steer, motor = split_prediction(row[None])  # (1, 10) each
+                    predicted[name] = predict_paths(steer, motor, car=car, dt=dt)[0]
+            lead = run.lead[frame] if run.lead is not None and frame < len(run.lead) else None
+            self._draw_moment(MomentPaths(run.poses[frame], gt, predicted, lead))
             self.frame = frame
 
     def _moment_rows(self, run: _RunState, frame: int,
@@ -342,18 +411,37 @@ class ViserScene:
             rows[name] = row
         return rows
 
-    def _draw_car(self, run: _RunState, frame: int, pose: np.ndarray) -> None:
-        scene, car = self._scene(), run.geometry.car
-        scene.add_box("/moment/car", color=CAR_COLOR,
-                      dimensions=(car.length_m, car.width_m, CAR_HEIGHT),
+    def _draw_moment(self, m: MomentPaths) -> None:
+        """The car, the lead car, the ground truth and each model's path: replay and live."""
+        scene, pose = self._scene(), np.asarray(m.pose, dtype=np.float64)
+        self._draw_car(pose, m.lead)
+        if m.ground_truth is not None:
+            scene.add_line_segments("/moment/ground_truth",
+                                    _segments(to_world(m.ground_truth, pose)),
+                                    rgb(GROUND_TRUTH), thickness=PATH_THICKNESS)
+        colors = {**model_colors(m.predicted), **self._colors}
+        for name, path in m.predicted.items():
+            node, world = f"/moment/predicted/{name}", to_world(path, pose)
+            scene.add_line_segments(node, _segments(world, z=LINE_Z + 0.005),
+                                    rgb(colors[name]), thickness=PATH_THICKNESS)
+            scene.add_label(f"{node}/label", name, position=(*world[-1], 0.15))
+        for stale in self._predicted - set(m.predicted):
+            scene.remove_by_name(f"/moment/predicted/{stale}")
+        self._predicted = set(m.predicted)
+        self._follow(pose, self._pose)
+        self._pose = pose
+
+    def _draw_car(self, pose: np.ndarray, lead: np.ndarray | None) -> None:
+        scene, car = self._scene(), self._car
+        size = (car.length_m, car.width_m, CAR_HEIGHT)
+        scene.add_box("/moment/car", color=CAR_COLOR, dimensions=size,
                       position=(float(pose[0]), float(pose[1]), CAR_HEIGHT / 2),
                       wxyz=_yaw_quat(float(pose[2])))
-        if run.lead is not None and frame < len(run.lead) and np.isfinite(run.lead[frame]).all():
-            lx, ly = (float(v) for v in run.lead[frame][:2])
-            scene.add_box("/moment/lead", color=LEAD_COLOR,
-                          dimensions=(car.length_m, car.width_m, CAR_HEIGHT),
+        if lead is not None and np.isfinite(lead).all():
+            lx, ly = (float(v) for v in np.asarray(lead)[:2])
+            scene.add_box("/moment/lead", color=LEAD_COLOR, dimensions=size,
                           position=(lx, ly, CAR_HEIGHT / 2))
-        elif "/moment/lead" in _names(scene):
+        else:
             scene.remove_by_name("/moment/lead")
 
     def _follow(self, pose: np.ndarray, previous: np.ndarray | None) -> None:
@@ -372,13 +460,36 @@ class ViserScene:
                     client.camera.position = client.camera.position + shift
                     client.camera.look_at = client.camera.look_at + shift
 
+    # ----------------------------------------------------------------------------- live
 
-def _names(scene: viser.SceneApi) -> set[str]:
-    return set(scene._handle_from_node_name)  # noqa: SLF001 - viser has no public listing
+    def show_live_world(self, owner: object, world: Mapping[str, np.ndarray | None],
+                        start: np.ndarray, *, car: CarParams,
+                        colors: Mapping[str, str] | None = None) -> None:
+        """A live drive's world, drawn as a recorded run's (`world` keys as `WORLD_KEYS`,
+        e.g. `multinet.sim.World.to_datasets()` without the `world/` prefix)."""
+        with self._lock:
+            self._check_owner(owner)
+            self._new_scene(world, np.asarray(start, dtype=np.float64)[None, :2], car, colors)
+
+    def show_live_moment(self, owner: object, moment: MomentPaths,
+                         trace: np.ndarray | None = None) -> None:
+        """The live car where it is now, with its predicted path; `trace`: the driven path
+        so far (drawn when given)."""
+        with self._lock:
+            self._check_owner(owner)
+            if trace is not None:
+                self._draw_trace(np.asarray(trace, dtype=np.float64))
+            self._draw_moment(moment)
+
+
+WORLD_KEYS = ("centerline", "half_width", "shrubs", "shrub_height", "obstacles")
 
 
 __all__ = [
+    "WORLD_KEYS",
+    "MomentPaths",
     "PortInUseError",
+    "SceneHeld",
     "ViserScene",
     "ViserViewError",
     "dead_reckon",

@@ -58,7 +58,7 @@ def test_scene_draws_world_car_and_paths(tmp_path):
         have = nodes(scene)
         for node in ("/world/path", "/world/edge_left", "/world/shrubs", "/world/obstacles_0",
                      "/world/obstacles_1", "/run/trace", "/moment/car", "/moment/ground_truth",
-                     "/moment/predicted/0"):
+                     "/moment/predicted/multinet_s0"):
             assert node in have, node
         scene.show_moment(12, {"multinet_s0": pred, "mtl_s0": np.full(20, np.nan)})
         handles = scene.server.scene._handle_from_node_name
@@ -66,7 +66,7 @@ def test_scene_draws_world_car_and_paths(tmp_path):
         np.testing.assert_allclose(car.position[:2], pose[12, :2], atol=1e-5)
         gt = handles["/moment/ground_truth"].points  # (10, 2, 3) segments
         np.testing.assert_allclose(gt[0, 0, :2], pose[12, :2], atol=1e-5)  # starts at the car
-        assert "/moment/predicted/1" not in nodes(scene)  # a NaN row draws nothing
+        assert "/moment/predicted/mtl_s0" not in nodes(scene)  # a NaN row draws nothing
         assert scene.frame == 12
         with pytest.raises(IndexError, match="frame 30 out of range"):
             scene.show_moment(30)
