@@ -88,7 +88,10 @@ class PortGuard:
         ancestors = self.frame_ancestors()
 
         def process_request(connection: Any, request: Any) -> Any:
-            reason = self.refusal(request.headers)
+            try:
+                reason = self.refusal(request.headers)
+            except Exception:  # noqa: BLE001 - e.g. two Host headers: refuse, never a 500
+                reason = "malformed request headers (a repeated Host or Origin?) refused"
             if reason is not None:
                 log.info("viser refused %s: %s", request.path[:80], reason)
                 return connection.respond(http.HTTPStatus.FORBIDDEN, reason + "\n")
