@@ -305,6 +305,15 @@ class RunWriter:
         for key, value in attrs.items():
             self._f.attrs[key] = _attr_value(value)
 
+    def flush(self) -> None:
+        """Write the frames so far and HDF5's own bookkeeping into the partial file.
+
+        A process killed after a flush leaves a partial file whose frames up to here can be
+        read back (`multinet.recovery`); live drives call this about once a second.
+        """
+        self._flush()
+        self._f.flush()
+
     def close(self) -> Path:
         """Flush, fsync and publish the run under its final name; returns that path."""
         self._flush()

@@ -13,6 +13,7 @@ from fastapi import Depends, HTTPException, Path, Request
 from multinet.runs import RunFormatError
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
+from viewer.live_sessions import LiveSessions
 from viewer.services import Services
 from viewer.settings import Settings
 from viewer.store import OpenRun, RunNotFound, RunStore
@@ -67,6 +68,13 @@ def get_views(services: ServicesDep) -> ViewServices:
 
 
 ViewsDep = Annotated[ViewServices, Depends(get_views)]
+
+
+def get_drives(services: ServicesDep) -> LiveSessions:
+    return services.drives
+
+
+DrivesDep = Annotated[LiveSessions, Depends(get_drives)]
 
 RunName = Annotated[str, Path(description="a run name from GET /api/v1/runs", max_length=128)]
 

@@ -38,6 +38,7 @@ from multinet.trajectory import CameraParams, CarParams
 State = Literal["starting", "driving", "ended"]
 PERSON = "person"  # the pilot when no model drives: the person's frames are expert frames
 STATS_WINDOW = 300  # ticks (10 s) for the live rate and jitter
+FLUSH_FRAMES = 30  # frames between flushes of the partial run (multinet.recovery salvages them)
 
 
 class LiveDriveError(ValueError):
@@ -60,6 +61,9 @@ class LiveConfig:
     takeover_timeout_s: float = 0.5  # a held takeover with no input for this long lets go
     torch_threads: int = 1  # one thread: per-frame tensors are small (docs/SIMULATOR.md)
     inference: Literal["latest", "every-frame"] = "latest"  # see LatestPrediction
+    # nobody steering or watching for this long ends the drive (viewer.live_sessions): a drive
+    # started over REST with no WebSocket must not run its whole max_seconds unseen
+    unattended_s: float = 30.0
 
     def __post_init__(self) -> None:
         try:
@@ -73,6 +77,8 @@ class LiveConfig:
         if self.inference not in ("latest", "every-frame"):
             raise LiveDriveError(f"inference must be 'latest' or 'every-frame', got "
                                  f"{self.inference!r}")
+        if not 0 < self.unattended_s <= 3600:
+            raise LiveDriveError(f"unattended_s must be in (0, 3600], got {self.unattended_s}")
         if not self.takeover_timeout_s > 0:
             raise LiveDriveError(f"takeover_timeout_s must be positive, got "
                                  f"{self.takeover_timeout_s}")
@@ -385,6 +391,8 @@ class LiveSession:
         writer.append(tick.left, tick.right, timestamp=tick.frame * DT, steer=tick.steer,
                       motor=tick.motor, behavioral=int(tick.behavioral),
                       operation=int(tick.operation))
+        if (tick.frame + 1) % FLUSH_FRAMES == 0:  # a killed server loses at most this much
+            writer.flush()
         done = time.monotonic()
         self.stats.busy.append(done - now)
         if person is not None and inp.seq != getattr(self.latest, "input_seq", -1):

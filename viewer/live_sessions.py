@@ -15,6 +15,8 @@ says which runs and how many correction moments went in.
 from __future__ import annotations
 
 import json
+import logging
+import os
 import re
 import secrets
 import threading
@@ -24,9 +26,11 @@ from pathlib import Path
 from typing import Any
 
 from multinet.modes import BEHAVIORAL_NAMES
+from multinet.recovery import Recovered, RecoveryError, partial_owner, recover_partial
 from viewer.live_drive import PERSON, LiveConfig, LiveDriveError, LiveSession
 from viewer.live_views import LiveViews
 
+log = logging.getLogger("multinet_view.live_sessions")
 LIVE_FOLDER = "live"  # under runs/: the live drives (run names live--<stem>)
 MANIFESTS = "live-dagger"  # under results/: what each retraining was given
 
@@ -52,9 +56,12 @@ class LiveSessions:
         self.services = services  # viewer.services.Services
         self.session: LiveSession | None = None
         self.views: LiveViews | None = None
+        self.recovered: list[Recovered] = []  # runs salvaged from killed drives at start
         self._token: str | None = None
         self._claimable = False
         self._controller: Controller | None = None
+        self._sockets = 0  # drive WebSockets open (the steering tab and watchers)
+        self._alone_since: float | None = time.monotonic()  # when the last socket left
         self._lock = threading.Lock()
 
     # ---- sessions --------------------------------------------------------------------------
@@ -77,9 +84,38 @@ class LiveSessions:
             self.views = LiveViews(session, services=self.services.views)
             self.session, self._token = session, secrets.token_urlsafe(16)
             self._claimable, self._controller = claimable, None
+            if self._sockets == 0:
+                self._alone_since = time.monotonic()
             session.start()
             self.views.start()
+            threading.Thread(target=self._watch, args=(session,), name="live-drive watch",
+                             daemon=True).start()
             return session, self._token
+
+    def _watch(self, session: LiveSession) -> None:
+        """End a drive nobody steers or watches for `unattended_s` (one started over REST
+        whose page never connected would otherwise drive its whole `max_seconds` unseen)."""
+        limit = session.config.unattended_s
+        while not session.ended.wait(0.2):
+            with self._lock:
+                since = self._alone_since
+            if since is not None and time.monotonic() - since >= limit:
+                session.stop(f"nobody steered or watched it for {limit:g} s")
+                return
+
+    # ---- who is there -----------------------------------------------------------------------
+
+    def attach(self) -> None:
+        """A drive WebSocket opened (steering or watching)."""
+        with self._lock:
+            self._sockets += 1
+            self._alone_since = None
+
+    def detach(self) -> None:
+        with self._lock:
+            self._sockets = max(0, self._sockets - 1)
+            if self._sockets == 0:
+                self._alone_since = time.monotonic()
 
     def _policy(self, config: LiveConfig) -> tuple[Any, tuple[str, ...]]:
         if config.model is None:
@@ -124,6 +160,33 @@ class LiveSessions:
         s = self.current()
         s.stop(reason)
         return s
+
+    def recover(self) -> list[Recovered]:
+        """Server start: the partial runs of drives whose server was killed become runs.
+
+        A partial file whose writer still lives (another server on this workspace) is left
+        alone; one with no whole frame is removed; one that cannot be read is kept, and said.
+        """
+        folder = self.services.workspace.runs / LIVE_FOLDER
+        if not folder.is_dir():
+            return []
+        for partial in sorted(folder.glob(".*.partial")):
+            pid = partial_owner(partial)
+            if pid is None or (pid != os.getpid() and _alive(pid)):
+                continue
+            try:
+                done = recover_partial(partial, note={
+                    "reason": "the server writing this live drive ended without closing it "
+                              "(killed?)", "pid": pid})
+            except RecoveryError as e:
+                if "no whole frame" in str(e):
+                    partial.unlink(missing_ok=True)
+                log.warning("live drive %s not recovered: %s", partial.name, e)
+                continue
+            self.recovered.append(done)
+            log.warning("recovered the live drive %s: %d whole frames (of %d written) from %s",
+                        done.path.name, done.frames, done.declared, partial.name)
+        return self.recovered
 
     def close(self) -> None:
         """Server shutdown: end the drive (its run is written) and the views."""
@@ -224,6 +287,16 @@ class LiveSessions:
         while f"{base}-live{n}" in taken:
             n += 1
         return f"{base}-live{n}"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def _device(name: str) -> str:

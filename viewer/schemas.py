@@ -221,3 +221,39 @@ class ViewSelectIn(BaseModel):
     run: str = Field(min_length=1, max_length=128)
     frame: int = Field(ge=0, le=MAX_FRAME)
     models: list[str] = Field(default_factory=list, max_length=8)
+
+
+# ---------------------------------------------------------------------------- live drives
+
+DriveModeName = Literal["direct", "follow", "furtive"]
+
+
+class DriveStartIn(BaseModel):
+    model: str | None = Field(None, max_length=128,
+                              description="a model from GET /models; null: the person drives")
+    mode: DriveModeName = "direct"
+    world_seed: int = Field(0, ge=0, le=2**31 - 1)
+    condition: str = Field("day", max_length=32, examples=["day", "night-wet"])
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    start_s: float | None = Field(None, ge=0, le=10_000)
+    safety: bool = True
+    max_seconds: float = Field(600.0, gt=0, le=3600)
+    unattended_s: float = Field(
+        30.0, ge=0.5, le=3600,
+        description="the drive ends after this long with no tab steering or watching it")
+
+
+class DriveModeIn(BaseModel):
+    mode: DriveModeName
+    token: str = Field(max_length=64)
+
+
+class DriveStopIn(BaseModel):
+    token: str = Field(max_length=64)
+
+
+class DriveRetrainIn(BaseModel):
+    model: str = Field(max_length=128, description="the model that drove (its kind is kept)")
+    epochs: int = Field(2, ge=1, le=100)
+    moments_per_epoch: int | None = Field(None, ge=1, le=10_000_000)
+    name: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
+from viewer.live_drive import LiveConfig
+from viewer.live_sessions import LiveSessions
 from viewer.settings import Settings
 from viewer.store import RunStore
 from viewer.viewers import ViewServices
@@ -20,6 +22,11 @@ class Services:
     live: LiveModels
     jobs: JobManager
     views: ViewServices
+    drives: LiveSessions = field(init=False)  # the live drive, its views and who steers it
+    drive_autostart: LiveConfig | None = None  # `multinet-view drive`: starts with the server
+
+    def __post_init__(self) -> None:
+        self.drives = LiveSessions(self)
 
     @staticmethod
     def create(settings: Settings) -> Services:
@@ -37,8 +44,12 @@ class Services:
     def start(self) -> None:
         self.jobs.start()
         self.views.start()
+        self.drives.recover()
+        if self.drive_autostart is not None:
+            self.drives.start(self.drive_autostart, claimable=True)
 
     def close(self) -> None:
+        self.drives.close()  # a drive still running is ended and written first
         self.views.stop()
         self.jobs.stop()
         self.live.stop()

@@ -31,6 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="no simulated safety driver: only you correct the model")
     g.add_argument("--max-seconds", type=float, default=600.0,
                    help="the drive ends itself after this long (600)")
+    g.add_argument("--unattended-s", type=float, default=120.0,
+                   help="the drive ends after this long with no browser tab steering or "
+                        "watching it (120: time to open the page)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         Condition.parse(args.condition)
         config = LiveConfig(model=args.model, mode=args.mode, world_seed=args.world_seed,
                             condition=args.condition, seed=args.seed, safety=not args.no_safety,
-                            max_seconds=args.max_seconds)
+                            max_seconds=args.max_seconds, unattended_s=args.unattended_s)
     except (LiveDriveError, WorldError, ValueError) as e:
         raise CommandError(str(e)) from None
     if args.model is not None:
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
                                f"models: {', '.join(names) or 'none (train one first)'}")
 
     def prepare(app) -> None:  # noqa: ANN001 - the FastAPI app, before it starts
-        app.state.drive_autostart = config
+        app.state.services.drive_autostart = config
         print("multinet-view: the live drive starts with the server; open the page's Drive tab "
               "(#drive) to steer", flush=True)
 

@@ -6,88 +6,32 @@ becomes the one tab that steers (`{"type": "input", "takeover": true, "steer": .
 messages are answered `{"type": "error", "status": 409, ...}`. Frames stream as a JSON `tick`
 followed by the left camera's JPEG (binary), newest first: a slow tab misses frames, the
 drive never waits. The steering tab closing, or sending nothing for `SILENCE_S`, ends the drive,
-and its run is written. See docs/LIVE_DRIVE.md.
+and its run is written; so does nobody steering or watching for the drive's `unattended_s`
+(`viewer.live_sessions`). Bodies are in `viewer.schemas`, the sessions in `Services.drives`.
+See docs/LIVE_DRIVE.md.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
-from typing import Annotated, Any, Literal
+from typing import Any
 from urllib.parse import urlsplit
 
-from fastapi import (
-    APIRouter,
-    Depends,
-    FastAPI,
-    HTTPException,
-    Request,
-    WebSocket,
-    WebSocketDisconnect,
-)
-from pydantic import BaseModel, Field
+from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect
 
+from viewer.deps import DrivesDep
 from viewer.job_args import JobParamsError
 from viewer.live import ModelNotFound
 from viewer.live_drive import LiveConfig, LiveDriveError
 from viewer.live_sessions import Controller, DriveConflict, LiveSessions, NoDrive
+from viewer.schemas import DriveModeIn, DriveRetrainIn, DriveStartIn, DriveStopIn
 
 SEND_HZ = 30.0  # the most frames a tab gets per second
 SILENCE_S = 3.0  # the steering tab sends input at least every 0.25 s; this long silent ends it
-Mode = Literal["direct", "follow", "furtive"]
 
 
-@asynccontextmanager
-async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-    """One LiveSessions per app; a drive still running at shutdown is ended and written."""
-    app.state.drives = LiveSessions(app.state.services)
-    autostart = getattr(app.state, "drive_autostart", None)  # `multinet-view drive`
-    if autostart is not None:
-        app.state.drives.start(autostart, claimable=True)
-    try:
-        yield
-    finally:
-        await asyncio.to_thread(app.state.drives.close)
-
-
-router = APIRouter(prefix="/drive", tags=["drive"], lifespan=lifespan)
-
-
-def get_drives(request: Request) -> LiveSessions:
-    return request.app.state.drives
-
-
-DrivesDep = Annotated[LiveSessions, Depends(get_drives)]
-
-
-class DriveStart(BaseModel):
-    model: str | None = Field(None, max_length=128,
-                              description="a model from GET /models; null: the person drives")
-    mode: Mode = "direct"
-    world_seed: int = Field(0, ge=0, le=2**31 - 1)
-    condition: str = Field("day", max_length=32, examples=["day", "night-wet"])
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    start_s: float | None = Field(None, ge=0, le=10_000)
-    safety: bool = True
-    max_seconds: float = Field(600.0, gt=0, le=3600)
-
-
-class DriveMode(BaseModel):
-    mode: Mode
-    token: str = Field(max_length=64)
-
-
-class DriveStop(BaseModel):
-    token: str = Field(max_length=64)
-
-
-class DriveRetrain(BaseModel):
-    model: str = Field(max_length=128, description="the model that drove (its kind is kept)")
-    epochs: int = Field(2, ge=1, le=100)
-    moments_per_epoch: int | None = Field(None, ge=1, le=10_000_000)
-    name: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+router = APIRouter(prefix="/drive", tags=["drive"])
 
 
 def _errors(e: Exception) -> HTTPException:
@@ -120,12 +64,13 @@ def read_drive(drives: DrivesDep) -> dict[str, Any]:
 
 
 @router.post("", status_code=201, responses=RESPONSES)
-async def create_drive(body: DriveStart, drives: DrivesDep) -> dict[str, Any]:
+async def create_drive(body: DriveStartIn, drives: DrivesDep) -> dict[str, Any]:
     """Start a live drive; the answer's `token` lets one WebSocket steer it."""
     try:
         config = LiveConfig(model=body.model, mode=body.mode, world_seed=body.world_seed,
                             condition=body.condition, seed=body.seed, start_s=body.start_s,
-                            safety=body.safety, max_seconds=body.max_seconds)
+                            safety=body.safety, max_seconds=body.max_seconds,
+                            unattended_s=body.unattended_s)
         from multinet.sim import Condition
 
         Condition.parse(body.condition)
@@ -136,7 +81,7 @@ async def create_drive(body: DriveStart, drives: DrivesDep) -> dict[str, Any]:
 
 
 @router.post("/stop", responses=RESPONSES)
-async def stop_drive(body: DriveStop, drives: DrivesDep) -> dict[str, Any]:
+async def stop_drive(body: DriveStopIn, drives: DrivesDep) -> dict[str, Any]:
     """End the drive and write its run; the answer names the run (`run_name`)."""
     _check_token(drives, body.token)
     try:
@@ -147,7 +92,7 @@ async def stop_drive(body: DriveStop, drives: DrivesDep) -> dict[str, Any]:
 
 
 @router.post("/mode", responses=RESPONSES)
-def update_drive_mode(body: DriveMode, drives: DrivesDep) -> dict[str, Any]:
+def update_drive_mode(body: DriveModeIn, drives: DrivesDep) -> dict[str, Any]:
     """Switch the behavioral mode while driving (applied at the next frame)."""
     _check_token(drives, body.token)
     try:
@@ -158,7 +103,7 @@ def update_drive_mode(body: DriveMode, drives: DrivesDep) -> dict[str, Any]:
 
 
 @router.post("/retrain", status_code=201, responses=RESPONSES)
-def create_retraining(body: DriveRetrain, drives: DrivesDep) -> dict[str, Any]:
+def create_retraining(body: DriveRetrainIn, drives: DrivesDep) -> dict[str, Any]:
     """DAgger: the live drives' corrections join the training set; a `train` job starts."""
     try:
         return drives.retrain(body.model, epochs=body.epochs,
@@ -184,8 +129,16 @@ async def drive_socket(ws: WebSocket, token: str | None = None) -> None:
     if not _same_origin(ws):
         await ws.close(code=1008, reason="cross-origin WebSocket refused")
         return
-    drives: LiveSessions = ws.app.state.drives
+    drives: LiveSessions = ws.app.state.services.drives
     await ws.accept()
+    drives.attach()  # someone is there: an unattended drive ends (LiveSessions._watch)
+    try:
+        await _serve_socket(ws, drives, token)
+    finally:
+        drives.detach()
+
+
+async def _serve_socket(ws: WebSocket, drives: LiveSessions, token: str | None) -> None:
     controller, why = drives.claim(token)
     await ws.send_json({"type": "hello", "role": "controller" if controller else "viewer",
                         "reason": why or None, "status": drives.status()})

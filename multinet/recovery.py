@@ -1,0 +1,177 @@
+"""Salvaging the frames of a run whose writer died: a partial file becomes a valid run.
+
+`RunWriter` writes a run under a hidden `.partial` name and publishes it on close. A process
+killed with SIGKILL (or a power cut) never closes it, and the run it was recording, a live
+drive of minutes, is lost though most of its frames are on disk. `recover_partial` reads what
+the partial file holds, keeps the whole frames (every per-frame dataset has the frame, the JPEG
+starts and ends where its offsets say, timestamps increase, values are in range), copies them
+into a new file under a temporary name, says in the attribute `recovered` what happened,
+validates it (`multinet.validate`) and only then publishes it, never over an existing run.
+
+The partial file is untrusted like any run file: it is only read, within its own datasets.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from multinet.atomic import fsync_dir
+from multinet.runs import CAMERAS, FORMAT_NAME, RUN_SUFFIX
+from multinet.validate import validate
+
+PER_FRAME = ("camera/timestamp", "control/steer", "control/motor", "mode/behavioral",
+             "mode/operation")
+PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.partial$")
+
+
+class RecoveryError(RuntimeError):
+    """A partial file that cannot be made into a run; the message says why."""
+
+
+@dataclass(frozen=True)
+class Recovered:
+    path: Path  # the published run
+    frames: int  # whole frames kept
+    declared: int  # frames the partial file's longest per-frame dataset had
+
+
+def partial_owner(partial: Path) -> int | None:
+    """The pid of the process that was writing this partial file (from its name), or None."""
+    m = PARTIAL.match(partial.name)
+    return int(m.group("pid")) if m else None
+
+
+def final_name(partial: Path) -> Path:
+    """Where a partial file's run is published: its intended name, or `-recovered[-k]` beside
+    it when that name is taken."""
+    m = PARTIAL.match(partial.name)
+    if m is None or not m.group("name").endswith(RUN_SUFFIX):
+        raise RecoveryError(f"{partial.name} is not a run writer's partial file")
+    stem = m.group("name")[: -len(RUN_SUFFIX)]
+    path, k = partial.with_name(stem + RUN_SUFFIX), 1
+    while path.exists():
+        path = partial.with_name(f"{stem}-recovered{'' if k == 1 else f'-{k}'}{RUN_SUFFIX}")
+        k += 1
+    return path
+
+
+def recover_partial(partial: Path, *, note: Mapping[str, Any] | None = None) -> Recovered:
+    """Publish the whole frames of `partial` as a valid run; the partial file is removed.
+
+    `note` goes into the run's `recovered` attribute beside what was kept. Raises
+    RecoveryError (the partial file left as it is) when nothing can be recovered.
+    """
+    partial = Path(partial)
+    final = final_name(partial)
+    tmp = partial.with_name(f".{final.name}.{os.getpid()}.recovering")
+    try:
+        with h5py.File(partial, "r") as src:
+            n, declared = whole_frames(src)
+            if n == 0:
+                raise RecoveryError(f"{partial.name}: no whole frame was written")
+            with h5py.File(tmp, "w", libver=("v110", "v110")) as dst:
+                _copy_frames(src, dst, n)
+                dst.attrs["recovered"] = json.dumps({
+                    **(note or {}), "from": partial.name, "frames": n,
+                    "frames_declared": declared,
+                    "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    except RecoveryError:
+        tmp.unlink(missing_ok=True)
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as e:
+        tmp.unlink(missing_ok=True)
+        raise RecoveryError(f"{partial.name} cannot be read: {e}") from None
+    problems = validate(tmp)
+    if problems:
+        tmp.unlink(missing_ok=True)
+        raise RecoveryError(f"{partial.name}: the recovered run is not valid: {problems[0]}")
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.link(tmp, final)  # never over an existing run
+    tmp.unlink()
+    partial.unlink()
+    fsync_dir(final.parent)
+    return Recovered(final, n, declared)
+
+
+def whole_frames(f: h5py.File) -> tuple[int, int]:
+    """(frames whose every part is on disk and sane, frames the longest dataset declares)."""
+    if f.attrs.get("format") != FORMAT_NAME:
+        raise RecoveryError(f"not a run file (format {f.attrs.get('format')!r})")
+    lengths = [len(f[k]) for k in PER_FRAME]
+    encoding = f["camera"].attrs.get("encoding", "jpeg")
+    for side in CAMERAS:
+        key = f"camera/{side}"
+        lengths.append(len(f[f"{key}_offsets"]) - 1 if encoding == "jpeg" else len(f[key]))
+    n = max(0, min(lengths))
+    declared = max(lengths)
+    if encoding == "jpeg":
+        for side in CAMERAS:
+            n = min(n, _whole_jpegs(f[f"camera/{side}"], f[f"camera/{side}_offsets"][: n + 1]))
+    n = min(n, _sane_prefix(f, n))
+    return n, declared
+
+
+def _whole_jpegs(stream: h5py.Dataset, offsets: np.ndarray) -> int:
+    """Frames from the start whose bytes lie in the stream and run from SOI to EOI."""
+    size = len(stream)
+    ok = (np.diff(offsets) > 1) & (offsets[1:] <= size) & (offsets[:-1] >= 0)
+    bad = np.flatnonzero(~ok)
+    k = int(bad[0]) if len(bad) else len(offsets) - 1
+    if k == 0:
+        return 0
+    data = stream[: int(offsets[k])]
+    starts, ends = offsets[:k], offsets[1 : k + 1]
+    good = (data[starts] == 0xFF) & (data[starts + 1] == 0xD8) & (data[ends - 1] == 0xD9) \
+        & (data[ends - 2] == 0xFF)
+    bad = np.flatnonzero(~good)
+    return int(bad[0]) if len(bad) else k
+
+
+def _sane_prefix(f: h5py.File, n: int) -> int:
+    """Frames from the start whose timestamps increase and whose values are in range (a
+    dataset resized but not yet written holds zeros)."""
+    t = np.asarray(f["camera/timestamp"][:n], dtype=np.float64)
+    steer = np.asarray(f["control/steer"][:n], dtype=np.float64)
+    motor = np.asarray(f["control/motor"][:n], dtype=np.float64)
+    ok = np.isfinite(t) & (steer >= 0) & (steer <= 1) & (motor >= 0) & (motor <= 1)
+    ok[1:] &= np.diff(t) > 0
+    for key in ("mode/behavioral", "mode/operation"):
+        names = json.loads(f[key].attrs.get("names", "[]"))
+        ok &= np.asarray(f[key][:n]) < max(1, len(names))
+    bad = np.flatnonzero(~ok)
+    return int(bad[0]) if len(bad) else n
+
+
+def _copy_frames(src: h5py.File, dst: h5py.File, n: int) -> None:
+    """Every group, dataset and attribute of `src`, the per-frame ones cut to `n` frames."""
+    for key, value in src.attrs.items():
+        dst.attrs[key] = value
+    for name in src:
+        src.copy(src[name], dst, name=name)
+    for key in PER_FRAME:
+        dst[key].resize(n, axis=0)
+    encoding = src["camera"].attrs.get("encoding", "jpeg")
+    for side in CAMERAS:
+        key = f"camera/{side}"
+        if encoding == "jpeg":
+            end = int(src[f"{key}_offsets"][n])
+            dst[f"{key}_offsets"].resize(n + 1, axis=0)
+            dst[key].resize(end, axis=0)
+        else:
+            dst[key].resize(n, axis=0)
+    dst.attrs["n_frames"] = n
+
+
+__all__ = ["Recovered", "RecoveryError", "final_name", "partial_owner", "recover_partial",
+           "whole_frames"]
