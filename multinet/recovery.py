@@ -13,14 +13,16 @@ The partial file is untrusted like any run file: it is only read, within its own
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
+import struct
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import h5py
 import numpy as np
@@ -75,7 +77,7 @@ def recover_partial(partial: Path, *, note: Mapping[str, Any] | None = None) -> 
     final = final_name(partial)
     tmp = partial.with_name(f".{final.name}.{os.getpid()}.recovering")
     try:
-        with h5py.File(partial, "r") as src:
+        with open(partial, "rb") as raw, h5py.File(ClearedWriteFlag(raw), "r") as src:
             n, declared = whole_frames(src)
             if n == 0:
                 raise RecoveryError(f"{partial.name}: no whole frame was written")
@@ -102,6 +104,99 @@ def recover_partial(partial: Path, *, note: Mapping[str, Any] | None = None) -> 
     partial.unlink()
     fsync_dir(final.parent)
     return Recovered(final, n, declared)
+
+
+SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+class ClearedWriteFlag(io.RawIOBase):
+    """A partial file, read as if its writer had closed it.
+
+    HDF5 (superblock version 2 and up, our `libver` v110) marks a file "open for write" in
+    its superblock and refuses to open it again until that flag is cleared, which only a clean
+    close (or the `h5clear` tool) does: a killed writer's file cannot be opened as it is. This
+    view of the file shows the superblock with the flag cleared and its checksum recomputed;
+    every other byte is the file's own, and the file itself is never written.
+    """
+
+    def __init__(self, raw: BinaryIO) -> None:
+        self._raw = raw
+        self._head = _cleared_superblock(raw.read(64))
+        raw.seek(0)
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        return self._raw.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def readinto(self, buffer: Any) -> int:
+        start = self._raw.tell()
+        n = self._raw.readinto(buffer)
+        if n and start < len(self._head):
+            end = min(n, len(self._head) - start)
+            memoryview(buffer)[:end] = self._head[start : start + end]
+        return n or 0
+
+
+def _cleared_superblock(head: bytes) -> bytes:
+    """The first bytes of an HDF5 file with the superblock's status flags cleared (v2/v3
+    superblock: signature, version, offset and length sizes, flags, four addresses, then a
+    Jenkins lookup3 checksum of what precedes it); other files are returned unchanged."""
+    if len(head) < 12 or not head.startswith(SIGNATURE) or head[8] < 2 or head[11] == 0:
+        return head
+    end = 12 + 4 * head[9]  # the four addresses are `size of offsets` bytes each
+    if len(head) < end + 4:
+        return head
+    body = bytearray(head[:end])
+    body[11] = 0
+    return bytes(body) + struct.pack("<I", lookup3(bytes(body))) + head[end + 4 :]
+
+
+_M = 0xFFFFFFFF  # lookup3 works on 32-bit words
+
+
+def _rot(x: int, k: int) -> int:
+    return ((x << k) | (x >> (32 - k))) & _M
+
+
+def _mix(a: int, b: int, c: int) -> tuple[int, int, int]:
+    for x, y, k in ((0, 2, 4), (1, 0, 6), (2, 1, 8), (0, 2, 16), (1, 0, 19), (2, 1, 4)):
+        v = [a, b, c]
+        v[x] = ((v[x] - v[y]) & _M) ^ _rot(v[y], k)  # a -= c; a ^= rot(c, 4); ...
+        v[y] = (v[y] + v[(x + 1) % 3]) & _M  # c += b; ...
+        a, b, c = v
+    return a, b, c
+
+
+def _final(a: int, b: int, c: int) -> int:
+    for x, y, k in ((2, 1, 14), (0, 2, 11), (1, 0, 25), (2, 1, 16), (0, 2, 4), (1, 0, 14),
+                    (2, 1, 24)):
+        v = [a, b, c]
+        v[x] = ((v[x] ^ v[y]) - _rot(v[y], k)) & _M  # c ^= b; c -= rot(b, 14); ...
+        a, b, c = v
+    return c
+
+
+def lookup3(data: bytes, initval: int = 0) -> int:
+    """Bob Jenkins' lookup3 `hashlittle`, the checksum of HDF5's metadata (H5checksum.c)."""
+    n = len(data)
+    a = b = c = (0xDEADBEEF + n + initval) & _M
+    i = 0
+    while n - i > 12:
+        x, y, z = struct.unpack_from("<3I", data, i)
+        a, b, c = _mix((a + x) & _M, (b + y) & _M, (c + z) & _M)
+        i += 12
+    if n == i:
+        return c
+    x, y, z = struct.unpack("<3I", data[i:].ljust(12, b"\0"))  # the tail, zero-padded
+    return _final((a + x) & _M, (b + y) & _M, (c + z) & _M)
 
 
 def whole_frames(f: h5py.File) -> tuple[int, int]:

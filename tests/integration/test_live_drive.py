@@ -216,6 +216,48 @@ def test_live_rerun_view_has_its_own_grpc_server(server: Server, api: httpx.Clie
         api.post("/drive/stop", json={"token": token})
 
 
+def listening_ports(pid: int) -> set[int]:
+    """Ports the server process listens on (psutil: the kernel's table, not our bookkeeping)."""
+    import psutil
+
+    proc = psutil.Process(pid)
+    return {c.laddr.port for c in proc.net_connections("inet") if c.status == psutil.CONN_LISTEN}
+
+
+def test_a_drive_nobody_watches_ends_and_closes_its_listeners(
+        server: Server, api: httpx.Client) -> None:
+    deadline = time.monotonic() + 60
+    while "starting" in (api.get("/views").json()[v]["reason"] for v in ("rerun", "viser")):
+        assert time.monotonic() < deadline, "the viewers did not start"
+        time.sleep(0.2)
+    before = listening_ports(server.proc.pid)
+    # started over REST, and the page never connects: it ends after unattended_s, not 600 s
+    start(api, model=MODEL, unattended_s=2.0)
+    assert api.get("/drive").json()["state"] in ("starting", "driving")
+    deadline = time.monotonic() + 10
+    while not listening_ports(server.proc.pid) - before:  # the live Rerun stream listens
+        assert time.monotonic() < deadline, "the drive opened no listener"
+        time.sleep(0.05)
+    status = wait_ended(api, 20)
+    assert status["reason"] == "nobody steered or watched it for 2 s", status
+    assert 0 < status["seconds"] < 10
+    with Run(run_file(server, status["run_name"])) as run:
+        assert run.attrs["live"]["reason"] == status["reason"]
+    deadline = time.monotonic() + 10
+    while listening_ports(server.proc.pid) != before:  # every listener the drive opened closes
+        assert time.monotonic() < deadline, listening_ports(server.proc.pid) - before
+        time.sleep(0.1)
+    # a tab that only watches keeps it going; when it leaves, the drive ends the same way
+    start(api, model=MODEL, unattended_s=1.0)
+    with socket_to(server) as watcher:
+        assert json.loads(watcher.recv())["role"] == "viewer"
+        tick = wait_for(watcher, lambda m: m["type"] == "tick" and m["frame"] >= 75)  # 2.5 s
+        assert api.get("/drive").json()["state"] == "driving", tick
+    status = wait_ended(api, 20)
+    assert status["reason"] == "nobody steered or watched it for 1 s"
+    assert status["seconds"] >= 2.5
+
+
 def test_cli_drive_refuses_an_unknown_model(tmp_path: Path, capsys) -> None:  # noqa: ANN001
     (tmp_path / "models").mkdir()
     write_model(tmp_path / "models")
