@@ -79,9 +79,10 @@ class PortGuard:
 
     def frame_ancestors(self) -> str | None:
         """The pages that may embed the viewer (None: no API origin known, leave it open)."""
-        if not self.origins:
+        allowed = sorted(o for o in self.origins if "[" not in o)  # CSP has no IPv6 literals
+        if not allowed:
             return None
-        return "frame-ancestors 'self' " + " ".join(sorted(self.origins))
+        return "frame-ancestors 'self' " + " ".join(allowed)
 
     def wrap(self, inner: ProcessRequest | None) -> ProcessRequest:
         """A `process_request` that refuses with 403 first, then asks `inner` (viser's)."""

@@ -212,6 +212,7 @@ class ViserScene:
         self._colors: dict[str, str] = {}
         self._predicted: set[str] = set()  # models with a path drawn
         self._pose: np.ndarray | None = None  # where the car was last drawn
+        self._placed: set[int] = set()  # clients whose camera follows the car already
         self._lock = threading.RLock()
 
     @property
@@ -238,8 +239,18 @@ class ViserScene:
                     self.server.stop()
                     self.server = None
                 raise ViserViewError(str(e)) from None
+            self._configure_client()
             self.server.scene.set_up_direction("+z")
             self._draw_ground(np.array([[-10.0, -10.0], [10.0, 10.0]]))
+
+    def _configure_client(self) -> None:
+        """The page embeds viser in small panes (a third of 1280 px in the Drive tab): its
+        control panel starts minimized so the scene shows, and there is no share button
+        (sharing opens a tunnel to viser's servers: nothing leaves the machine)."""
+        assert self.server is not None
+        self.server.gui.configure_theme(control_width="small", show_share_button=False,
+                                        show_logo=False)
+        self.server.gui.main_panel.minimize()
 
     def stop(self) -> None:
         with self._lock:
@@ -411,7 +422,7 @@ class ViserScene:
             rows[name] = row
         return rows
 
-    def _draw_moment(self, m: MomentPaths) -> None:
+    def _draw_moment(self, m: MomentPaths, *, chase: bool = False) -> None:
         """The car, the lead car, the ground truth and each model's path: replay and live."""
         scene, pose = self._scene(), np.asarray(m.pose, dtype=np.float64)
         self._draw_car(pose, m.lead)
@@ -428,7 +439,7 @@ class ViserScene:
         for stale in self._predicted - set(m.predicted):
             scene.remove_by_name(f"/moment/predicted/{stale}")
         self._predicted = set(m.predicted)
-        self._follow(pose, self._pose)
+        self._follow(pose, self._pose, chase)
         self._pose = pose
 
     def _draw_car(self, pose: np.ndarray, lead: np.ndarray | None) -> None:
@@ -444,17 +455,26 @@ class ViserScene:
         else:
             scene.remove_by_name("/moment/lead")
 
-    def _follow(self, pose: np.ndarray, previous: np.ndarray | None) -> None:
-        """Move every client's camera with the car (first moment: look at it from behind)."""
+    def _follow(self, pose: np.ndarray, previous: np.ndarray | None,
+                chase: bool = False) -> None:
+        """Move every client's camera with the car, keeping the angle the person chose; a
+        client not placed yet (the first moment, or a page that just connected) looks at the
+        car from behind. `chase` (live, 10 updates a second): always from behind, since a
+        shift computed from the camera a client last reported drifts at that rate."""
         assert self.server is not None  # checked by the callers' _scene()
         target = np.array([pose[0], pose[1], 0.0])
         behind = target + np.array([-4 * math.cos(pose[2]), -4 * math.sin(pose[2]), 3.0])
         self.server.initial_camera.position = tuple(behind)
         self.server.initial_camera.look_at = tuple(target)
-        for client in self.server.get_clients().values():
+        clients = self.server.get_clients()
+        if previous is None or chase:
+            self._placed = set()
+        self._placed &= set(clients)
+        for client_id, client in clients.items():
             with client.atomic():
-                if previous is None:
+                if client_id not in self._placed:
                     client.camera.position, client.camera.look_at = behind, target
+                    self._placed.add(client_id)
                 else:
                     shift = target - np.array([previous[0], previous[1], 0.0])
                     client.camera.position = client.camera.position + shift
@@ -479,7 +499,7 @@ class ViserScene:
             self._check_owner(owner)
             if trace is not None:
                 self._draw_trace(np.asarray(trace, dtype=np.float64))
-            self._draw_moment(moment)
+            self._draw_moment(moment, chase=True)
 
 
 WORLD_KEYS = ("centerline", "half_width", "shrubs", "shrub_height", "obstacles")

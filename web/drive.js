@@ -328,13 +328,29 @@ function openViews(e) {
   if (!e.target.open || !drive.views) return;
   const box = $('[data-drive-view-frames]');
   box.replaceChildren();
+  // one view a row: side by side in the Drive column (a third of 1280 px) each was too narrow
+  // to show anything but viser's own panel
+  box.style.gridTemplateColumns = '1fr';
   for (const [name, url] of Object.entries(drive.views)) {
     if (!url) continue;
     const u = new URL(url, window.location.href);
     if (name === 'rerun') u.searchParams.set('renderer', 'webgl');
     const frame = el('iframe', { title: `${name} live view`, src: u.toString() });
+    frame.dataset.driveView = name;
     frame.style.width = '100%';
-    frame.style.height = '320px';
+    frame.style.height = '420px';
+    if (name === 'viser') {
+      // viser lays itself out for phones below ~576 px (its panel then covers the scene):
+      // render it twice as wide and show it at half size, so the column shows the scene
+      const pane = el('div', { 'data-drive-view-pane': name });
+      pane.style.height = '300px';
+      pane.style.overflow = 'hidden';
+      Object.assign(frame.style, { width: '200%', height: '600px', transform: 'scale(0.5)',
+        transformOrigin: '0 0' });
+      pane.append(frame);
+      box.append(pane);
+      continue;
+    }
     box.append(frame);
   }
 }
