@@ -1,10 +1,10 @@
 """A live drive in viser: the server's real viewers (viser on, Rerun off) on a real workspace,
 a real live session driving the simulated world with a constant policy.
 
-The drive draws through the scene builder a recorded run uses (same node names, the model's
-palette colour); a selection made while it drives waits instead of removing the live car
-(issue 19.10: "Cannot assign to 'position' on a removed BoxHandle" 30 times a second), and is
-shown once the drive ends.
+The drive draws through the scene builder a recorded run uses (the node names of its own run
+replayed, the model's palette colour); a selection made while it drives waits instead of
+removing the live car (issue 19.10: "Cannot assign to 'position' on a removed BoxHandle" 30
+times a second), and is shown once the drive ends.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from multinet.runs import Run
 from multinet.sim import ConstantPolicy
 from tests.integration.conftest import write_run
 from tests.integration.test_viser_view import world_run
@@ -91,6 +92,7 @@ def test_a_selection_while_driving_waits_and_the_live_car_keeps_moving(
         assert not car._impl.removed  # noqa: SLF001
         assert np.linalg.norm(np.array(car.position) - before) > 0.05
         assert "/moment/ground_truth" not in handles(views)  # live: no recorded future
+        live_nodes = set(handles(views))
         assert scene.frame is None  # the recorded run is not shown yet
         assert session.wait(30) and session.run_path is not None
     finally:
@@ -103,6 +105,13 @@ def test_a_selection_while_driving_waits_and_the_live_car_keeps_moving(
     np.testing.assert_allclose(car.position[:2], [10 * np.cos(theta), 10 * np.sin(theta)],
                                atol=1e-4)
     assert "/moment/ground_truth" in handles(views)
+    # the drive's own run, replayed with its model's predictions: the nodes the drive drew
+    with Run(session.run_path) as run:
+        n = len(run)
+    scene.show_run(session.run_path, predictions={"const": np.tile([0.45] * 10 + [0.7] * 10,
+                                                                   (n, 1))})
+    replay_nodes = set(handles(views))
+    assert live_nodes == replay_nodes - {"/moment/ground_truth"}, live_nodes ^ replay_nodes
     problems = [r.getMessage() for r in caplog.records if "removed" in r.getMessage()
                 or r.levelno >= logging.ERROR]
     assert problems == [], problems[:3]
