@@ -13,6 +13,7 @@ import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import pytest
 
@@ -122,3 +123,37 @@ def test_a_second_tab_only_watches_and_closing_the_steering_tab_ends_the_drive(
     finally:
         steering.close()
         watching.close()
+
+
+def test_the_live_viser_view_shows_the_scene_at_1280_px(page, server: Server) -> None:  # noqa: ANN001
+    """At 1280 px the Drive column is ~320 px: viser laid out for that width showed only its
+    own panel. The pane renders it at twice the width (a desktop layout, panel minimized)."""
+    received: list[int] = []
+
+    def on_socket(ws) -> None:  # noqa: ANN001 - playwright WebSocket
+        if "/drive/ws" not in ws.url:  # viser's own socket, from its iframe
+            ws.on("framereceived", lambda _: received.append(1))
+
+    page.on("websocket", on_socket)
+    with server.api() as api:  # Rerun's 43 MB viewer is not what this test is about: a blank
+        rerun = urlsplit(api.get("/views").json()["rerun"]["url"] or "http://x:1")  # page
+    page.route(f"http://{rerun.netloc}/**", lambda route: route.fulfill(
+        content_type="text/html", body="<!doctype html><title>not loaded here</title>"))
+    open_page(page, server)
+    start_drive(page)
+    page.click("[data-drive-views] summary")
+    frame = page.wait_for_selector("[data-drive-view-pane='viser'] iframe")
+    frame.scroll_into_view_if_needed()  # Chromium pauses frames nobody sees
+    shown = page.evaluate("f => [f.clientWidth, f.getBoundingClientRect().width]", frame)
+    assert shown[0] >= 576 and shown[1] <= shown[0] / 1.9, shown  # laid out wide, shown small
+    viser = frame.content_frame()
+    viser.wait_for_selector("canvas")
+    deadline = time.monotonic() + 30
+    while not received:
+        assert time.monotonic() < deadline, "viser's client got no scene"
+        page.wait_for_timeout(100)
+    # the desktop layout, whose control panel the server minimized: the scene is what shows
+    viser.wait_for_selector("text=Save Canvas", state="hidden", timeout=30_000)
+    screenshot(page, "drive-02-live-viser")
+    page.click("[data-drive-stop]")
+    page.wait_for_selector("[data-drive-run]")
