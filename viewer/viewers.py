@@ -100,9 +100,13 @@ class ViewServices:
 
     def public(self) -> dict[str, Any]:
         sel = self.selection
+        viser = self.viser.public()
+        if getattr(self.viser.service, "held", False):
+            viser["reason"] = ("a live drive shows in the 3D scene; the selection is shown "
+                               "when it ends")
         return {
             "rerun": self.rerun.public(),
-            "viser": self.viser.public(),
+            "viser": viser,
             "selection": None
             if sel is None
             else {"run": sel.run, "frame": sel.frame, "models": list(sel.models)},

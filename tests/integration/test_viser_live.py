@@ -94,12 +94,14 @@ def test_a_selection_while_driving_waits_and_the_live_car_keeps_moving(
         assert "/moment/ground_truth" not in handles(views)  # live: no recorded future
         live_nodes = set(handles(views))
         assert scene.frame is None  # the recorded run is not shown yet
+        assert "live drive" in views.public()["viser"]["reason"]
         assert session.wait(30) and session.run_path is not None
     finally:
         session.stop()
         live.stop()
     # the drive let go: the selection is shown, the car where the recorded run has it
     wait(lambda: scene.frame == 12 and not scene.held)
+    assert views.public()["viser"]["reason"] is None
     car = handles(views)["/moment/car"]
     theta = np.linspace(0, 2 * np.pi, 200, endpoint=False)[12]  # world_run's pose at 12
     np.testing.assert_allclose(car.position[:2], [10 * np.cos(theta), 10 * np.sin(theta)],
