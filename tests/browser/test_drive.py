@@ -154,6 +154,5 @@ def test_the_live_viser_view_shows_the_scene_at_1280_px(page, server: Server) ->
         page.wait_for_timeout(100)
     # the desktop layout, whose control panel the server minimized: the scene is what shows
     viser.wait_for_selector("text=Save Canvas", state="hidden", timeout=30_000)
-    screenshot(page, "drive-02-live-viser")
     page.click("[data-drive-stop]")
     page.wait_for_selector("[data-drive-run]")
