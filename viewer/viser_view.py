@@ -26,7 +26,7 @@ import viser
 
 from multinet.runs import Run
 from multinet.trajectory import CarParams
-from viewer.palette import GROUND_TRUTH, model_colors, rgb
+from viewer.palette import GROUND_TRUTH, SCENE, model_colors, rgb
 from viewer.paths import (
     STRIDE,
     RunGeometry,
@@ -38,14 +38,10 @@ from viewer.paths import (
 from viewer.rerun_view import PortInUseError, pick_port
 from viewer.viser_guard import GuardError, PortGuard, guarding
 
-GROUND_COLOR = (120, 150, 95)
-PATH_COLOR = (185, 180, 170)
-EDGE_COLOR = (90, 90, 90)
-SHRUB_COLOR = (50, 120, 50)
-OBSTACLE_COLORS = {0: (255, 120, 0), 1: (150, 110, 70)}  # cone, box (multinet.sim.world)
-CAR_COLOR = (200, 40, 40)  # the car and the world: the 3D view's own, not series colours
-LEAD_COLOR = (60, 60, 200)
-TRACE_COLOR = (255, 255, 255)
+GROUND_COLOR, PATH_COLOR, EDGE_COLOR = rgb(SCENE["ground"]), rgb(SCENE["path"]), rgb(SCENE["edge"])
+SHRUB_COLOR = rgb(SCENE["shrub"])
+OBSTACLE_COLORS = {0: rgb(SCENE["cone"]), 1: rgb(SCENE["box"])}  # kinds of multinet.sim.world
+CAR_COLOR, LEAD_COLOR, TRACE_COLOR = rgb(SCENE["car"]), rgb(SCENE["lead"]), rgb(SCENE["trace"])
 LINE_Z = 0.03  # paths float this far above the ground, so the path surface does not hide them
 PATH_THICKNESS = 0.04  # metres
 CAR_HEIGHT = 0.15  # metres; length and width come from the run's car parameters
