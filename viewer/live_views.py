@@ -10,7 +10,10 @@ values and the car's speed), projects it into the image, and
   Rerun web viewer opens it at `rerun_url`): both cameras with the predicted path, steer and
   motor (actuated and predicted), the operation and behavioral modes as lanes, and a 3D world
   with the car, its predicted path and the driven path;
-- moves the car in viser (at most `VISER_HZ`), with the predicted path and the driven path.
+- moves the car in viser (at most `VISER_HZ`), with the predicted path and the driven path,
+  through the scene builder and node names of a recorded run (`viewer.viser_view.ViserScene`),
+  holding the scene while the drive runs; when the drive ends, every view it opened is closed
+  and viser goes back to the page's selection.
 """
 
 from __future__ import annotations
