@@ -4,7 +4,9 @@
 (start on the server's host and ports, stop with it), keeps the current selection (run, frame,
 models) and forwards it. Showing a whole run in Rerun takes a while, so selections are applied
 on a background thread, newest first: the request returns at once and a burst of selections
-(scrubbing the timeline) costs one update, not one per step.
+(scrubbing the timeline) costs one update, not one per step. While a live drive holds the viser
+scene (`viewer.live_views`), the selection waits for viser and is shown when the drive ends
+(`refresh`); viser is told the API page's origins, the only other pages it answers.
 """
 
 from __future__ import annotations
