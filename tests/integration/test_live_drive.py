@@ -258,6 +258,34 @@ def test_a_drive_nobody_watches_ends_and_closes_its_listeners(
     assert status["seconds"] >= 2.5
 
 
+def test_selecting_a_run_while_driving_leaves_the_live_view_alone(
+        server: Server, api: httpx.Client) -> None:
+    """Issue 19.10: a selection removed the live car; viser then logged "Cannot assign to
+    'position' on a removed BoxHandle" 30 times a second and the live view stopped."""
+    deadline = time.monotonic() + 60
+    while api.get("/views").json()["viser"]["reason"] == "starting":
+        assert time.monotonic() < deadline, "viser did not start"
+        time.sleep(0.2)
+    token = start(api, model=MODEL, start_s=5.0)
+    with socket_to(server, token) as ws:
+        keep = lambda: send(ws, type="ping")  # noqa: E731
+        wait_for(ws, lambda m: m["type"] == "tick" and m["frame"] >= 10, keep=keep)
+        for frame in (0, 30, 60):  # the page scrubbing a recorded run
+            r = api.post("/views/select", json={"run": "expert", "frame": frame,
+                                                "models": [MODEL]})
+            assert r.status_code == 200, r.text
+        first = wait_for(ws, lambda m: m["type"] == "tick", keep=keep)["frame"]
+        wait_for(ws, lambda m: m["type"] == "tick" and m["frame"] >= first + 30, keep=keep)
+        assert "live drive" in api.get("/views").json()["viser"]["reason"]
+        assert api.post("/drive/stop", json={"token": token}).status_code == 200
+    deadline = time.monotonic() + 20
+    while (viser := api.get("/views").json()["viser"])["reason"] is not None:
+        assert time.monotonic() < deadline, viser  # the selection is shown once it ends
+        time.sleep(0.1)
+    log = server.output()
+    assert "Cannot assign" not in log and "BoxHandle" not in log, log[-2000:]
+
+
 def test_cli_drive_refuses_an_unknown_model(tmp_path: Path, capsys) -> None:  # noqa: ANN001
     (tmp_path / "models").mkdir()
     write_model(tmp_path / "models")
