@@ -17,7 +17,7 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from tests.integration.conftest import Server
-from viewer.viser_guard import PortGuard
+from viewer.viser_guard import GuardError, PortGuard, guarding
 from viewer.viser_view import ViserScene
 
 API = "http://127.0.0.1:8765"  # the page's origin the scene is told to trust
@@ -86,6 +86,15 @@ def test_a_repeated_host_header_is_refused_not_a_500(scene: ViserScene) -> None:
         while chunk := sock.recv(65536):
             answer += chunk
     assert answer.startswith(b"HTTP/1.1 403") and b"malformed" in answer
+
+
+def test_a_listener_that_cannot_be_guarded_is_not_served() -> None:
+    import websockets.asyncio.server as ws_server
+
+    real = ws_server.serve
+    with pytest.raises(GuardError, match="cannot be guarded"), guarding(PortGuard()):
+        pass  # a viser that no longer starts its listener through serve()
+    assert ws_server.serve is real  # the wrap lasts only while viser starts
 
 
 def test_guard_rules() -> None:
