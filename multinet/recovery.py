@@ -78,7 +78,7 @@ def recover_partial(partial: Path, *, note: Mapping[str, Any] | None = None) -> 
     tmp = partial.with_name(f".{final.name}.{os.getpid()}.recovering")
     try:
         with open(partial, "rb") as raw, h5py.File(ClearedWriteFlag(raw), "r") as src:
-            n, declared = whole_frames(src)
+            n, declared = whole_frames(src, partial.stat().st_size)
             if n == 0:
                 raise RecoveryError(f"{partial.name}: no whole frame was written")
             with h5py.File(tmp, "w", libver=("v110", "v110")) as dst:
@@ -90,7 +90,7 @@ def recover_partial(partial: Path, *, note: Mapping[str, Any] | None = None) -> 
     except RecoveryError:
         tmp.unlink(missing_ok=True)
         raise
-    except (OSError, KeyError, ValueError, TypeError) as e:
+    except (OSError, KeyError, ValueError, TypeError, MemoryError) as e:
         tmp.unlink(missing_ok=True)
         raise RecoveryError(f"{partial.name} cannot be read: {e}") from None
     problems = validate(tmp)
@@ -199,8 +199,12 @@ def lookup3(data: bytes, initval: int = 0) -> int:
     return _final((a + x) & _M, (b + y) & _M, (c + z) & _M)
 
 
-def whole_frames(f: h5py.File) -> tuple[int, int]:
-    """(frames whose every part is on disk and sane, frames the longest dataset declares)."""
+def whole_frames(f: h5py.File, file_size: int) -> tuple[int, int]:
+    """(frames whose every part is on disk and sane, frames the longest dataset declares).
+
+    Lengths are declared, not proven: a frame written takes at least its 8-byte timestamp in
+    the file, so no more than `file_size` / 8 frames (nor stream bytes beyond the file's size)
+    are read, whatever a damaged or hostile file declares."""
     if f.attrs.get("format") != FORMAT_NAME:
         raise RecoveryError(f"not a run file (format {f.attrs.get('format')!r})")
     lengths = [len(f[k]) for k in PER_FRAME]
@@ -208,18 +212,19 @@ def whole_frames(f: h5py.File) -> tuple[int, int]:
     for side in CAMERAS:
         key = f"camera/{side}"
         lengths.append(len(f[f"{key}_offsets"]) - 1 if encoding == "jpeg" else len(f[key]))
-    n = max(0, min(lengths))
+    n = max(0, min(*lengths, file_size // 8))
     declared = max(lengths)
     if encoding == "jpeg":
         for side in CAMERAS:
-            n = min(n, _whole_jpegs(f[f"camera/{side}"], f[f"camera/{side}_offsets"][: n + 1]))
+            n = min(n, _whole_jpegs(f[f"camera/{side}"], f[f"camera/{side}_offsets"][: n + 1],
+                                    file_size))
     n = min(n, _sane_prefix(f, n))
     return n, declared
 
 
-def _whole_jpegs(stream: h5py.Dataset, offsets: np.ndarray) -> int:
+def _whole_jpegs(stream: h5py.Dataset, offsets: np.ndarray, file_size: int) -> int:
     """Frames from the start whose bytes lie in the stream and run from SOI to EOI."""
-    size = len(stream)
+    size = min(len(stream), file_size)
     ok = (np.diff(offsets) > 1) & (offsets[1:] <= size) & (offsets[:-1] >= 0)
     bad = np.flatnonzero(~ok)
     k = int(bad[0]) if len(bad) else len(offsets) - 1
@@ -249,23 +254,46 @@ def _sane_prefix(f: h5py.File, n: int) -> int:
 
 
 def _copy_frames(src: h5py.File, dst: h5py.File, n: int) -> None:
-    """Every group, dataset and attribute of `src`, the per-frame ones cut to `n` frames."""
+    """Every group, dataset and attribute of `src`, the per-frame ones cut to `n` frames.
+
+    The cut datasets are written anew at their length (shrinking a copy of one that declares
+    10^12 entries took HDF5 5 s a dataset); the rest is copied as it is."""
+    keep = _frame_lengths(src, n)  # dataset path -> entries kept
     for key, value in src.attrs.items():
         dst.attrs[key] = value
-    for name in src:
-        src.copy(src[name], dst, name=name)
-    for key in PER_FRAME:
-        dst[key].resize(n, axis=0)
-    encoding = src["camera"].attrs.get("encoding", "jpeg")
+    for name, obj in src.items():
+        if not isinstance(obj, h5py.Group) or not any(k.startswith(f"{name}/") for k in keep):
+            src.copy(obj, dst, name=name)
+            continue
+        group = dst.create_group(name)
+        for key, value in obj.attrs.items():
+            group.attrs[key] = value
+        for child, item in obj.items():
+            path = f"{name}/{child}"
+            if path in keep and isinstance(item, h5py.Dataset):
+                _copy_cut(item, group, child, keep[path])
+            else:
+                obj.copy(item, group, name=child)
+    dst.attrs["n_frames"] = n
+
+
+def _frame_lengths(src: h5py.File, n: int) -> dict[str, int]:
+    keep = dict.fromkeys(PER_FRAME, n)
     for side in CAMERAS:
         key = f"camera/{side}"
-        if encoding == "jpeg":
-            end = int(src[f"{key}_offsets"][n])
-            dst[f"{key}_offsets"].resize(n + 1, axis=0)
-            dst[key].resize(end, axis=0)
+        if src["camera"].attrs.get("encoding", "jpeg") == "jpeg":
+            keep[f"{key}_offsets"] = n + 1
+            keep[key] = int(src[f"{key}_offsets"][n])
         else:
-            dst[key].resize(n, axis=0)
-    dst.attrs["n_frames"] = n
+            keep[key] = n
+    return keep
+
+
+def _copy_cut(ds: h5py.Dataset, group: h5py.Group, name: str, length: int) -> None:
+    out = group.create_dataset(name, data=ds[:length], maxshape=ds.maxshape, chunks=ds.chunks,
+                               compression=ds.compression)
+    for key, value in ds.attrs.items():
+        out.attrs[key] = value
 
 
 __all__ = ["Recovered", "RecoveryError", "final_name", "partial_owner", "recover_partial",

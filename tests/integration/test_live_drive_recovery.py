@@ -103,6 +103,7 @@ def test_the_flushed_frames_of_a_killed_writer_become_a_valid_run(tmp_path: Path
     assert validate(done.path) == []
     with Run(done.path) as run:
         assert len(run) == 90 and run.attrs["recovered"]["reason"] == "test"
+        assert abs(float(run.frame(89, "right").mean()) - 90) < 2  # the writer's pixels
     first, second = killed_writer(tmp_path / "b", 40), killed_writer(tmp_path / "b", 31)
     assert recover_partial(first).path == tmp_path / "b" / "r.h5"
     taken = recover_partial(second)  # the name is taken now: published beside it
@@ -140,6 +141,15 @@ def test_damaged_partial_files_keep_only_whole_frames_or_are_refused(tmp_path: P
         f["camera/timestamp"][45:] = 0.0
     done = recover_partial(partial)
     assert done.frames == 45 and validate(done.path) == []
+
+    partial = killed_writer(tmp_path / "c", 60)
+    with damaged(partial) as f:  # hostile: 10^12 frames declared (nothing behind them)
+        for key in ("camera/timestamp", "control/steer", "control/motor", "mode/behavioral",
+                    "mode/operation", "camera/left_offsets", "camera/right_offsets",
+                    "camera/left", "camera/right"):
+            f[key].resize(10**12, axis=0)
+    done = recover_partial(partial)  # read within the file's size: no 8 TB read
+    assert done.frames == 60 and done.declared == 10**12 and validate(done.path) == []
 
     junk = tmp_path / ".x.h5.123.0123abcd.partial"
     junk.write_bytes(b"\x89HDF not really")
