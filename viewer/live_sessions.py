@@ -184,8 +184,9 @@ class LiveSessions:
                 log.warning("live drive %s not recovered: %s", partial.name, e)
                 continue
             self.recovered.append(done)
-            log.warning("recovered the live drive %s: %d whole frames (of %d written) from %s",
-                        done.path.name, done.frames, done.declared, partial.name)
+            log.warning("recovered the live drive %s--%s: %d whole frames (of %d written) "
+                        "from %s", LIVE_FOLDER, done.path.stem, done.frames, done.declared,
+                        partial.name)
         return self.recovered
 
     def close(self) -> None:
