@@ -7,10 +7,15 @@ draws, from there, the ground-truth future path and each model's predicted path,
 one kinematic bicycle of `multinet.trajectory` (batched in `viewer.paths`), so the 3D paths are
 the same as those Rerun projects into the camera images.
 
+A live drive draws through the same functions and node names (`hold`, `show_live_world`,
+`show_live_moment`; `viewer.live_views.LiveViser`): live and replay are one view. Colours come
+from `viewer.palette`.
+
 World frame: x east, y north, z up, metres. The car's pose comes from `sim/pose` (x, y, yaw per
 frame); a recorded run without it is dead-reckoned from its steer and motor.
 The server binds `host` (127.0.0.1 by default) and serves viser's own client files, which ship
-inside the viser wheel, so the page works offline.
+inside the viser wheel, so the page works offline; its listener answers only loopback Host names
+and our own pages' Origins (`viewer.viser_guard`).
 """
 
 from __future__ import annotations
