@@ -11,6 +11,7 @@ import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from urllib.parse import unquote
 
 import httpx
 import pytest
@@ -194,6 +195,80 @@ def test_bad_requests_get_reasons(api: httpx.Client) -> None:
     assert r.status_code == 422 and "blizzard" in r.json()["detail"]
     r = api.post("/drive/retrain", json={"model": "no-such-model"})
     assert r.status_code == 404
+
+
+def listening_ports(pid: int) -> set[int]:
+    """Ports the server process listens on (psutil: the kernel's table, not our bookkeeping)."""
+    import psutil
+
+    proc = psutil.Process(pid)
+    return {c.laddr.port for c in proc.net_connections("inet") if c.status == psutil.CONN_LISTEN}
+
+
+def test_a_drive_nobody_watches_ends_and_closes_its_listeners(
+        server: Server, api: httpx.Client) -> None:
+    deadline = time.monotonic() + 60
+    while "starting" in (api.get("/views").json()[v]["reason"] for v in ("rerun", "viser")):
+        assert time.monotonic() < deadline, "the viewers did not start"
+        time.sleep(0.2)
+    before = listening_ports(server.proc.pid)
+    # started over REST, and the page never connects: it ends after unattended_s, not 600 s
+    start(api, model=MODEL, unattended_s=2.0)
+    assert api.get("/drive").json()["state"] in ("starting", "driving")
+    deadline = time.monotonic() + 10
+    while not (rerun_url := api.get("/drive").json().get("rerun_url")):
+        assert time.monotonic() < deadline, "the drive has no live Rerun stream"
+        time.sleep(0.05)
+    # the live Rerun stream is a route of the API's own port: the drive opens no listener
+    assert listening_ports(server.proc.pid) == before
+    status = wait_ended(api, 20)
+    assert status["reason"] == "nobody steered or watched it for 2 s", status
+    assert 0 < status["seconds"] < 10
+    with Run(run_file(server, status["run_name"])) as run:
+        assert run.attrs["live"]["reason"] == status["reason"]
+    assert listening_ports(server.proc.pid) == before
+    deadline = time.monotonic() + 10  # the drive's stream ends with it: its URL is gone
+    stream = unquote(rerun_url.split("url=", 1)[1])  # the page's viewer page names the stream
+    while api.get(stream.removeprefix("/api/v1")).status_code != 404:
+        assert time.monotonic() < deadline, rerun_url
+        time.sleep(0.1)
+    # a tab that only watches keeps it going; when it leaves, the drive ends the same way
+    start(api, model=MODEL, unattended_s=1.0)
+    with socket_to(server) as watcher:
+        assert json.loads(watcher.recv())["role"] == "viewer"
+        tick = wait_for(watcher, lambda m: m["type"] == "tick" and m["frame"] >= 75)  # 2.5 s
+        assert api.get("/drive").json()["state"] == "driving", tick
+    status = wait_ended(api, 20)
+    assert status["reason"] == "nobody steered or watched it for 1 s"
+    assert status["seconds"] >= 2.5
+
+
+def test_selecting_a_run_while_driving_leaves_the_live_view_alone(
+        server: Server, api: httpx.Client) -> None:
+    """Issue 19.10: a selection removed the live car; viser then logged "Cannot assign to
+    'position' on a removed BoxHandle" 30 times a second and the live view stopped."""
+    deadline = time.monotonic() + 60
+    while api.get("/views").json()["viser"]["reason"] == "starting":
+        assert time.monotonic() < deadline, "viser did not start"
+        time.sleep(0.2)
+    token = start(api, model=MODEL, start_s=5.0)
+    with socket_to(server, token) as ws:
+        keep = lambda: send(ws, type="ping")  # noqa: E731
+        wait_for(ws, lambda m: m["type"] == "tick" and m["frame"] >= 10, keep=keep)
+        for frame in (0, 30, 60):  # the page scrubbing a recorded run
+            r = api.post("/views/select", json={"run": "expert", "frame": frame,
+                                                "models": [MODEL]})
+            assert r.status_code == 200, r.text
+        first = wait_for(ws, lambda m: m["type"] == "tick", keep=keep)["frame"]
+        wait_for(ws, lambda m: m["type"] == "tick" and m["frame"] >= first + 30, keep=keep)
+        assert "live drive" in api.get("/views").json()["viser"]["reason"]
+        assert api.post("/drive/stop", json={"token": token}).status_code == 200
+    deadline = time.monotonic() + 20
+    while (viser := api.get("/views").json()["viser"])["reason"] is not None:
+        assert time.monotonic() < deadline, viser  # the selection is shown once it ends
+        time.sleep(0.1)
+    log = server.output()
+    assert "Cannot assign" not in log and "BoxHandle" not in log, log[-2000:]
 
 
 def test_cli_drive_refuses_an_unknown_model(tmp_path: Path, capsys) -> None:  # noqa: ANN001
