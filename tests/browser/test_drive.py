@@ -13,7 +13,6 @@ import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from urllib.parse import urlsplit
 
 import pytest
 
@@ -135,9 +134,9 @@ def test_the_live_viser_view_shows_the_scene_at_1280_px(page, server: Server) ->
             ws.on("framereceived", lambda _: received.append(1))
 
     page.on("websocket", on_socket)
-    with server.api() as api:  # Rerun's 43 MB viewer is not what this test is about: a blank
-        rerun = urlsplit(api.get("/views").json()["rerun"]["url"] or "http://x:1")  # page
-    page.route(f"http://{rerun.netloc}/**", lambda route: route.fulfill(
+    # Rerun's 43 MB viewer (its host page on the API's port) is not what this test is about:
+    # a blank page stands in for it
+    page.route(f"{server.url}/rerun/**", lambda route: route.fulfill(
         content_type="text/html", body="<!doctype html><title>not loaded here</title>"))
     open_page(page, server)
     start_drive(page)
