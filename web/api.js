@@ -5,13 +5,67 @@
 export const API = '/api/v1';
 
 export class ApiError extends Error {
-  constructor(message, { status = 0, path = '', detail = null } = {}) {
+  constructor(message, { status = 0, path = '', detail = null, offline = false } = {}) {
     super(message);
     this.name = 'ApiError';
     this.status = status;
     this.path = path;
     this.detail = detail;
+    this.offline = offline; // the server did not answer at all: the page's one offline state says so
   }
+}
+
+// ------------------------------------------------------------------ the one connection state
+// A request the server does not answer marks the page offline (once, however many requests
+// fail); while offline the page asks /health every second, and the first answer marks it online
+// again and tells `onReconnect` listeners, which refetch what failed.
+
+const RETRY_MS = 1000;
+const connection = { online: true, since: 0, timer: null, listeners: new Set(), reconnects: new Set() };
+
+/** Whether the server answered the latest request. */
+export const isOnline = () => connection.online;
+
+/** `fn(online)` whenever the page goes offline or comes back. */
+export function onConnection(fn) { connection.listeners.add(fn); }
+
+/** `fn()` once each time the server answers again after being offline. */
+export function onReconnect(fn) { connection.reconnects.add(fn); }
+
+function setOnline(online) {
+  if (connection.online === online) return;
+  connection.online = online;
+  connection.since = Date.now();
+  for (const fn of connection.listeners) fn(online);
+  if (online) {
+    clearTimeout(connection.timer);
+    connection.timer = null;
+    for (const fn of connection.reconnects) fn();
+  } else {
+    probe();
+  }
+}
+
+function probe() {
+  connection.timer = setTimeout(async () => {
+    try {
+      const r = await fetch(`${API}/health`, { cache: 'no-store' });
+      if (r.ok) { setOnline(true); return; }
+    } catch { /* still offline */ }
+    if (!connection.online) probe();
+  }, RETRY_MS);
+}
+
+/** A request failed without an answer (fetch's TypeError): the page is offline. */
+export function markOffline() { setOnline(false); }
+
+/** Some request was answered: the page is online. */
+export function markOnline() { setOnline(true); }
+
+/** The error for a request the server did not answer. */
+export function offlineError(what, path = '') {
+  markOffline();
+  return new ApiError(`the server did not answer ${what} (is multinet-view serve running?)`, { path, offline: true });
 }
 
 /** The reason in a FastAPI error body: a string, or the first of a 422 list. */
@@ -36,9 +90,9 @@ async function send(path, { method = 'GET', body, signal, accept202 = false } = 
     response = await fetch(API + path, init);
   } catch (e) {
     if (e.name === 'AbortError') throw e;
-    throw new ApiError(`the server did not answer ${method} ${path} (is multinet-view serve running?)`,
-      { path });
+    throw offlineError(`${method} ${path}`, path);
   }
+  markOnline();
   let data = null;
   const type = response.headers.get('Content-Type') || '';
   if (type.includes('application/json')) {
@@ -113,8 +167,20 @@ export const listJobs = () => getJson('/jobs');
 export const getJob = (id) => getJson(`/jobs/${enc(id)}`);
 export const startJob = (kind, params) => postJson('/jobs', { kind, params });
 export const cancelJob = (id) => postJson(`/jobs/${enc(id)}/cancel`, {});
+/** fetch, with a request the server does not answer marking the page offline. */
+async function fetchText(path) {
+  try {
+    const r = await fetch(API + path);
+    markOnline();
+    return r;
+  } catch (e) {
+    if (e.name === 'AbortError') throw e;
+    throw offlineError(`GET ${path}`, path);
+  }
+}
+
 export const jobLog = async (id) => {
-  const r = await fetch(`${API}/jobs/${enc(id)}/log`);
+  const r = await fetchText(`/jobs/${enc(id)}/log`);
   if (!r.ok) throw new ApiError(`the log of job ${id} could not be read (${r.status})`, { status: r.status });
   return r.text();
 };
@@ -127,7 +193,7 @@ export const recordingUrl = (file) => `${API}/recordings/${enc(file)}`;
 export const listResults = () => getJson('/results');
 export const resultUrl = (name, file) => `${API}/results/${enc(name)}/${enc(file)}`;
 export async function getResultText(name, file) {
-  const r = await fetch(resultUrl(name, file));
+  const r = await fetchText(`/results/${enc(name)}/${enc(file)}`);
   if (!r.ok) throw new ApiError(`result ${name}/${file} could not be read (${r.status})`, { status: r.status });
   return r.text();
 }

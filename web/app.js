@@ -1,20 +1,21 @@
 // The page: wires the views to the shared state and opens the run the address names.
 // Each view lives in its own module; this one only starts them and opens runs.
 
-import { getHealth, getLabels, getPalette, getRun, getSignals } from './api.js';
-import { guarded, installGlobalHandlers, showError } from './errors.js';
+import { getHealth, getLabels, getPalette, getRun, getSignals, onReconnect } from './api.js';
+import { guarded, installGlobalHandlers, showError, toast } from './errors.js';
 import { defaultChoice, initCompare, refreshModels } from './compare.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
 import { initLabels } from './labels.js';
-import { initMoment, openMoment } from './moment.js';
+import { forgetPaths, initMoment, openMoment } from './moment.js';
 import { paletteCss, setPalette } from './modes.js';
 import { initPlayback } from './playback.js';
 import { initPlots } from './plots.js';
-import { initPredictions } from './predictions.js';
+import { initPredictions, reloadPredictions } from './predictions.js';
 import { initRuns, refreshRuns } from './runs.js';
 import { initTabs } from './tabs.js';
 import { initTimeline } from './timeline.js';
+import { initTransport } from './transport.js';
 import { initTrain } from './train.js';
 import { readUrl, installUrlState } from './url-state.js';
 import { initViews } from './views.js';
@@ -39,6 +40,11 @@ function typedSignals(s) {
   };
 }
 
+/** A notice that stays until dismissed: what the page did instead of what the address asked. */
+function notice(message) {
+  toast(message, { kind: 'notice', title: 'Note', ms: 0 });
+}
+
 /** Open a run at a frame: its detail, signals and labels, then the moment view. */
 export async function openRun(name, frame = 0) {
   const token = ++opening;
@@ -49,6 +55,9 @@ export async function openRun(name, frame = 0) {
     update({ playing: false, selection: null });
     state.frames = detail.frames;
     state.frame = Math.max(0, Math.min(detail.frames - 1, frame));
+    if (state.frame !== frame) {
+      notice(`the address asks for frame ${frame}, but ${name} has frames 0–${detail.frames - 1}: showing frame ${state.frame}`);
+    }
     update({ run: name, detail, signals: typedSignals(signals), labels });
     openMoment(name, detail.frames);
     notify('frame');
@@ -90,8 +99,10 @@ async function start() {
   initExport($('#tab-export'));
   initViews($('#views'));
   initPlayback($('button[data-play]'));
+  initTransport($('#timeline'));
   const wanted = readUrl();
   if (wanted.models.length) update({ chosen: wanted.models });
+  onReconnect(() => catchUp(wanted));
   update({ split: wanted.split });
   const [health] = await Promise.all([
     guarded('reaching the server', getHealth),
@@ -104,7 +115,8 @@ async function start() {
     guarded('listing the results', refreshResults),
     guarded('listing the recordings', refreshRecordings),
   ]);
-  if (!wanted.models.length) defaultChoice();
+  sayUnknownModels(wanted.models);
+  if (!state.chosen.length) defaultChoice();
   installUrlState();
   const names = (runs || []).filter((r) => !r.error).map((r) => r.name);
   if (wanted.run && !names.includes(wanted.run) && runs) {
@@ -118,6 +130,38 @@ async function start() {
     else if (w.run) update({ frame: clampFrame(w.frame) });
   });
   document.body.dataset.ready = 'true';
+}
+
+/** Models the address names that the workspace lacks are said, not dropped without a word. */
+function sayUnknownModels(asked) {
+  if (!state.models.length) return; // the listing failed: that failure was said already
+  const known = new Set(state.models.map((m) => m.name));
+  const unknown = asked.filter((m) => !known.has(m));
+  if (!unknown.length) return;
+  const fallback = state.chosen.length ? 'the others are ticked' : 'the default models are ticked instead';
+  notice(`the address names model${unknown.length > 1 ? 's' : ''} ${unknown.map((m) => `“${m}”`).join(', ')}, `
+    + `which this workspace does not have: ${fallback}`);
+}
+
+/** The server answers again: fetch again what failed while it was away. */
+async function catchUp(wanted) {
+  if (!state.runs.length) await guarded('listing the runs', refreshRuns);
+  if (!state.models.length) {
+    await guarded('listing the models', refreshModels);
+    if (!state.chosen.length) defaultChoice();
+  }
+  if (!document.querySelector('[data-health]').textContent) {
+    const health = await guarded('reaching the server', getHealth);
+    if (health) $('[data-health]').textContent = `${health.workspace} · v${health.version}`;
+  }
+  if (!state.run) {
+    const names = state.runs.filter((r) => !r.error).map((r) => r.name);
+    const name = names.includes(wanted.run) ? wanted.run : names[0];
+    if (name) await openRun(name, wanted.run === name ? wanted.frame : 0);
+    return;
+  }
+  if (state.chosen.some((m) => (state.predictions.get(m) || {}).status !== 'ready')) reloadPredictions();
+  forgetPaths();
 }
 
 start();

@@ -4,6 +4,7 @@
 
 import { getResultText, jobLog, listResults, resultUrl, startJob } from './api.js';
 import { guarded, showError } from './errors.js';
+import { checkForm, watchForm } from './form-check.js';
 import { announce, followJob, jobCard } from './jobs.js';
 import { lineChart } from './charts.js';
 import { modeColor } from './modes.js';
@@ -12,6 +13,10 @@ import { state } from './state.js';
 const KIND_COLORS = { multinet: '#3f7fe0', mtl: '#e5484d', branched: '#2fa36b' };
 const KIND_NAMES = { multinet: 'MultiNet', mtl: 'MTL', branched: 'Branched' };
 let root;
+const EVALUATION = 'evaluation';
+// columns of evaluation.csv that identify rather than score: kept in the row's title (hover), so
+// the per-mode losses fit the panel at 1280 px
+const IDENTITY_COLUMNS = new Set(['split_fingerprint', 'kind', 'epoch']);
 
 export class EvaluateError extends Error {
   constructor(message) {
@@ -87,17 +92,31 @@ function curvePlots(summary) {
   return box;
 }
 
+/**
+ * A result's CSV as a table that fits the panel: per-mode columns first-class, columns that only
+ * identify (the split's fingerprint) moved into each row's title, mode names with their swatch.
+ */
 function csvTable(text, name) {
   const rows = text.trim().split('\n').map((l) => l.split(','));
+  const keep = rows[0].map((h, i) => (IDENTITY_COLUMNS.has(h) ? -1 : i)).filter((i) => i >= 0);
+  const hidden = rows[0].map((h, i) => (IDENTITY_COLUMNS.has(h) ? i : -1)).filter((i) => i >= 0);
+  const modes = new Set(['direct', 'follow', 'furtive', 'overall', 'all', ...(state.signals ? state.signals.behavioral_names : [])]);
   const table = document.createElement('table');
-  table.className = 'results-table';
+  table.className = 'results-table compact';
   table.dataset.resultTable = name;
   const thead = document.createElement('thead');
-  thead.append(cellRow(rows[0], 'th'));
+  thead.append(cellRow(keep.map((i) => (modes.has(rows[0][i]) ? modeCell(rows[0][i]) : rows[0][i])), 'th'));
   const tbody = document.createElement('tbody');
-  for (const r of rows.slice(1, 200)) tbody.append(cellRow(r.map((c) => (/^-?\d*\.\d{6,}/.test(c) ? Number(c).toFixed(5) : c))));
+  for (const r of rows.slice(1, 200)) {
+    const tr = cellRow(keep.map((i) => r[i]).map((c) => (/^-?\d*\.\d{5,}/.test(c) ? Number(c).toFixed(4) : c)));
+    tr.title = hidden.map((i) => `${rows[0][i]}: ${r[i]}`).join('\n');
+    tbody.append(tr);
+  }
   table.append(thead, tbody);
-  return table;
+  const box = document.createElement('div');
+  box.className = 'table-scroll';
+  box.append(table);
+  return box;
 }
 
 async function showResult(result, box) {
@@ -161,11 +180,11 @@ export async function refreshResults() {
 }
 
 function experimentParams(form) {
+  const problems = checkForm(form); // each said beside its field (trials >= 2: a CI needs two)
+  if (problems.length) throw new EvaluateError(problems.map((p) => p.problem).join('; '));
   const data = new FormData(form);
   const trials = Number.parseInt(data.get('trials'), 10);
   const epochs = Number.parseInt(data.get('epochs'), 10);
-  if (!(trials >= 2)) throw new EvaluateError('trials must be at least 2 (a confidence interval needs two)');
-  if (!(epochs >= 1)) throw new EvaluateError('epochs must be at least 1');
   const name = String(data.get('name') || '').trim() || 'experiment';
   const params = { trials, epochs, name };
   const mpe = Number.parseInt(data.get('moments_per_epoch'), 10);
@@ -185,11 +204,16 @@ function startExperiment(e) {
   e.preventDefault();
   let params;
   try { params = experimentParams(e.target); } catch (err) { showError(err, 'starting the experiment'); return; }
-  run('experiment', params, `experiment ${params.name}`, async () => {
-    await refreshResults();
-    root.querySelector('select[data-results]').value = params.name;
-    root.querySelector('select[data-results]').onchange();
-  });
+  run('experiment', params, `experiment ${params.name}`, () => showLatest(params.name));
+}
+
+/** A job wrote results/NAME: list the results again and show that one. */
+async function showLatest(name) {
+  const results = await guarded('listing the results', refreshResults);
+  const select = root.querySelector('select[data-results]');
+  if (!results || !results.some((r) => r.name === name)) return;
+  select.value = name;
+  select.onchange();
 }
 
 function startEvaluation(e) {
@@ -203,12 +227,14 @@ function startEvaluation(e) {
     pre.dataset.evaluation = job.id;
     pre.textContent = log.split('\n').filter((l) => !l.startsWith('$ ') && !/it\/s|s\/it/.test(l)).join('\n').trim();
     card.element.append(pre);
+    await showLatest(EVALUATION); // `evaluate` writes results/evaluation/
   });
 }
 
 export function initEvaluate(el) {
   root = el;
   root.querySelector('form[data-experiment]').addEventListener('submit', startExperiment);
+  watchForm(root.querySelector('form[data-experiment]'));
   root.querySelector('form[data-evaluation]').addEventListener('submit', startEvaluation);
   root.querySelector('button[data-refresh-results]').addEventListener('click', () => guarded('listing the results', refreshResults));
 }

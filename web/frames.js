@@ -3,9 +3,10 @@
 // Scrubbing moves the playhead at display rate; frames arrive when they arrive. The cache keeps
 // decoded ImageBitmaps (decoding happens off the main thread), loads at most a few at a time,
 // nearest the playhead first, and drops requests that the playhead has left behind (aborting
-// them in flight), so a fast drag never queues hundreds of stale images.
+// them in flight), so a fast drag never queues hundreds of stale images. A frame the server did
+// not answer for (offline) is asked again when the server is back; one it refused (404) is not.
 
-import { frameUrl } from './api.js';
+import { frameUrl, markOnline, offlineError, onReconnect } from './api.js';
 
 const CAMERAS = ['left', 'right'];
 const MAX_IN_FLIGHT = 6;
@@ -33,6 +34,15 @@ export class FrameCache {
     this.onError = onError || (() => {});
     this.loaded = 0;
     this.aborted = 0;
+    this.unanswered = new Set(); // keys that failed because the server did not answer
+    onReconnect(() => this.retry());
+  }
+
+  /** The server is back: forget the frames it did not answer for and load what is near. */
+  retry() {
+    for (const key of this.unanswered) this.failed.delete(key);
+    this.unanswered.clear();
+    this.pump();
   }
 
   open(run, frames) {
@@ -41,6 +51,7 @@ export class FrameCache {
     this.inFlight.clear();
     this.bitmaps.clear();
     this.failed.clear();
+    this.unanswered.clear();
     this.run = run;
     this.frames = frames;
   }
@@ -111,7 +122,15 @@ export class FrameCache {
     const run = this.run;
     this.inFlight.set(key, { controller, index });
     try {
-      const r = await fetch(frameUrl(run, index, camera), { signal: controller.signal });
+      let r;
+      try {
+        r = await fetch(frameUrl(run, index, camera), { signal: controller.signal });
+      } catch (err) {
+        if (err.name === 'AbortError') throw err;
+        this.unanswered.add(key);
+        throw offlineError(`frame ${index} (${camera}) of ${run}`);
+      }
+      markOnline();
       if (!r.ok) throw new FrameCacheError(`frame ${index} (${camera}) of ${run}: ${r.status} ${r.statusText}`);
       const bitmap = await createImageBitmap(await r.blob());
       if (run !== this.run) { bitmap.close(); return; }

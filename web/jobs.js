@@ -63,6 +63,20 @@ async function poll(id, onUpdate) {
   }
 }
 
+/**
+ * A new card is where the user looks next: scroll the panel holding it (not the page, which
+ * would push the timeline away) so the card's top is in view, with room below it to grow.
+ */
+function bringIntoView(card) {
+  let scroller = card.parentElement;
+  while (scroller && !/(auto|scroll)/.test(getComputedStyle(scroller).overflowY)) scroller = scroller.parentElement;
+  if (!scroller) return;
+  const c = card.getBoundingClientRect();
+  const s = scroller.getBoundingClientRect();
+  if (c.top >= s.top && c.top + Math.max(c.height, 160) <= s.bottom) return; // in view, room to grow
+  scroller.scrollTop += c.top - s.top - 8;
+}
+
 /** A card for a job inside `container`; returns {update(job), element}. */
 export function jobCard(container, job, title) {
   const card = document.createElement('div');
@@ -95,6 +109,7 @@ export function jobCard(container, job, title) {
   log.hidden = true;
   card.append(head, bar, message, log);
   container.prepend(card);
+  bringIntoView(card);
 
   function update(j) {
     card.dataset.state = j.state;

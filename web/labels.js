@@ -6,6 +6,8 @@ import { ApiError, editLabels, getLabels, undoLabels } from './api.js';
 import { guarded, showError, toast } from './errors.js';
 import { modeColor } from './modes.js';
 import { reloadPredictions } from './predictions.js';
+import { showPredictionProgress } from './progress.js';
+import { refreshRuns } from './runs.js';
 import { redrawBands, setSelection } from './timeline.js';
 import { forgetPaths } from './moment.js';
 import { modeNames, notify, state, subscribe, update } from './state.js';
@@ -99,6 +101,7 @@ async function undo() {
 function afterChange() {
   reloadPredictions(); // MultiNet's input includes the mode: its predictions change
   forgetPaths();
+  guarded('listing the runs', refreshRuns); // the run list's mode bar shows the new modes
 }
 
 function setStatus(text, status) {
@@ -172,6 +175,7 @@ export function initLabels(el) {
   root.querySelector('button[data-undo]').addEventListener('click', undo);
   root.querySelector('button[data-clear]').addEventListener('click', () => update({ selection: null }));
   subscribe(['selection', 'labels'], render);
+  showPredictionProgress(root.querySelector('[data-labels-predictions]'));
   subscribe('signals', () => { if (!root.querySelector('button[data-mode]')) buildButtons(); render(); });
   subscribe('run', () => { buildButtons(); setStatus('', ''); });
   render();

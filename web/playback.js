@@ -1,5 +1,7 @@
 // Playing the run at its frame rate, and the keys that move the playhead:
 // Left/Right one frame (Shift: ten), Space play/pause, Home/End the first and last frame.
+// The speed (state.speed, 0.25x to 4x) scales the frame rate; changing it while playing goes on
+// from the frame shown.
 // Label keys ([ ] 1 2 3 Ctrl+Z) are passed to labels.js.
 
 import { labelKey } from './labels.js';
@@ -10,7 +12,7 @@ let startFrame = 0;
 
 function tick(now) {
   if (!state.playing) return;
-  const rate = (state.detail && state.detail.frame_rate) || 30;
+  const rate = ((state.detail && state.detail.frame_rate) || 30) * state.speed;
   const frame = startFrame + Math.floor(((now - startedAt) / 1000) * rate);
   if (frame >= state.frames - 1) {
     seek(state.frames - 1);
@@ -60,4 +62,5 @@ export function initPlayback(button) {
     }
   });
   subscribe('run', () => update({ playing: false }));
+  subscribe('speed', () => { startedAt = performance.now(); startFrame = state.frame; });
 }

@@ -4,13 +4,22 @@
 // word: value k of moment t at frame t + offsets[k] (predictions.js keeps the offsets). A model
 // whose prediction failed is named under the plots with the server's reason. Plain canvas,
 // redrawn in the shared loop; colours from the one palette (modes.js).
+// As in Foxglove's and Rerun's plots: a choosable window (2 s to the whole run), the wheel zooms,
+// a drag pans away from the playhead (double-click comes back), and the pointer's frame is read
+// out (time, ground truth and each model's value there) above the plots.
 
 import { groundTruthColor, modeColor, modelColor } from './modes.js';
 import { failedPredictions, forecastAt, valueForFrame } from './predictions.js';
+import { showPredictionProgress } from './progress.js';
 import { addPainter, invalidate } from './render.js';
 import { state, subscribe } from './state.js';
 
-const WINDOW_S = 8; // seconds shown, centred on the playhead
+const WINDOWS = [2, 4, 8, 16, 30]; // seconds offered; 0 is the whole run
+const MIN_WINDOW_S = 0.5;
+// what the plots show: `seconds` wide (0: the whole run), centred `pan` frames off the playhead
+const view = { seconds: 8, pan: 0 };
+let hover = null; // {frame, plot} under the pointer
+let drag = null; // {x, pan} where a pan started
 const PAD = { left: 34, right: 8, top: 16, bottom: 14 };
 const SIGNALS = [
   { key: 'steer', offset: 0, title: 'steer', low: 'left', high: 'right' },
@@ -109,14 +118,21 @@ function polyline(g, origin, scale, yOf, color, width, points) {
   g.stroke();
 }
 
+const rateOf = () => (state.detail && state.detail.frame_rate) || 30;
+
+/** The frames [x0, x1] the plots show now. */
+export function plotWindow() {
+  if (!view.seconds) return [0, Math.max(state.frames - 1, 1)];
+  const half = (view.seconds * rateOf()) / 2;
+  const c = state.frame + view.pan;
+  return [c - half, c + half];
+}
+
 function paintPlot({ canvas, spec }) {
   const sig = state.signals;
   if (!sig || !state.frames) return;
   const { g, w, h } = fit(canvas);
-  const rate = (state.detail && state.detail.frame_rate) || 30;
-  const half = (WINDOW_S * rate) / 2;
-  const x0 = state.frame - half;
-  const x1 = state.frame + half;
+  const [x0, x1] = plotWindow();
   const scale = (w - PAD.left - PAD.right) / (x1 - x0);
   const yOf = (v) => PAD.top + (1 - v) * (h - PAD.top - PAD.bottom);
   drawAxes(g, w, h, spec, x0, x1, yOf);
@@ -148,14 +164,123 @@ function paintPlot({ canvas, spec }) {
   g.fillStyle = gt; // the ground truth's value at the playhead, in its colour
   g.font = '10px ui-monospace, monospace';
   g.fillText(truth[f].toFixed(3), w - PAD.right - 40, 11);
+  if (hover && hover.frame >= x0 && hover.frame <= x1) {
+    const hx = Math.round(PAD.left + (hover.frame - x0) * scale) + 0.5;
+    g.strokeStyle = 'rgba(17,17,17,0.45)';
+    g.setLineDash([3, 3]);
+    g.beginPath();
+    g.moveTo(hx, PAD.top);
+    g.lineTo(hx, h - PAD.bottom);
+    g.stroke();
+    g.setLineDash([]);
+  }
+}
+
+/** What the plots say at `frame`: time, and per signal the truth and each ready model's value. */
+export function readout(frame) {
+  const sig = state.signals;
+  const parts = [`frame ${frame} · ${(frame / rateOf()).toFixed(2)} s`];
+  for (const spec of SIGNALS) {
+    const values = [`truth ${sig[spec.key][frame].toFixed(3)}`];
+    for (const name of state.chosen) {
+      const pred = state.predictions.get(name);
+      if (!pred || pred.status !== 'ready') continue;
+      const v = valueForFrame(pred, spec.key, 0, frame);
+      values.push(`${name} ${v === null || Number.isNaN(v) ? '–' : v.toFixed(3)}`);
+    }
+    parts.push(`${spec.title}: ${values.join(', ')}`);
+  }
+  return parts.join(' · ');
+}
+
+function frameAtX(canvas, clientX) {
+  const rect = canvas.getBoundingClientRect();
+  const [x0, x1] = plotWindow();
+  const scale = (rect.width - PAD.left - PAD.right) / (x1 - x0);
+  return { frame: x0 + (clientX - rect.left - PAD.left) / scale, scale };
+}
+
+function showReadout(box) {
+  if (!hover || !state.signals) {
+    box.textContent = '';
+    delete box.dataset.frame;
+    return;
+  }
+  box.textContent = readout(hover.frame);
+  box.title = box.textContent;
+  box.dataset.frame = String(hover.frame);
+}
+
+/** Choose the window: one of WINDOWS seconds, 0 for the whole run, or a zoomed width. */
+export function setWindow(seconds) {
+  const total = state.frames / rateOf();
+  view.seconds = seconds && total ? Math.max(MIN_WINDOW_S, Math.min(seconds, total)) : 0;
+  if (!view.seconds) view.pan = 0;
+  windowSelect.value = String(view.seconds);
+  if (windowSelect.value !== String(view.seconds)) {
+    const zoomed = windowSelect.querySelector('option[data-zoomed]') || windowSelect.appendChild(new Option('', ''));
+    zoomed.dataset.zoomed = 'true';
+    zoomed.value = String(view.seconds);
+    zoomed.textContent = `${view.seconds.toFixed(1)} s`;
+    windowSelect.value = zoomed.value;
+  }
+  plotsRoot.dataset.window = String(view.seconds);
+  invalidate();
+}
+
+let windowSelect;
+let plotsRoot;
+
+function initWindow(root) {
+  windowSelect = root.querySelector('select[data-plot-window]');
+  windowSelect.replaceChildren(...WINDOWS.map((s) => new Option(`${s} s`, String(s))), new Option('whole run', '0'));
+  windowSelect.value = String(view.seconds);
+  windowSelect.addEventListener('change', () => setWindow(Number(windowSelect.value)));
+}
+
+function initPointer(canvas, box) {
+  canvas.addEventListener('wheel', (e) => {
+    if (!state.frames) return;
+    e.preventDefault();
+    const now = view.seconds || state.frames / rateOf();
+    setWindow(now * (e.deltaY > 0 ? 1.25 : 0.8));
+  }, { passive: false });
+  canvas.addEventListener('pointerdown', (e) => {
+    if (e.button !== 0 || !view.seconds) return;
+    drag = { x: e.clientX, pan: view.pan };
+    try { canvas.setPointerCapture(e.pointerId); } catch { /* a synthetic pointer */ }
+    canvas.dataset.panning = 'true';
+  });
+  canvas.addEventListener('pointermove', (e) => {
+    const { frame, scale } = frameAtX(canvas, e.clientX);
+    if (drag) {
+      view.pan = drag.pan - (e.clientX - drag.x) / scale;
+      plotsRoot.dataset.pan = String(Math.round(view.pan));
+    }
+    const f = Math.round(frame);
+    hover = f >= 0 && f < state.frames ? { frame: f } : null;
+    showReadout(box);
+    invalidate();
+  });
+  const stop = () => { drag = null; delete canvas.dataset.panning; };
+  canvas.addEventListener('pointerup', stop);
+  canvas.addEventListener('pointercancel', stop);
+  canvas.addEventListener('pointerleave', () => { if (!drag) { hover = null; showReadout(box); invalidate(); } });
+  canvas.addEventListener('dblclick', () => { view.pan = 0; plotsRoot.dataset.pan = '0'; invalidate(); });
 }
 
 export function initPlots(root) {
+  plotsRoot = root;
+  initWindow(root);
+  const box = root.querySelector('[data-plot-readout]');
   plots = SIGNALS.map((spec) => {
     const canvas = root.querySelector(`canvas[data-plot="${spec.key}"]`);
     if (!canvas) throw new PlotError(`no canvas for the ${spec.key} plot`);
+    initPointer(canvas, box);
     return { canvas, spec };
   });
+  subscribe('run', () => { view.pan = 0; hover = null; showReadout(box); });
+  subscribe('predictions', () => showReadout(box));
   addPainter(() => plots.forEach(paintPlot));
   subscribe(['frame', 'signals', 'predictions', 'chosen'], invalidate);
   const failed = root.querySelector('[data-plots-error]');
@@ -164,5 +289,6 @@ export function initPlots(root) {
     failed.textContent = lines.join('\n');
     failed.dataset.failed = String(lines.length);
   });
+  showPredictionProgress(root.querySelector('[data-plots-progress]'));
   new ResizeObserver(invalidate).observe(root);
 }

@@ -28,6 +28,16 @@ function modeBar(run) {
   return bar;
 }
 
+/** A run's name with a break opportunity after each _ - . (never mid-word, unless it must). */
+function nameNodes(text) {
+  const nodes = [];
+  for (const part of text.split(/(?<=[_\-.])/)) {
+    if (nodes.length) nodes.push(document.createElement('wbr'));
+    nodes.push(document.createTextNode(part));
+  }
+  return nodes;
+}
+
 function row(run) {
   const li = document.createElement('li');
   li.dataset.run = run.name;
@@ -36,7 +46,8 @@ function row(run) {
   button.className = 'run-row';
   const name = document.createElement('span');
   name.className = 'run-name';
-  name.textContent = run.name;
+  name.append(...nameNodes(run.name));
+  name.title = run.name;
   button.append(name);
   if (run.error) {
     li.classList.add('run-broken');

@@ -17,6 +17,7 @@ export const state = {
   split: 'val', // the moments Compare scores: 'val' (the paper's validation split), 'train', 'all'
   selection: null, // {start, stop} frames [start, stop) picked on the timeline
   playing: false,
+  speed: 1, // playback speed, a multiple of the run's frame rate (0.25 to 4)
 };
 
 /** Change some keys and tell their subscribers (once per key, after all are set). */

@@ -5,6 +5,7 @@
 
 import { listModels, startJob } from './api.js';
 import { guarded, showError } from './errors.js';
+import { checkForm, watchForm } from './form-check.js';
 import { announce, followJob, jobCard } from './jobs.js';
 import { refreshModels } from './compare.js';
 import { lineChart } from './charts.js';
@@ -19,25 +20,23 @@ export class TrainFormError extends Error {
   }
 }
 
+/** The job's parameters, after every field was checked (each bad one is said beside it). */
 function readForm(form) {
+  const problems = checkForm(form);
+  if (problems.length) {
+    throw new TrainFormError(problems.length === 1 ? problems[0].problem : `${problems.length} fields need fixing: ${problems.map((p) => p.problem).join('; ')}`);
+  }
   const data = new FormData(form);
   const epochs = Number.parseInt(data.get('epochs'), 10);
-  if (!(epochs >= 1 && epochs <= 1000)) throw new TrainFormError(`epochs must be a whole number from 1 to 1000, not “${data.get('epochs')}”`);
   const kind = String(data.get('kind'));
   const name = String(data.get('name') || '').trim() || `${kind}_${new Date().toISOString().slice(11, 19).replace(/:/g, '')}`;
-  if (!/^[A-Za-z0-9][A-Za-z0-9_.-]{0,100}$/.test(name)) {
-    throw new TrainFormError(`model name “${name}”: use letters, digits, _ . - (starting with a letter or digit)`);
-  }
   const params = { kind, epochs, name, fresh: true };
-  const mpe = Number.parseInt(data.get('moments_per_epoch'), 10);
-  if (Number.isFinite(mpe) && mpe > 0) params.moments_per_epoch = mpe;
-  const batch = Number.parseInt(data.get('batch_size'), 10);
-  if (Number.isFinite(batch) && batch > 0) params.batch_size = batch;
-  const segment = Number.parseInt(data.get('segment_frames'), 10);
-  if (Number.isFinite(segment) && segment > 0) params.segment_frames = segment;
-  const lr = Number.parseFloat(data.get('lr'));
-  if (!(lr > 0 && lr <= 10)) throw new TrainFormError(`learning rate must be a number above 0 and at most 10, not “${data.get('lr')}”`);
-  params.lr = lr; // the paper's Adadelta default is 1.0; short trainings need a smaller step
+  // empty optional fields take the trainer's defaults (their placeholders say which)
+  for (const key of ['moments_per_epoch', 'batch_size', 'segment_frames']) {
+    const text = String(data.get(key) || '').trim();
+    if (text) params[key] = Number.parseInt(text, 10);
+  }
+  params.lr = Number.parseFloat(data.get('lr')); // the paper's Adadelta default is 1.0; short trainings need a smaller step
   params.output_init = String(data.get('output_init') || 'mean');
   const runs = data.getAll('runs');
   const offered = form.querySelectorAll('input[name="runs"]').length;
@@ -73,7 +72,8 @@ async function start(e) {
   try {
     params = readForm(e.target);
   } catch (err) {
-    showError(err, 'starting a training');
+    if (!(err instanceof TrainFormError)) throw err;
+    showError(err, 'starting a training'); // and each field problem is said beside its field
     return;
   }
   const button = e.target.querySelector('button[type="submit"]');
@@ -116,7 +116,9 @@ async function start(e) {
 
 export function initTrain(el) {
   root = el;
-  root.querySelector('form').addEventListener('submit', start);
+  const form = root.querySelector('form');
+  form.addEventListener('submit', start);
+  watchForm(form);
   subscribe('runs', () => {
     const usable = state.runs.filter((r) => !r.error);
     root.querySelector('[data-train-runs]').textContent = usable.length
