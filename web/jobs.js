@@ -54,6 +54,10 @@ async function poll(id, onUpdate) {
     try {
       job = await getJob(id);
     } catch (err) {
+      if (err.offline) { // the banner says so; the job goes on in the server: ask again
+        await new Promise((r) => setTimeout(r, 1000));
+        continue;
+      }
       showError(err, `following job ${id}`);
       return { id, state: 'failed', progress: 0, message: err.message };
     }

@@ -279,6 +279,7 @@ def test_evaluate_shows_its_results_when_done_and_they_fit(ui, own: Server) -> N
         " const r = t.getBoundingClientRect(); return [r.right, p.right]; }")
     assert fits[0] <= fits[1], (
         f"the per-mode columns are cut off: table ends at {fits[0]}, panel at {fits[1]}")
+    table.scroll_into_view_if_needed()
     screenshot(page, "15-evaluated")
 
 
