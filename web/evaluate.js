@@ -119,8 +119,11 @@ function csvTable(text, name) {
   return box;
 }
 
-async function showResult(result, box) {
-  box.replaceChildren();
+let showing = 0; // the latest showResult call: an older one that finishes later is dropped
+
+async function showResult(result, target) {
+  const mine = ++showing;
+  const box = document.createDocumentFragment(); // filled off-screen, shown at once when complete
   const names = result.files.map((f) => f.name);
   const head = document.createElement('h4');
   head.textContent = result.name;
@@ -161,7 +164,9 @@ async function showResult(result, box) {
     links.append(a, ' ');
   }
   box.append(links);
-  box.dataset.result = result.name;
+  if (mine !== showing) return;
+  target.replaceChildren(box);
+  target.dataset.result = result.name;
 }
 
 export async function refreshResults() {
