@@ -108,7 +108,8 @@ function csvTable(text, name) {
   thead.append(cellRow(keep.map((i) => (modes.has(rows[0][i]) ? modeCell(rows[0][i]) : rows[0][i])), 'th'));
   const tbody = document.createElement('tbody');
   for (const r of rows.slice(1, 200)) {
-    const tr = cellRow(keep.map((i) => r[i]).map((c) => (/^-?\d*\.\d{5,}/.test(c) ? Number(c).toFixed(4) : c)));
+    // an empty loss: the split had no moments of that mode (said as –, as Compare does)
+    const tr = cellRow(keep.map((i) => r[i]).map((c) => (c === '' ? '–' : /^-?\d*\.\d{5,}/.test(c) ? Number(c).toFixed(4) : c)));
     tr.title = hidden.map((i) => `${rows[0][i]}: ${r[i]}`).join('\n');
     tbody.append(tr);
   }
