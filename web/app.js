@@ -116,6 +116,7 @@ async function start() {
     guarded('listing the recordings', refreshRecordings),
   ]);
   sayUnknownModels(wanted.models);
+  if (wanted.ignored.length) notice(`the address's ${wanted.ignored.join(' and ')} was ignored: the default is shown`);
   if (!state.chosen.length) defaultChoice();
   installUrlState();
   const names = (runs || []).filter((r) => !r.error).map((r) => r.name);
@@ -160,7 +161,7 @@ async function catchUp(wanted) {
     if (name) await openRun(name, wanted.run === name ? wanted.frame : 0);
     return;
   }
-  if (state.chosen.some((m) => (state.predictions.get(m) || {}).status !== 'ready')) reloadPredictions();
+  reloadPredictions(); // cached by the server: quick; and Compare asks for its scores again
   forgetPaths();
 }
 

@@ -8,17 +8,25 @@ import { state, subscribe } from './state.js';
 
 const THROTTLE_MS = 250;
 
-/** What a query string asks for: {run, frame, models, split}; nonsense falls back to defaults. */
+/**
+ * What a query string asks for: {run, frame, models, split, ignored}; nonsense falls back to the
+ * defaults, and `ignored` names each piece that did, so the page can say so.
+ */
 export function parseQuery(search) {
   const q = new URLSearchParams(search);
-  const frame = Number.parseInt(q.get('frame') || '', 10);
+  const frameText = (q.get('frame') || '').trim();
+  const frame = /^\d+$/.test(frameText) ? Number(frameText) : 0;
   const models = [...new Set((q.get('models') || '').split(',').map((m) => m.trim()).filter(Boolean))];
   const split = q.get('split');
+  const ignored = [];
+  if (frameText && !/^\d+$/.test(frameText)) ignored.push(`frame “${frameText}” (not a frame number)`);
+  if (split && !isSplit(split)) ignored.push(`split “${split}” (not val, train or all)`);
   return {
     run: q.get('run') || null,
-    frame: Number.isFinite(frame) && frame >= 0 ? frame : 0,
+    frame,
     models,
     split: isSplit(split) ? split : DEFAULT_SPLIT,
+    ignored,
   };
 }
 

@@ -221,6 +221,12 @@ def test_an_unknown_model_and_a_far_frame_in_the_address_are_said(ui, own: Serve
     # no model silently unticked with nothing in its place: the defaults are ticked
     expect(page.locator(".model-choice input:checked")).to_have_count(2)
     expect(page.locator("[data-toast='error']")).to_have_count(0)
+    # nonsense is said too, not read as frame 0 without a word
+    goto(page, own, "?run=sidewalk_000&frame=-4&split=test")
+    expect(page.locator("[data-toast='notice']")).to_contain_text(
+        "the address's frame “-4” (not a frame number) and split “test” (not val, train or all)"
+        " was ignored")
+    wait_exact(page, 0)
 
 
 # ------------------------------------------------------------------ bug 6 and 12
