@@ -147,6 +147,9 @@ function sayUnknownModels(asked) {
 /** The server answers again: fetch again what failed while it was away. */
 async function catchUp(wanted) {
   if (!state.runs.length) await guarded('listing the runs', refreshRuns);
+  // the lists are small: asked again whether or not their request was the one that failed
+  guarded('listing the results', refreshResults);
+  guarded('listing the recordings', refreshRecordings);
   if (!state.models.length) {
     await guarded('listing the models', refreshModels);
     if (!state.chosen.length) defaultChoice();

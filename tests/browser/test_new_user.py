@@ -412,5 +412,9 @@ def test_frames_and_requests_recover_after_the_server_restarts(ui, own: Server) 
     for frame in (140, 130, 120):
         page.keyboard.press("Shift+ArrowLeft")
         wait_exact(page, frame)
+    # what else failed is asked again: the predictions are drawn, the results listed
+    page.wait_for_selector("[data-plots-progress][data-waiting='0']", state="attached")
+    expect(page.locator("[data-plots-error]")).to_have_attribute("data-failed", "0")
+    expect(page.locator("select[data-results]")).to_have_value("evaluation")
     expect(page.locator("[data-toast='error']")).to_have_count(0)
     page.console.allowed.clear()  # type: ignore[attr-defined]
