@@ -22,6 +22,11 @@ let sent = { frame: null, at: 0 };
 let accepting = true;
 let acceptBy = 0; // ...or, should the page's frame never be reached (out of range), after this
 const ACCEPT_WITHIN_MS = 5000;
+// A recording is announced (`recording_open`) before its data arrives, and a time change sent
+// in between is refused with an error in the console: hold seeks until its first time update
+// (Rerun's own start), or this long should none come.
+let loading = false;
+const LOADING_MS = 10000;
 
 function holdSeeks() {
   accepting = wanted === null;
@@ -57,23 +62,38 @@ function control(bytes) {
   }
 }
 
-async function applySeek() {
-  if (wanted === null || !handle) return;
-  sent = { frame: wanted, at: performance.now() };
-  const done = await control(setTimeCursor(TIMELINE, wanted, PAUSED));
-  if (done === null && !accepting && performance.now() < acceptBy) {
-    setTimeout(applySeek, 200); // its data has not come yet
-  }
+const RETRY_MS = 200;
+const RETRIES = 50; // 10 s: a seek is looked at again until Rerun's cursor shows it
+
+async function applySeek(tries = 0) {
+  if (wanted === null || !handle || loading) return;
+  const frame = wanted;
+  sent = { frame, at: performance.now() };
+  await control(setTimeCursor(TIMELINE, frame, PAUSED));
+  // the cursor may not have moved yet (its data still arriving): look again, and ask again
+  setTimeout(() => {
+    if (wanted !== frame || loading || tries >= RETRIES) return; // a newer seek took over
+    const now = window.multinetRerun.state();
+    if (!now || now.timeline !== TIMELINE || now.time !== frame) applySeek(tries + 1);
+  }, RETRY_MS);
+}
+
+function loaded() {
+  if (!loading) return;
+  loading = false;
+  applySeek();
 }
 
 function onViewerEvent(json) {
   let e;
   try { e = JSON.parse(json); } catch { return; }
   if (e.type === 'timeline_change') timeline = e.timeline;
-  if (e.type === 'recording_open') { // a new recording starts where the page is
+  if (e.type === 'recording_open') { // a new recording starts where the page is, once loaded
     holdSeeks();
-    applySeek();
+    loading = true;
+    setTimeout(loaded, LOADING_MS);
   }
+  if (e.type === 'time_update' && loading) loaded();
   if (e.type !== 'time_update' || timeline !== TIMELINE) return;
   const frame = Math.round(Number(e.time));
   if (!Number.isFinite(frame)) return;
