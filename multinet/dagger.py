@@ -97,6 +97,28 @@ def correction_moments(path: Path, moments: MomentConfig) -> int:
     return int(len(index_run(Path(path), moments, "all").frames))
 
 
+def fine_tune_sources(models_dir: Path, name: str, kind: str,
+                      mode_names: Sequence[str]) -> tuple[str, ...]:
+    """The checkpoint files a fine-tuning of model `name` starts from, one per network the
+    trainer builds (`TrainConfig.init_from`): DAgger retrains the model that drove, as the
+    paper did, rather than a fresh one. The kind and modes must be the model's own."""
+    models = {m.name: m for m in list_models(Path(models_dir))}
+    info = models.get(name)
+    if info is None or info.error:
+        raise DaggerError(f"no usable model named {name!r} to fine-tune in {models_dir}; "
+                          f"models: {', '.join(sorted(models)) or 'none'}")
+    if info.kind != kind or tuple(info.modes) != tuple(mode_names):
+        raise DaggerError(f"model {name!r} is a {info.kind} net over {', '.join(info.modes)}; "
+                          f"fine-tuning keeps both (asked: {kind} over {', '.join(mode_names)})")
+    if kind != "mtl":
+        return (str(info.paths[0]),)
+    members = info.meta.get("members", {})
+    missing = [m for m in mode_names if m not in members]
+    if missing:
+        raise DaggerError(f"MTL model {name!r} lacks the network of {', '.join(missing)}")
+    return tuple(str(Path(models_dir) / members[m]) for m in mode_names)
+
+
 def write_manifest(workspace: Path, config: DaggerConfig, k: int, runs: Sequence[Path],
                    added: Sequence[Path]) -> Path:
     """results/dagger-<name>/dataset-it<k>.json: the dataset of iteration k, atomically."""
@@ -292,6 +314,7 @@ __all__ = [
     "correction_moments",
     "read_manifest",
     "run_dagger",
+    "fine_tune_sources",
     "train_iteration",
     "write_manifest",
 ]

@@ -34,7 +34,7 @@ from typing import Literal
 import torch
 from torch import nn
 
-from multinet.checkpoints import save_checkpoint, write_atomic
+from multinet.checkpoints import CheckpointError, load_checkpoint, save_checkpoint, write_atomic
 from multinet.distributed import (
     DistEnv,
     all_reduce_sum,
@@ -93,6 +93,9 @@ class TrainConfig:
     checkpoint_dtype: Literal["float32", "float16"] = "float32"
     keep_state: bool = True  # False: delete the resume state once training completes
     resume: bool = True
+    # fine-tuning (DAgger): checkpoint files the networks start from instead of a fresh init,
+    # one per network (MultiNet/branched: one; MTL: one per mode, in mode_names order)
+    init_from: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for key in ("epochs", "batch_size", "save_every_steps", "val_batch_size"):
@@ -110,6 +113,7 @@ class TrainConfig:
             raise ValueError("save=True needs models_dir (where checkpoints go)")
         object.__setattr__(self, "runs", tuple(str(r) for r in self.runs))
         object.__setattr__(self, "mode_names", tuple(self.mode_names))
+        object.__setattr__(self, "init_from", tuple(str(p) for p in self.init_from))
 
     @property
     def run_name(self) -> str:
@@ -118,6 +122,7 @@ class TrainConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["runs"], d["mode_names"] = list(self.runs), list(self.mode_names)
+        d["init_from"] = list(self.init_from)
         return json.loads(json.dumps(d, default=list))
 
     @classmethod
@@ -126,7 +131,7 @@ class TrainConfig:
         known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
         if isinstance(known.get("moments"), dict):
             known["moments"] = MomentConfig(**known["moments"])
-        for key in ("runs", "mode_names"):
+        for key in ("runs", "mode_names", "init_from"):
             if key in known:
                 known[key] = tuple(known[key])
         return cls(**known)
@@ -200,6 +205,26 @@ def start_outputs_at_mean(net: nn.Module, mean: torch.Tensor) -> None:
             head.fc2.bias.copy_(mean.to(head.fc2.bias.dtype))  # (20,)
 
 
+def _start_from(net: nn.Module, config: TrainConfig, k: int) -> None:
+    """Fine-tuning: network k starts from a trained checkpoint's weights (DAgger retrains the
+    model that drove); it must be the same kind of net over the same modes."""
+    n = 1 if config.kind != "mtl" else len(config.mode_names)
+    if len(config.init_from) != n:
+        raise TrainError(f"init_from names {len(config.init_from)} checkpoint(s); a "
+                         f"{config.kind} training of {n} network(s) needs {n}")
+    path = Path(config.init_from[k])
+    try:
+        trained, meta = load_checkpoint(path)
+    except (CheckpointError, OSError) as e:
+        raise TrainError(f"cannot fine-tune from {path.name}: {e}") from None
+    given = NetConfig.from_dict(meta["config"])
+    if given.kind != config.kind or tuple(given.mode_names) != tuple(config.mode_names):
+        raise TrainError(f"cannot fine-tune from {path.name}: it is a {given.kind} net over "
+                         f"{', '.join(given.mode_names)}, this training a {config.kind} net "
+                         f"over {', '.join(config.mode_names)}")
+    net.load_state_dict(trained.state_dict())
+
+
 def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch.device,
                    dist: DistEnv, train_ds: MomentDataset) -> list[Member]:
     names = config.mode_names
@@ -217,7 +242,9 @@ def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch
                              "frames with it or drop it from mode_names")
         torch.manual_seed(config.seed * 1000 + k)  # same init whatever the resume point
         net = build_net(NetConfig(kind=config.kind, mode_names=names))
-        if config.output_init == "mean":
+        if config.init_from:
+            _start_from(net, config, k)
+        elif config.output_init == "mean":
             start_outputs_at_mean(net, torch.from_numpy(train_ds.targets(indices).mean(0)))
         net = net.to(device)
         if config.channels_last:

@@ -59,6 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="checkpoint name (default: the kind)")
     p.add_argument("--seed", type=int, default=0, help="seed of initialisation and batches")
     p.add_argument("--fresh", action="store_true", help="ignore a saved state; start over")
+    p.add_argument("--fine-tune", type=FileName, default=None, metavar="MODEL",
+                   help="start from MODEL's weights (same kind and modes) instead of a fresh "
+                        "init: DAgger's retraining of the model that drove")
     p.add_argument("--fp16", action="store_true", help="store checkpoints as float16 (half size)")
     p.add_argument("--save-every", type=int, default=100, help="steps between resume saves")
     p.add_argument("--discard-state", action="store_true",
@@ -131,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = train_config_from(
         args, kind=args.kind, name=args.name, seed=args.seed, resume=not args.fresh,
+        init_from=_fine_tune(args),
         models_dir=str(args.workspace / "models"), save_every_steps=args.save_every,
         checkpoint_dtype="float16" if args.fp16 else "float32",
         keep_state=not args.discard_state)
@@ -168,6 +172,19 @@ def run(args: argparse.Namespace) -> int:
             bar.close()
     print(summary_text(result))
     return 0
+
+
+def _fine_tune(args: argparse.Namespace) -> tuple[str, ...]:
+    """--fine-tune MODEL: its checkpoint files, one per network this training builds."""
+    if args.fine_tune is None:
+        return ()
+    from multinet.dagger import DaggerError, fine_tune_sources
+
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    try:
+        return fine_tune_sources(args.workspace / "models", args.fine_tune, args.kind, modes)
+    except DaggerError as e:
+        raise CommandError(str(e)) from None
 
 
 def summary_text(result) -> str:  # noqa: ANN001 - a multinet.train.TrainResult
