@@ -223,7 +223,7 @@ class LiveSessions:
             allowed = (token is not None and secrets.compare_digest(token, self._token or "")) \
                 or (self._claimable and self._controller is None)
             if not allowed:
-                return None, "watching: another tab started this drive and steers it"
+                return None, "another tab started this drive and steers it"
             if self._controller is not None:
                 return None, "another tab is steering this drive; close it to steer here"
             self._controller = Controller(secrets.token_hex(8), time.monotonic())
@@ -246,18 +246,44 @@ class LiveSessions:
 
     # ---- DAgger -----------------------------------------------------------------------------
 
-    def retrain(self, model: str, *, epochs: int, moments_per_epoch: int | None,
-                name: str | None) -> dict[str, Any]:
-        """Merge the live corrections into the training set and start a `train` job."""
-        from multinet.checkpoints import write_atomic
+    def corrections(self) -> dict[str, Any]:
+        """What DAgger would merge now: the live drives whose corrections give training
+        moments, and the model that drove the newest of them (the page's default to retrain),
+        read from the run files, so a fresh page after a restart knows it too."""
+        added = self._correction_runs()
+        newest = max(added, key=lambda p: p.stat().st_mtime, default=None)
+        return {"runs": [f"{LIVE_FOLDER}--{p.stem}" for p in sorted(added)],
+                "moments": int(sum(added.values())),
+                "model": _driver(newest) if newest is not None else None}
+
+    def _correction_runs(self) -> dict[Path, int]:
         from multinet.dagger import correction_moments
         from multinet.moments import MomentConfig
         from multinet.runs import list_runs
 
+        folder = self.services.workspace.runs / LIVE_FOLDER
+        if not folder.is_dir():
+            return {}
+        gives = {}
+        for p in list_runs(folder):
+            try:
+                gives[p] = correction_moments(p, MomentConfig())
+            except (OSError, ValueError, KeyError) as e:  # an unreadable run adds nothing
+                log.warning("live run %s skipped for DAgger: %s", p.name, e)
+        return {p: n for p, n in gives.items() if n > 0}
+
+    def retrain(self, model: str, *, epochs: int, moments_per_epoch: int | None,
+                name: str | None, fine_tune: bool = True) -> dict[str, Any]:
+        """Merge the live corrections into the training set and start a `train` job.
+
+        `fine_tune` (the default, as the paper's DAgger): the new model starts from the
+        weights of `model`, the one that drove; otherwise it is trained fresh (same kind)."""
+        from multinet.checkpoints import write_atomic
+        from multinet.runs import list_runs
+
         ws = self.services.workspace
         info = self.services.live.info(model)  # ModelNotFound: 404
-        gives = {p: correction_moments(p, MomentConfig()) for p in list_runs(ws.runs / LIVE_FOLDER)}
-        added = {p: n for p, n in gives.items() if n > 0}
+        added = self._correction_runs()
         if not added:
             raise LiveDriveError("no live drive has correction segments yet: drive, hold the "
                                  "takeover key where the model errs, then retrain")
@@ -265,19 +291,22 @@ class LiveSessions:
         if name in {m.name for m in self.services.live.models()}:
             raise DriveConflict(f"a model named {name!r} exists; choose another name")
         params: dict[str, Any] = {"kind": info.kind, "name": name, "epochs": epochs,
-                                  "fresh": True}
+                                  "fresh": True, "modes": ",".join(info.modes)}
+        if fine_tune:
+            params["fine_tune"] = model
         if moments_per_epoch:
             params["moments_per_epoch"] = moments_per_epoch
             params["batch_size"] = min(64, moments_per_epoch)  # the trainer's default batch: 64
         job = self.services.jobs.submit("train", params)  # JobParamsError: 422
         manifest = ws.results / MANIFESTS / f"{name}.json"
-        doc = {"model": name, "base_model": model, "job": job.id,
+        doc = {"model": name, "base_model": model, "fine_tuned": fine_tune, "job": job.id,
                "runs": [str(p.relative_to(ws.root)) for p in list_runs(ws.runs)],
                "added": [str(p.relative_to(ws.root)) for p in added],
                "added_moments": int(sum(added.values())), "params": params,
                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         write_atomic(manifest, json.dumps(doc, indent=1).encode())
-        return {"job": job.public(), "model": name, "added_runs": doc["added"],
+        return {"job": job.public(), "model": name, "base_model": model,
+                "fine_tuned": fine_tune, "added_runs": doc["added"],
                 "added_moments": doc["added_moments"],
                 "manifest": str(manifest.relative_to(ws.root))}
 
@@ -288,6 +317,20 @@ class LiveSessions:
         while f"{base}-live{n}" in taken:
             n += 1
         return f"{base}-live{n}"
+
+
+def _driver(path: Path) -> str | None:
+    """The model that drove a live run (its `drive` attribute is `live:<model>`), or None
+    when the person drove or the file does not say."""
+    from multinet.runs import Run
+
+    try:
+        with Run(path) as run:
+            drive = str(run.attrs.get("drive", ""))
+    except (OSError, ValueError, KeyError):
+        return None
+    model = drive.removeprefix("live:") if drive.startswith("live:") else None
+    return None if model in (None, "", PERSON) else model
 
 
 def _alive(pid: int) -> bool:

@@ -323,3 +323,6 @@ class DriveRetrainIn(BaseModel):
     epochs: int = Field(2, ge=1, le=100)
     moments_per_epoch: int | None = Field(None, ge=1, le=10_000_000)
     name: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+    fine_tune: bool = Field(
+        True, description="start from the weights of the model that drove (the paper's DAgger); "
+                          "false: train a fresh model of its kind")

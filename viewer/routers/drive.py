@@ -102,11 +102,19 @@ def update_drive_mode(body: DriveModeIn, drives: DrivesDep) -> dict[str, Any]:
     return drives.status()
 
 
+@router.get("/corrections")
+async def read_corrections(drives: DrivesDep) -> dict[str, Any]:
+    """What a retraining would merge: live runs with corrections, their training moments,
+    and the model that drove the newest of them (read from the run files)."""
+    return await asyncio.to_thread(drives.corrections)
+
+
 @router.post("/retrain", status_code=201, responses=RESPONSES)
 def create_retraining(body: DriveRetrainIn, drives: DrivesDep) -> dict[str, Any]:
-    """DAgger: the live drives' corrections join the training set; a `train` job starts."""
+    """DAgger: the live drives' corrections join the training set; a `train` job starts,
+    fine-tuning the model that drove unless `fine_tune` is false."""
     try:
-        return drives.retrain(body.model, epochs=body.epochs,
+        return drives.retrain(body.model, epochs=body.epochs, fine_tune=body.fine_tune,
                               moments_per_epoch=body.moments_per_epoch, name=body.name)
     except HANDLED as e:
         raise _errors(e) from None
