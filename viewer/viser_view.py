@@ -52,6 +52,12 @@ CAR_COLOR, LEAD_COLOR, TRACE_COLOR = rgb(SCENE["car"]), rgb(SCENE["lead"]), rgb(
 LINE_Z = 0.03  # paths float this far above the ground, so the path surface does not hide them
 PATH_THICKNESS = 0.04  # metres
 CAR_HEIGHT = 0.15  # metres; length and width come from the run's car parameters
+LABEL_Z, LABEL_STEP = 0.15, 0.45  # metres: model labels stack upwards, one step per model
+# The chase camera: this far behind the car and this high, looking at a point this far ahead
+# and to the right of it. viser's panel sits at the top right of its canvas (and its
+# notifications at the top left): looking ahead and to the right puts the car low and left
+# of the centre, clear of both, with its predicted paths in the middle of the view.
+CHASE_BACK, CHASE_UP, CHASE_AHEAD, CHASE_RIGHT = 3.5, 2.6, 1.8, 0.7
 
 
 class ViserViewError(RuntimeError):
@@ -408,7 +414,8 @@ class ViserScene:
             node, world = f"/moment/predicted/{name}", to_world(path, pose)
             scene.add_line_segments(node, _segments(world, z=LINE_Z + 0.005),
                                     rgb(colors[name]), thickness=PATH_THICKNESS)
-            scene.add_label(f"{node}/label", name, position=(*world[-1], 0.15))
+        for name, position in label_positions(m.predicted, pose).items():
+            scene.add_label(f"/moment/predicted/{name}/label", name, position=position)
         for stale in self._predicted - set(m.predicted):
             scene.remove_by_name(f"/moment/predicted/{stale}")
         self._predicted = set(m.predicted)
@@ -435,8 +442,7 @@ class ViserScene:
         car from behind. `chase` (live, 10 updates a second): always from behind, since a
         shift computed from the camera a client last reported drifts at that rate."""
         assert self.server is not None  # checked by the callers' _scene()
-        target = np.array([pose[0], pose[1], 0.0])
-        behind = target + np.array([-4 * math.cos(pose[2]), -4 * math.sin(pose[2]), 3.0])
+        behind, target = chase_camera(pose)
         self.server.initial_camera.position = tuple(behind)
         self.server.initial_camera.look_at = tuple(target)
         clients = self.server.get_clients()
@@ -449,7 +455,7 @@ class ViserScene:
                     client.camera.position, client.camera.look_at = behind, target
                     self._placed.add(client_id)
                 else:
-                    shift = target - np.array([previous[0], previous[1], 0.0])
+                    shift = target - chase_camera(previous)[1]
                     client.camera.position = client.camera.position + shift
                     client.camera.look_at = client.camera.look_at + shift
 
@@ -475,6 +481,31 @@ class ViserScene:
             self._draw_moment(moment, chase=True)
 
 
+def chase_camera(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The default camera (position, look-at) for the car at `pose` (x, y, yaw): behind and
+    above it, looking ahead and to its right, so the car shows low and left of the centre,
+    where neither viser's panel (top right) nor its notifications (top left) cover it."""
+    x, y, yaw = (float(v) for v in pose[:3])
+    ahead = np.array([math.cos(yaw), math.sin(yaw)])
+    right = np.array([math.sin(yaw), -math.cos(yaw)])
+    look = np.array([x, y]) + CHASE_AHEAD * ahead + CHASE_RIGHT * right
+    eye = np.array([x, y]) - CHASE_BACK * ahead
+    return np.array([eye[0], eye[1], CHASE_UP]), np.array([look[0], look[1], 0.0])
+
+
+def label_positions(predicted: Mapping[str, np.ndarray],
+                    pose: np.ndarray) -> dict[str, tuple[float, float, float]]:
+    """Where each model's label goes (model name -> world point): at the end of its path, one
+    step higher per model (by sorted name, as the colours), so labels of paths that end close
+    together (models that agree, or a car standing still) never sit on one another."""
+    out = {}
+    for i, name in enumerate(sorted(predicted)):
+        end = to_world(np.asarray(predicted[name]), pose)[-1]
+        out[name] = (float(end[0]), float(end[1]),
+                                                  LABEL_Z + LABEL_STEP * i)
+    return out
+
+
 WORLD_KEYS = ("centerline", "half_width", "shrubs", "shrub_height", "obstacles")
 
 
@@ -485,7 +516,9 @@ __all__ = [
     "SceneHeld",
     "ViserScene",
     "ViserViewError",
+    "chase_camera",
     "dead_reckon",
+    "label_positions",
     "path_surface",
     "to_world",
 ]
