@@ -5,7 +5,8 @@
 // the training set and retrains (DAgger). Protocol: docs/LIVE_DRIVE.md.
 //
 // This module builds its own tab (button and panel) before app.js wires the tabs, so the
-// rest of the page needs only its <script> line.
+// rest of the page needs only its <script> line. While a drive runs, the centre of the page
+// shows it large (web/live-view.js).
 
 import { API, getJson, listModels, postJson } from './api.js';
 import { refreshModels } from './compare.js';
@@ -14,6 +15,8 @@ import { announce, followJob, jobCard } from './jobs.js';
 import { operationColor } from './modes.js';
 import { refreshRuns } from './runs.js';
 import { subscribe } from './state.js';
+import { drawTrainingCurves, trainingHistory } from './train.js';
+import { drawCamera, drawLiveFrame, hideLiveView, showLiveView } from './live-view.js';
 
 const MODES = ['direct', 'follow', 'furtive'];
 const CONDITIONS = ['day', 'evening', 'night', 'day-wet', 'evening-wet', 'night-wet', 'day-mud'];
@@ -21,7 +24,6 @@ const INPUT_MS = 50; // how often the input loop looks at the keys and the gamep
 const HEARTBEAT_MS = 200; // the server ends a drive whose steering tab is silent for 3 s
 const STEER_KEY = 0.35; // how far an arrow key turns the wheel from straight
 const CRUISE = 0.62; // motor while you hold the takeover (about 2 m/s); Up adds, Down stops
-const PATH_COLOR = '#ff8c00';
 const TOKEN_KEY = 'multinet-drive-token';
 
 export class DriveError extends Error {
@@ -78,15 +80,18 @@ function buildPanel(panels) {
     el('div', { className: 'row' },
       el('button', { type: 'button', 'data-drive-stop': '', text: 'Stop and save the run' }),
       el('span', { className: 'muted', 'data-drive-role': '' })),
-    el('p', { className: 'hint', innerHTML: '' }),
+    el('p', { className: 'hint', 'data-drive-hint': '' }),
     el('details', { 'data-drive-views': '' }, el('summary', { text: 'Live Rerun and viser views' }),
       el('div', { className: 'views', 'data-drive-view-frames': '' })));
-  live.querySelector('p.hint').append('Hold ', el('kbd', { text: 'Space' }),
-    ' (or a gamepad button) to take over; ', el('kbd', { text: '←' }), el('kbd', { text: '→' }),
-    ' steer, ', el('kbd', { text: '↑' }), ' faster, ', el('kbd', { text: '↓' }), ' stop; release to hand back. ',
-    el('kbd', { text: '1' }), '–', el('kbd', { text: '3' }), ' switch the behavioral mode.');
   const retrain = el('form', { className: 'form', 'data-drive-retrain': '' },
     el('h3', { text: 'DAgger: merge the corrections, retrain' }),
+    el('p', { className: 'hint', 'data-drive-corrections-ready': '', text: 'No live drive with corrections yet.' }),
+    el('label', { text: 'Model that drove ' }, el('select', { name: 'model', 'data-drive-retrain-model': '' })),
+    el('fieldset', {}, el('legend', { text: 'Start from' }),
+      el('label', { className: 'inline' }, el('input', { type: 'radio', name: 'start', value: 'fine-tune', checked: true }),
+        ' its weights: fine-tune it (the paper\'s DAgger)'),
+      el('label', { className: 'inline' }, el('input', { type: 'radio', name: 'start', value: 'fresh' }),
+        ' a fresh network of its kind')),
     el('label', { text: 'Epochs ' }, el('input', { name: 'epochs', type: 'number', min: 1, max: 100, value: 2 })),
     el('label', { text: 'Moments per epoch ' }, el('input', { name: 'moments_per_epoch', type: 'number', min: 1, placeholder: 'all' })),
     el('button', { type: 'submit', 'data-drive-retrain-start': '', disabled: true, text: 'Merge corrections and retrain' }));
@@ -98,6 +103,21 @@ function buildPanel(panels) {
   return section;
 }
 
+/** The keys' hint says what Space does in this tab: take over (steering) or nothing (watching). */
+function showHint(role) {
+  const hint = $('[data-drive-hint]');
+  if (role === 'controller') {
+    hint.replaceChildren('Hold ', el('kbd', { text: 'Space' }),
+      ' (or a gamepad button) to take over; ', el('kbd', { text: '←' }), el('kbd', { text: '→' }),
+      ' steer, ', el('kbd', { text: '↑' }), ' faster, ', el('kbd', { text: '↓' }), ' stop; release to hand back. ',
+      el('kbd', { text: '1' }), '–', el('kbd', { text: '3' }), ' switch the behavioral mode.');
+  } else {
+    hint.replaceChildren('This tab only watches: the tab that started the drive steers it (', el('kbd', { text: 'Space' }),
+      ' there takes over). Here ', el('kbd', { text: 'Space' }), ' and the arrows do nothing while the drive runs.');
+  }
+  hint.dataset.role = role;
+}
+
 // ------------------------------------------------------------------------------ the session
 
 async function fillModels() {
@@ -107,6 +127,38 @@ async function fillModels() {
   select.replaceChildren(...models.filter((m) => !m.error).map((m) => el('option', { value: m.name, text: `${m.name} (${m.kind})` })),
     el('option', { value: '', text: 'you drive (expert)' }));
   if (was !== '' && [...select.options].some((o) => o.value === was)) select.value = was;
+  const retrainSelect = $('[data-drive-retrain-model]');
+  const wanted = retrainSelect.value || drive.retrainModel;
+  retrainSelect.replaceChildren(...models.filter((m) => !m.error).map((m) => el('option', { value: m.name, text: `${m.name} (${m.kind})` })));
+  if (wanted && [...retrainSelect.options].some((o) => o.value === wanted)) retrainSelect.value = wanted;
+}
+
+/** What a retraining would merge, read from the server (so a fresh page knows it too). */
+async function refreshCorrections() {
+  const c = await getJson('/drive/corrections');
+  drive.corrections = c;
+  const ready = $('[data-drive-corrections-ready]');
+  ready.textContent = c.runs.length
+    ? `${c.moments} correction moments from ${c.runs.length} live drive${c.runs.length === 1 ? '' : 's'} are ready to merge.`
+    : 'No live drive with corrections yet: drive, hold the takeover where the model errs.';
+  ready.dataset.runs = String(c.runs.length);
+  if (c.model) chooseRetrainModel(c.model);
+  $('[data-drive-retrain-start]').disabled = !c.runs.length || !$('[data-drive-retrain-model]').value;
+}
+
+/** The model to retrain defaults to the one that drove (the newest drive's). */
+function chooseRetrainModel(name) {
+  drive.retrainModel = name;
+  const select = $('[data-drive-retrain-model]');
+  if ([...select.options].some((o) => o.value === name)) select.value = name;
+}
+
+/** The watched (or steered) drive's model and mode, in the form too. */
+function showInForm(s) {
+  const model = $('[data-drive-model]');
+  const value = s.model === 'person' ? '' : s.model;
+  if (value !== undefined && value !== null && [...model.options].some((o) => o.value === value)) model.value = value;
+  if (s.mode) $('[data-drive-form] [name=mode]').value = s.mode;
 }
 
 async function startDrive(e) {
@@ -147,6 +199,8 @@ function show(s) {
   }
   drive.root.dataset.driveMode = s.mode || '';
   if (s.rerun_url || s.viser_url) drive.views = { rerun: s.rerun_url, viser: s.viser_url };
+  if (s.name) showInForm(s);
+  if (running && drive.ws) showLiveView(s); else if (!running) hideLiveView();
 }
 
 function ended(s) {
@@ -158,13 +212,15 @@ function ended(s) {
     const auto = s.autonomy === null ? 'you drove (expert)' : `autonomy ${s.autonomy.toFixed(1)} %`;
     result.append(`${s.frames} frames (${s.seconds.toFixed(1)} s), ${s.corrections} corrections, ${auto}; ended: ${why}. `,
       el('a', { href: `?run=${encodeURIComponent(s.run_name)}`, 'data-drive-run': s.run_name, text: `Open ${s.run_name}` }));
-    $('[data-drive-retrain-start]').disabled = s.model === 'person' || !s.corrections;
+    if (s.model !== 'person') chooseRetrainModel(s.model);
   } else {
     result.textContent = `The drive ended (${why}) before any frame was driven.`;
   }
   drive.root.dataset.driveState = 'ended';
   if (drive.ws) drive.ws.close();
+  hideLiveView();
   guarded('listing the runs', refreshRuns);
+  guarded('looking for corrections to merge', refreshCorrections);
 }
 
 // ---------------------------------------------------------------------------- the WebSocket
@@ -179,7 +235,7 @@ function connect() {
   drive.ws = ws;
   ws.onmessage = (e) => (typeof e.data === 'string' ? onMessage(JSON.parse(e.data)) : onFrame(e.data));
   ws.onclose = () => {
-    if (drive.ws === ws) drive.ws = null;
+    if (drive.ws === ws) { drive.ws = null; hideLiveView(); }
     drive.role = 'none';
     drive.root.dataset.driveRole = 'none';
   };
@@ -190,6 +246,7 @@ function onMessage(m) {
     drive.role = m.role;
     drive.root.dataset.driveRole = m.role;
     $('[data-drive-role]').textContent = m.role === 'controller' ? 'this tab steers' : `watching only: ${m.reason}`;
+    showHint(m.role);
     show(m.status);
   } else if (m.type === 'tick') {
     onTick(m);
@@ -226,25 +283,8 @@ const statusOf = () => ({ name: drive.name, model: drive.model, state: drive.roo
 
 async function onFrame(blob) {
   const bitmap = await createImageBitmap(blob);
-  const c = $('[data-drive-camera]');
-  const g = c.getContext('2d');
-  g.drawImage(bitmap, 0, 0, c.width, c.height);
-  const t = drive.lastTick;
-  if (t && t.pixels) {
-    const sx = c.width / t.width;
-    const sy = c.height / t.height;
-    g.strokeStyle = PATH_COLOR;
-    g.lineWidth = 3;
-    g.beginPath();
-    let started = false;
-    for (const p of t.pixels) {
-      if (!p) continue;
-      if (started) g.lineTo(p[0] * sx, p[1] * sy); else g.moveTo(p[0] * sx, p[1] * sy);
-      started = true;
-    }
-    g.stroke();
-  }
-  if (t) c.style.borderColor = operationColor(t.operation);
+  drawCamera($('[data-drive-camera]'), bitmap, drive.lastTick);
+  drawLiveFrame(bitmap, drive.lastTick);
   bitmap.close();
 }
 
@@ -284,7 +324,16 @@ const typing = (t) => t && (t.tagName === 'INPUT' || t.tagName === 'SELECT' || t
 const DRIVE_KEYS = new Set([' ', 'ArrowLeft', 'ArrowRight', 'ArrowUp', 'ArrowDown']);
 
 function onKey(e) {
-  if (drive.role !== 'controller' || drive.root.dataset.driveState !== 'driving' || typing(e.target)) return;
+  if (drive.root.dataset.driveState !== 'driving' || typing(e.target)) return;
+  if (drive.role !== 'controller') {
+    // watching: the hint says Space does nothing here, so the recorded run's playback (behind
+    // the live view) does not toggle either
+    if (drive.ws && !drive.root.hidden && DRIVE_KEYS.has(e.key)) {
+      e.preventDefault();
+      e.stopImmediatePropagation();
+    }
+    return;
+  }
   if (e.type === 'keydown' && ['1', '2', '3'].includes(e.key)) {
     drive.ws.send(JSON.stringify({ type: 'mode', mode: MODES[Number(e.key) - 1] }));
   } else if (DRIVE_KEYS.has(e.key)) {
@@ -310,13 +359,40 @@ function onKey(e) {
 async function retrain(e) {
   e.preventDefault();
   const f = new FormData(e.target);
-  const body = { model: drive.model, epochs: Number(f.get('epochs') || 2) };
+  const model = String(f.get('model') || '');
+  const fineTune = f.get('start') !== 'fresh';
+  const body = { model, fine_tune: fineTune, epochs: Number(f.get('epochs') || 2) };
   if (f.get('moments_per_epoch')) body.moments_per_epoch = Number(f.get('moments_per_epoch'));
+  const button = $('[data-drive-retrain-start]');
+  button.disabled = true;
   const answer = await guarded('starting the retraining', () => postJson('/drive/retrain', body));
+  button.disabled = false;
   if (!answer) return;
   toast(`${answer.added_moments} correction moments from ${answer.added_runs.length} live drives join the training set`, { kind: 'info' });
-  const card = jobCard($('[data-drive-jobs]'), answer.job, `retrain → ${answer.model}`);
-  const job = await followJob(answer.job.id, card.update);
+  const how = answer.fine_tuned ? `fine-tune ${answer.base_model}` : `fresh ${answer.job.params.kind}`;
+  const card = jobCard($('[data-drive-jobs]'), answer.job, `retrain → ${answer.model} (${how}, ${body.epochs} epochs)`);
+  const curves = el('div', { className: 'loss-curves', 'data-loss-curves': answer.job.id });
+  const summary = el('p', { className: 'job-summary', 'data-drive-job-summary': answer.job.id,
+    text: `${answer.fine_tuned ? `Starts from ${answer.base_model}'s weights` : 'Starts from a fresh network'}; `
+      + `+${answer.added_moments} correction moments from ${answer.added_runs.length} live drives.` });
+  card.element.append(summary, curves);
+  let shown = -1;
+  const refresh = async (j) => {
+    const records = await trainingHistory(j);
+    if (records.length === shown) return records;
+    shown = records.length;
+    drawTrainingCurves(curves, records);
+    return records;
+  };
+  const job = await followJob(answer.job.id, (j) => { card.update(j); guarded('reading the loss curves', () => refresh(j)); });
+  const records = await guarded('reading the loss curves', () => refresh(job));
+  const last = records && records[records.length - 1];
+  if (last) {
+    const val = last.val_loss === null || last.val_loss === undefined ? '—' : last.val_loss.toFixed(4);
+    summary.textContent = `${answer.model}: ${how} on +${answer.added_moments} correction moments; `
+      + `epoch ${last.epoch}, training loss ${last.train_loss.toFixed(4)}, validation loss ${val}.`;
+    summary.dataset.epochs = String(last.epoch);
+  }
   if (announce(job, `retraining ${answer.model}`)) {
     await guarded('listing the models', refreshModels);
     await guarded('listing the models', fillModels);
@@ -357,7 +433,7 @@ function openViews(e) {
 
 async function resume() {
   const s = await getJson('/drive');
-  if (s.state === 'idle') return;
+  if (s.state === 'idle') { hideLiveView(); return; }
   const saved = JSON.parse(sessionStorage.getItem(TOKEN_KEY) || 'null');
   drive.token = saved && saved.name === s.name ? saved.token : null;
   if (s.state === 'ended') { ended(s); return; }
@@ -383,7 +459,9 @@ function init() {
   subscribe('models', () => guarded('listing the models', fillModels));
   document.addEventListener('DOMContentLoaded', () => {
     if (window.location.hash === '#drive') document.querySelector('[role=tab][data-tab=drive]').click();
-    guarded('listing the models', fillModels).then(() => guarded('looking for a live drive', resume));
+    guarded('listing the models', fillModels)
+      .then(() => guarded('looking for corrections to merge', refreshCorrections))
+      .then(() => guarded('looking for a live drive', resume));
   });
 }
 

@@ -134,3 +134,6 @@ export function initTrain(el) {
     }
   });
 }
+
+// the Drive tab's DAgger job card draws its training curve the same way (web/drive.js)
+export { history as trainingHistory, drawCurves as drawTrainingCurves };
