@@ -376,6 +376,7 @@ async function retrain(e) {
     text: `${answer.fine_tuned ? `Starts from ${answer.base_model}'s weights` : 'Starts from a fresh network'}; `
       + `+${answer.added_moments} correction moments from ${answer.added_runs.length} live drives.` });
   card.element.append(summary, curves);
+  card.element.scrollIntoView({ block: 'nearest' }); // the new card, in view in the tab
   let shown = -1;
   const refresh = async (j) => {
     const records = await trainingHistory(j);

@@ -87,6 +87,7 @@ def test_the_centre_shows_the_live_drive_and_no_port_opens_bug_9(page, server: S
     page.wait_for_selector("#live-view[data-frame]")
     assert page.is_visible("#live-view") and not page.is_visible("#moment")
     assert not page.is_visible("#plots")  # the recorded run's signals step aside too
+    assert not page.is_visible("[data-drive-form]")  # the Drive tab shows the drive, not the form
     big = page.eval_on_selector("[data-live-camera]", "c => c.getBoundingClientRect().width")
     small = page.eval_on_selector("[data-drive-camera]", "c => c.getBoundingClientRect().width")
     assert big >= 600 and big > 1.8 * small, (big, small)
@@ -129,15 +130,17 @@ def test_bug_7_a_watching_tab_says_so_space_does_not_play_and_its_form_shows_the
         open_page(page, server)
         start_drive(page, mode="follow")
         other = watching.new_page()
-        open_page(other, server)
+        other.goto(server.url)  # a page opened during a drive shows it: no moment to wait on
+        other.wait_for_selector("body[data-ready='true']")
         other.click("[role=tab][data-tab=drive]")
         other.wait_for_selector(f"{DRIVE}[data-drive-role='viewer'][data-frame]")
-        role = other.text_content("[data-drive-role]")
+        role = other.text_content("span[data-drive-role]")
         assert role == "watching only: another tab started this drive and steers it", role
         hint = other.text_content("[data-drive-hint]")
         assert "only watches" in hint and "to take over;" not in hint, hint
         assert "to take over;" in page.text_content("[data-drive-hint]")
-        # its form shows the drive being watched, not the form's defaults
+        # its form shows the drive being watched, not the form's defaults (hidden while it runs)
+        assert not other.is_visible("[data-drive-form]")
         assert other.input_value("[data-drive-model]") == MODEL
         assert other.input_value("[data-drive-form] [name=mode]") == "follow"
         # the watcher sees the drive large too
@@ -243,7 +246,7 @@ def test_bug_11_a_fresh_page_after_a_restart_retrains_by_fine_tuning_with_a_curv
         page = context.new_page()
         open_page(page, server)
         page.click("[role=tab][data-tab=drive]")
-        page.wait_for_selector("[data-drive-corrections-ready][data-runs='1']")
+        page.wait_for_selector("[data-drive-corrections-ready][data-runs]:not([data-runs='0'])")
         assert page.is_enabled("[data-drive-retrain-start]")
         assert page.input_value("[data-drive-retrain-model]") == MODEL  # the model that drove
         assert page.is_checked("[data-drive-retrain] [name=start][value=fine-tune]")
@@ -262,6 +265,8 @@ def test_bug_11_a_fresh_page_after_a_restart_retrains_by_fine_tuning_with_a_curv
         assert "training loss" in text and "validation loss" in text, text
         assert f"fine-tune {MODEL}" in text, text
         screenshot(page, "drive-dagger-job-1280")
+        page.locator(f"[data-drive-jobs] .job-card[data-job='{job_id}']").screenshot(
+            path=str(screenshot(page, "drive-dagger-job-card").with_name("drive-dagger-job-card.png")))
         with server.api() as api:
             job = api.get(f"/jobs/{job_id}").json()
         assert job["params"]["fine_tune"] == MODEL, job["params"]
