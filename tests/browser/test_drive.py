@@ -13,7 +13,6 @@ import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from urllib.parse import urlsplit
 
 import pytest
 
@@ -102,7 +101,8 @@ def test_a_second_tab_only_watches_and_closing_the_steering_tab_ends_the_drive(
         open_page(page, server)
         start_drive(page)
         other = watching.new_page()
-        open_page(other, server)
+        other.goto(server.url)  # a page opened during a drive shows it large: no moment to wait on
+        other.wait_for_selector("body[data-ready='true']")
         other.click("[role=tab][data-tab=drive]")
         other.wait_for_selector(f"{DRIVE}[data-drive-role='viewer'][data-frame]")
         assert other.is_disabled("[data-drive-stop]")
@@ -135,9 +135,9 @@ def test_the_live_viser_view_shows_the_scene_at_1280_px(page, server: Server) ->
             ws.on("framereceived", lambda _: received.append(1))
 
     page.on("websocket", on_socket)
-    with server.api() as api:  # Rerun's 43 MB viewer is not what this test is about: a blank
-        rerun = urlsplit(api.get("/views").json()["rerun"]["url"] or "http://x:1")  # page
-    page.route(f"http://{rerun.netloc}/**", lambda route: route.fulfill(
+    # Rerun's 43 MB viewer is not what this test is about: its pane (our /rerun/ page, on the
+    # API's own port since Rerun opens no port of its own) gets a blank page
+    page.route(f"{server.url}/rerun/**", lambda route: route.fulfill(
         content_type="text/html", body="<!doctype html><title>not loaded here</title>"))
     open_page(page, server)
     start_drive(page)

@@ -146,10 +146,8 @@ def test_bug_7_a_watching_tab_says_so_space_does_not_play_and_its_form_shows_the
         # the watcher sees the drive large too
         other.wait_for_selector("#live-view[data-frame]")
         # Space does nothing here: the recorded run behind the drive does not start playing
-        other.keyboard.press(" ")
-        other.keyboard.down(" ")
+        other.keyboard.press(" ")  # once: a second press would toggle playback back
         other.wait_for_timeout(300)  # a playing run would have moved ~9 frames by now
-        other.keyboard.up(" ")
         assert other.get_attribute("button[data-play]", "data-playing") != "true"
         assert other.get_attribute(DRIVE, "data-drive-role") == "viewer"
         page.click("[data-drive-stop]")
