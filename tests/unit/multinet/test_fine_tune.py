@@ -77,3 +77,14 @@ def test_an_mtl_model_is_fine_tuned_network_by_network(runs: list[str], tmp_path
     for m in modes:
         assert _distance(_weights(models / f"m2-{m}.safetensors"),
                          _weights(models / f"m-{m}.safetensors")) < 1e-4
+
+
+def test_the_train_command_refuses_a_model_it_cannot_fine_tune_in_one_line(
+        runs: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from viewer.cli import main
+
+    workspace = Path(runs[0]).parent
+    (workspace / "models").mkdir(exist_ok=True)
+    assert main(["train", str(workspace), "--fine-tune", "nope", "--epochs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "no usable model named 'nope' to fine-tune" in err and err.count("\n") == 1, err
