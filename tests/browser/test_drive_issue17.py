@@ -27,7 +27,7 @@ import numpy as np
 import psutil
 import pytest
 
-from tests.browser.conftest import Server, _start, _stop, open_page, screenshot
+from tests.browser.conftest import SCREENSHOTS, Server, _start, _stop, open_page, screenshot
 from viewer.viser_view import ViserScene
 
 MODEL = "multinet_s0"  # an untrained network: outputs near 0.5, so the car creeps or stands
@@ -263,8 +263,9 @@ def test_bug_11_a_fresh_page_after_a_restart_retrains_by_fine_tuning_with_a_curv
         assert "training loss" in text and "validation loss" in text, text
         assert f"fine-tune {MODEL}" in text, text
         screenshot(page, "drive-dagger-job-1280")
+        card_shot = SCREENSHOTS / "drive-dagger-job-card.png"  # the card alone, to look at
         page.locator(f"[data-drive-jobs] .job-card[data-job='{job_id}']").screenshot(
-            path=str(screenshot(page, "drive-dagger-job-card").with_name("drive-dagger-job-card.png")))
+            path=str(card_shot))
         with server.api() as api:
             job = api.get(f"/jobs/{job_id}").json()
         assert job["params"]["fine_tune"] == MODEL, job["params"]
