@@ -378,14 +378,23 @@ async function retrain(e) {
   card.element.append(summary, curves);
   card.element.scrollIntoView({ block: 'nearest' }); // the new card, in view in the tab
   let shown = -1;
+  let busy = false; // one read of the history at a time: progress events come many a second
   const refresh = async (j) => {
     const records = await trainingHistory(j);
-    if (records.length === shown) return records;
-    shown = records.length;
-    drawTrainingCurves(curves, records);
+    if (records.length !== shown) {
+      shown = records.length;
+      drawTrainingCurves(curves, records);
+    }
     return records;
   };
-  const job = await followJob(answer.job.id, (j) => { card.update(j); guarded('reading the loss curves', () => refresh(j)); });
+  const onUpdate = async (j) => {
+    card.update(j);
+    if (busy) return;
+    busy = true;
+    await guarded('reading the loss curves', () => refresh(j));
+    busy = false;
+  };
+  const job = await followJob(answer.job.id, onUpdate);
   const records = await guarded('reading the loss curves', () => refresh(job));
   const last = records && records[records.length - 1];
   if (last) {
