@@ -99,6 +99,13 @@ def test_the_centre_shows_the_live_drive_and_no_port_opens_bug_9(page, server: S
         assert time.monotonic() < deadline, "no predicted path on the large live camera"
         page.wait_for_timeout(100)
     screenshot(page, "drive-live-view-1280")
+    page.set_viewport_size({"width": 1920, "height": 1080})  # large, and the timeline in view
+    bottom = page.eval_on_selector("#timeline", "t => t.getBoundingClientRect().bottom")
+    assert bottom <= 1080, bottom
+    screenshot(page, "drive-live-view-1920")
+    page.set_viewport_size({"width": 1280, "height": 800})
+    bottom = page.eval_on_selector("#timeline", "t => t.getBoundingClientRect().bottom")
+    assert bottom <= 800, bottom
     # bug 9: while the drive runs, the server listens on the API's port and viser's only,
     # and the page talks to nothing else
     api_port = urlsplit(server.url).port
