@@ -53,6 +53,20 @@ def partial_owner(partial: Path) -> int | None:
     return int(m.group("pid")) if m else None
 
 
+def process_alive(pid: int) -> bool:
+    """True when a process with this id runs (or may: one of another user). A partial file whose
+    writer lives is still being written, and is neither recovered nor cleaned up."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):  # gone, or no pid at all
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 def final_name(partial: Path) -> Path:
     """Where a partial file's run is published: its intended name, or `-recovered[-k]` beside
     it when that name is taken."""

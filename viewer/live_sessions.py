@@ -26,7 +26,13 @@ from pathlib import Path
 from typing import Any
 
 from multinet.modes import BEHAVIORAL_NAMES
-from multinet.recovery import Recovered, RecoveryError, partial_owner, recover_partial
+from multinet.recovery import (
+    Recovered,
+    RecoveryError,
+    partial_owner,
+    process_alive,
+    recover_partial,
+)
 from viewer.live_drive import PERSON, LiveConfig, LiveDriveError, LiveSession
 from viewer.live_views import LiveViews
 
@@ -172,7 +178,7 @@ class LiveSessions:
             return []
         for partial in sorted(folder.glob(".*.partial")):
             pid = partial_owner(partial)
-            if pid is None or (pid != os.getpid() and _alive(pid)):
+            if pid is None or (pid != os.getpid() and process_alive(pid)):
                 continue
             try:
                 done = recover_partial(partial, note={
@@ -331,16 +337,6 @@ def _driver(path: Path) -> str | None:
         return None
     model = drive.removeprefix("live:") if drive.startswith("live:") else None
     return None if model in (None, "", PERSON) else model
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
 
 
 def _device(name: str) -> str:

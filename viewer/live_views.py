@@ -58,9 +58,6 @@ log = logging.getLogger("multinet_view.live_views")
 VISER_HZ = 10.0  # viser scene updates per second (each goes to every open page)
 TRACE_EVERY = 15  # frames between updates of the driven path
 TRACE_STEP, TRACE_POINTS = 5, 600  # the driven path keeps every 5th frame, the last 100 s
-CAR_COLOR, TRACE_COLOR, EDGE_COLOR = (200, 40, 40), (255, 255, 255), (90, 90, 90)
-SHRUB_COLOR, OBSTACLE_COLOR = (50, 120, 50), (255, 120, 0)
-CAR_HEIGHT = 0.15  # metres
 
 
 def web_message(frame: LiveFrame, session: LiveSession, pixels: list | None) -> dict[str, Any]:
@@ -273,19 +270,20 @@ class LiveViews:
         self._find_services()
         r = self._rerun_service
         stream = None
+        colors = self._services.model_colors() if self._services is not None else {}
         try:
             if r is not None and hasattr(r, "open_live"):
                 stream = r.open_live()
             files = [p for p in (stream.path if stream else None, self.rerun_file) if p]
-            if files:
-                self.rerun = LiveRerun(model, files=files, stream=stream, service=r)
+            if files:  # the model in its workspace colour, as on the page and in viser
+                self.rerun = LiveRerun(model, files=files, stream=stream, service=r,
+                                       color=colors.get(model))
                 self.rerun.log_layout(s)
         except Exception as e:  # noqa: BLE001 - a view that fails leaves the drive running
             if stream is not None:
                 r.close_live(stream)
             self.rerun, self.reasons["rerun"] = None, f"Rerun: {e}"
         if self._viser_scene is not None and getattr(self._viser_scene, "server", None):
-            colors = self._services.model_colors() if self._services is not None else None
             try:
                 self.viser = LiveViser(self._viser_scene, colors)
                 self.viser.draw_world(s)

@@ -51,7 +51,6 @@ from viewer.rerun_recording import (
     model_series_colors,
     release_closed_recordings,
 )
-from viewer.rerun_web import rerun_executable
 
 API_PREFIX = "/api/v1"
 # Frames per images chunk: about 3 MB of 94x168 JPEG, so the viewer shows the first frames while
@@ -275,6 +274,18 @@ def viewer_page(recording_url: str) -> str:
     return f"/rerun/?url={quote(recording_url, safe='')}"
 
 
+def _remove_abandoned(root: Path) -> None:
+    """Recording folders of servers that were killed (SIGKILL never reaches `stop`): a folder
+    holds a full .rrd per run shown, so they would pile up. Folders of a live server stay."""
+    from multinet.recovery import process_alive
+
+    for folder in root.glob("served-*"):
+        pid = folder.name.split("-")[1]
+        if folder.is_dir() and not folder.is_symlink() and not (
+                pid.isdigit() and process_alive(int(pid))):
+            shutil.rmtree(folder, ignore_errors=True)
+
+
 class RerunService:
     """What the embedded Rerun viewer shows, served by the API itself: no port of its own.
 
@@ -317,7 +328,9 @@ class RerunService:
         with self._lock:
             if self.folder is None:
                 self.root.mkdir(parents=True, exist_ok=True)
-                self.folder = Path(tempfile.mkdtemp(prefix="served-", dir=self.root))
+                _remove_abandoned(self.root)
+                self.folder = Path(tempfile.mkdtemp(prefix=f"served-{os.getpid()}-",
+                                                    dir=self.root))
 
     def _need_folder(self) -> Path:
         if self.folder is None:
@@ -403,6 +416,5 @@ __all__ = [
     "log_run",
     "make_blueprint",
     "pick_port",
-    "rerun_executable",
     "viewer_page",
 ]

@@ -322,7 +322,7 @@ class DriveRetrainIn(BaseModel):
     model: str = Field(max_length=128, description="the model that drove (its kind is kept)")
     epochs: int = Field(2, ge=1, le=100)
     moments_per_epoch: int | None = Field(None, ge=1, le=10_000_000)
-    name: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+    name: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")  # names.py: 64
     fine_tune: bool = Field(
         True, description="start from the weights of the model that drove (the paper's DAgger); "
                           "false: train a fresh model of its kind")

@@ -143,8 +143,6 @@ class ViewServices:
                                             colors=self.model_colors())
             self._shown_run = key
         self._apply_viser(sel, entry.path, predictions, key)
-        if self.rerun.service is not None and hasattr(self.rerun.service, "show_moment"):
-            self.rerun.service.show_moment(sel.frame)
 
     def _apply_viser(self, sel: Selection, path: Any, predictions: dict[str, Any],
                      key: tuple[Any, ...]) -> None:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from multinet.links import stays_inside
+from multinet.recovery import process_alive
 from multinet.runs import RUN_SUFFIX
 from viewer.names import NAME_RE  # one rule for request names and names that become paths
 
@@ -220,21 +221,8 @@ def _is_leftover(path: Path, name: str, now: float, keep: list[Path]) -> bool:
     if not stat.S_ISREG(st.st_mode):
         return False
     if partial:
-        return not any(path.is_relative_to(k) for k in keep) and not _alive(int(partial[1]))
+        return not any(path.is_relative_to(k) for k in keep) and not process_alive(int(partial[1]))
     return now - st.st_mtime > TMP_STALE_S
-
-
-def _alive(pid: int) -> bool:
-    """True when a process with this id runs (or may: one of another user)."""
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except (ProcessLookupError, OverflowError):  # gone, or no pid at all
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
 
 
 __all__ = [

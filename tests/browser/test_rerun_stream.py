@@ -8,6 +8,7 @@ import http.server
 import threading
 import time
 from collections.abc import Iterator
+from urllib.parse import urlsplit
 
 import httpx
 import pytest
@@ -99,7 +100,10 @@ def test_a_foreign_host_is_refused_on_every_rerun_route(server: Server) -> None:
         assert b"RRF2" not in r.content and b"WebHandle" not in r.content
         if path == "/rerun/":  # the viewer's static page: code, no data
             continue
-        for origin in ("http://127.0.0.1:1", "http://localhost:9", "http://evil.example"):
+        port = urlsplit(server.url).port
+        # another port, another name for this port, a port out of range, a broken host: all 403
+        for origin in ("http://127.0.0.1:1", "http://localhost:9", "http://evil.example",
+                       f"http://localhost:{port}", "http://127.0.0.1:99999", "http://[::1"):
             r = httpx.get(server.url + path, headers={"Origin": origin})
             assert r.status_code == 403, (path, origin, r.status_code)
         r = httpx.get(server.url + path, headers={"Sec-Fetch-Site": "same-site"})

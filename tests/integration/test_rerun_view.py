@@ -21,9 +21,8 @@ from viewer.rerun_view import (
     RerunService,
     export_rrd,
     pick_port,
-    rerun_executable,
 )
-from viewer.rerun_web import extract_viewer_files, viewer_files_ready
+from viewer.rerun_web import extract_viewer_files, rerun_executable, viewer_files_ready
 
 
 def read_back(path: Path) -> dict[str, dict[str, list]]:

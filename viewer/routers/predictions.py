@@ -54,10 +54,13 @@ def _check_frame(entry: OpenRun, frame: int) -> int:
     return frame
 
 
-def _numbers(values: np.ndarray) -> list[float | None]:
-    """Floats rounded to 6 digits (float32 noise), NaN as null."""
+def _numbers(values: np.ndarray) -> list:
+    """Floats rounded to 6 digits (float32 noise); NaN and infinities (a diverged model) as
+    null, since JSON has no such numbers. Any shape: (N,) or (N, 20) alike."""
     rounded = np.round(np.asarray(values, dtype=np.float64), 6)
-    return [None if v != v else v for v in rounded.tolist()]
+    if np.isfinite(rounded).all():
+        return rounded.tolist()
+    return np.where(np.isfinite(rounded), rounded, None).tolist()
 
 
 def _json(body: dict, status: int = 200) -> Response:
@@ -89,14 +92,14 @@ def read_predictions(entry: RunDep, model: ModelName, live: LiveDep) -> Response
             status="computing", progress=result.progress, model=model, run=entry.name
         )
         return Response(body.model_dump_json(), status_code=202, media_type="application/json")
-    values = np.round(result.values.astype(np.float64), 6)  # (N, 20)
+    values = result.values  # (N, 20)
     return _json({
         "status": "ready",
         "model": model,
         "run": entry.name,
         "labels_version": entry.label_state().labels.version,
         "frames": len(values),
-        "values": values.tolist(),
+        "values": _numbers(values),
         "stride": result.stride,
         "offsets": offsets(result.stride).tolist(),
         "error": _numbers(result.error),

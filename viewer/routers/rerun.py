@@ -33,23 +33,28 @@ RRD_TYPE = "application/octet-stream"
 
 
 def _hostname(value: str) -> str:
-    return (urlsplit(f"//{value}").hostname or "").lower()
+    try:
+        return (urlsplit(f"//{value}").hostname or "").lower()
+    except ValueError:  # e.g. an unclosed "[" : no host at all
+        return ""
 
 
 def own_origin_only(request: Request, settings: SettingsDep) -> None:
-    """403 unless the request comes from the API's own page (or no page at all, like curl)."""
+    """403 unless the request comes from the API's own page (or no page at all, like curl).
+
+    The page's origin is exactly `http://` + the Host it asked (the rule of the drive socket and
+    of viser's guard), so neither another local port nor a rebound DNS name passes.
+    """
+    host = request.headers.get("host", "")
     loopback = settings.host in (*LOOPBACK_NAMES, "[::1]")
-    if loopback and _hostname(request.headers.get("host", "")) not in LOOPBACK_NAMES:
+    if loopback and _hostname(host) not in LOOPBACK_NAMES:
         raise HTTPException(403, "Rerun data is served to this machine's own page only")
     origin = request.headers.get("origin")
-    if origin is not None:
-        parts = urlsplit(origin)
-        own_host = parts.hostname in LOOPBACK_NAMES if loopback else True
-        if parts.scheme != "http" or not own_host or parts.port != request.url.port:
-            raise HTTPException(403, f"origin {origin!r} is not this server's page")
+    if origin is not None and origin.lower() != f"http://{host}".lower():
+        raise HTTPException(403, f"origin {origin[:100]!r} is not this server's page")
     site = request.headers.get("sec-fetch-site")
     if site is not None and site not in SAME_ORIGIN_FETCH:
-        raise HTTPException(403, f"a {site} request is refused: Rerun data is for this page only")
+        raise HTTPException(403, f"a {site[:40]} request is refused: Rerun data is this page's")
 
 
 router = APIRouter(prefix="/rerun", tags=["rerun"], dependencies=[Depends(own_origin_only)])

@@ -12,7 +12,7 @@ import torch
 from multinet.checkpoints import save_checkpoint
 from multinet.nets import NetConfig, build_net
 from viewer.cli import main
-from viewer.rerun_view import rerun_executable
+from viewer.rerun_web import rerun_executable
 
 MODES = ["direct", "follow", "furtive"]
 
