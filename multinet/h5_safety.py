@@ -18,7 +18,6 @@ It knows nothing of the run format; `multinet.run_layout` applies it to runs.
 from __future__ import annotations
 
 import json
-import re
 from typing import Any
 
 import h5py
@@ -30,11 +29,6 @@ MAX_CHUNK_BYTES = 64 << 20  # one chunk decompressed: bounds a compression bomb 
 MAX_ATTR_BYTES = 1 << 20  # one attribute, as stored, and as text once read
 MAX_ATTR_ELEMENTS = 4096  # an attribute array holds a few numbers (camera parameters), not data
 MAX_JSON_DEPTH = 32  # a labels or parameter object nests 3 or 4 deep
-
-_BRACKET_STEP = np.zeros(256, np.int8)
-_BRACKET_STEP[[ord("["), ord("{")]] = 1
-_BRACKET_STEP[[ord("]"), ord("}")]] = -1
-_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)  # alternatives disjoint: linear time
 
 
 class UnsafeFileError(ValueError):
@@ -175,11 +169,35 @@ def _plain(value: Any) -> Any:
     return text if len(text) <= 200 else f"{text[:200]}..."
 
 
-def json_depth(text: str) -> int:
-    """How deep brackets nest in JSON text, strings skipped; linear time, no recursion."""
-    skeleton = _JSON_STRING.sub("", text).encode("utf-8", errors="replace")
-    step = _BRACKET_STEP[np.frombuffer(skeleton, np.uint8)]  # +1 opens, -1 closes, else 0
-    return int(np.cumsum(step, dtype=np.int64).max(initial=0))
+def json_depth(text: str, limit: int | None = None) -> int:
+    """How deep brackets nest in JSON text, strings skipped; one pass, no recursion.
+
+    With `limit`, the scan stops as soon as the depth exceeds it (the result is then
+    `limit + 1`). A single loop over the characters, tracking whether it is inside a string and
+    whether the last character was an escape: linear whatever the text (a regex skipping
+    strings took quadratic time on an unclosed one, 1 s for 16 KB of `\\"`).
+    """
+    depth = peak = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch == "[" or ch == "{":
+            depth += 1
+            if depth > peak:
+                peak = depth
+                if limit is not None and peak > limit:
+                    break
+        elif ch == "]" or ch == "}":
+            depth -= 1
+    return peak
 
 
 def parse_json(
@@ -188,14 +206,13 @@ def parse_json(
 ) -> Any:
     """JSON text parsed with limits; `UnsafeFileError` names `what` and the limit crossed.
 
-    `max_depth=None` skips the depth scan (1 ms per 30 KB) where the caller checks the shape of
+    `max_depth=None` skips the depth scan (~90 ms per MB) where the caller checks the shape of
     what it gets anyway: the C parser then stops a bomb with a RecursionError, refused here.
     """
     if len(text) > max_chars:
         raise UnsafeFileError(f"{what}: {len(text)} characters of JSON, more than {max_chars}")
-    depth = 0 if max_depth is None else json_depth(text)
-    if max_depth is not None and depth > max_depth:
-        raise UnsafeFileError(f"{what}: JSON nested {depth} deep, more than {max_depth}")
+    if max_depth is not None and json_depth(text, max_depth) > max_depth:
+        raise UnsafeFileError(f"{what}: JSON nested more than {max_depth} deep")
     try:
         return json.loads(text)
     except (ValueError, RecursionError) as e:

@@ -41,7 +41,7 @@ HOSTILE = {  # run name -> (how it is built, a fragment of the reason it is refu
     "extlink": (external_link, "an external link to"),
     "virtual": (virtual_dataset, "a virtual dataset"),
     "softlink": (soft_link, "a soft link to /camera/left"),
-    "bomb": (root_attr("[" * 100_000 + "]" * 100_000), "JSON nested 100000 deep"),
+    "bomb": (root_attr("[" * 100_000 + "]" * 100_000), "JSON nested more than 32 deep"),
     "huge_shape": (huge_timestamps, "1000000000000 frames declared"),
     "names_ints": (_int_names, "attribute names must list"),
     "steer_string": (replace("control/steer", np.array([b"l", b"r", b"u"])), "expected float"),

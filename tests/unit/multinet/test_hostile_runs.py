@@ -77,8 +77,8 @@ def test_deep_groups_and_hard_link_cycles_are_walked_without_recursion(tmp_path:
 @pytest.mark.parametrize(
     "value, fragment",
     [
-        ("[" * 100_000 + "]" * 100_000, "JSON nested 100000 deep, more than 32"),
-        ("{\"a\":" * 1000 + "1" + "}" * 1000, "JSON nested 1000 deep"),
+        ("[" * 100_000 + "]" * 100_000, "JSON nested more than 32 deep"),
+        ("{\"a\":" * 1000 + "1" + "}" * 1000, "JSON nested more than 32 deep"),
         ("[" + "1," * 600_000 + "1]", "1200003 characters, over 1048576"),
         (np.zeros(100_000, np.float64), "too large"),
     ],
@@ -246,7 +246,7 @@ def test_extra_dataset_declaring_terabytes_is_refused(tmp_path: Path) -> None:
 def test_json_limits_count_brackets_outside_strings_only() -> None:
     assert json_depth('["[[[[", {"a": "}}}}"}]') == 2
     assert parse_json('{"a": [1, {"b": "[[["}]}') == {"a": [1, {"b": "[[["}]}
-    with pytest.raises(UnsafeFileError, match="nested 33 deep"):
+    with pytest.raises(UnsafeFileError, match="nested more than 32 deep"):
         parse_json("[" * 33 + "]" * 33)
     with pytest.raises(UnsafeFileError, match="not valid JSON"):
         parse_json("[1, 2")
