@@ -40,6 +40,7 @@ MAX_MODES = 255  # mode indices are uint8
 MAX_ROOT_ATTRS = 256  # a simulated run has 14, an imported one a few more
 MAX_ROOT_ATTR_BYTES = 4 << 20
 MAX_NAME_CHARS = 64
+MIN_JPEG_BYTES = 4  # a JPEG frame holds at least its SOI and EOI markers
 
 
 def max_jpeg_bytes(height: int, width: int) -> int:
@@ -218,9 +219,16 @@ def _check_camera(f: h5py.File, key: str, layout: Layout) -> list[str]:
 
 def offset_problems(key: str, offsets: np.ndarray, size: int, max_frame: int) -> list[str]:
     """The values of a JPEG stream's offsets: from 0, increasing, to the stream's end, and no
-    frame larger than `max_frame` bytes (a reader would hold it whole)."""
+    frame larger than `max_frame` bytes (a reader would hold it whole), nor smaller than
+    MIN_JPEG_BYTES (its markers)."""
     if offsets[0] != 0 or (np.diff(offsets) <= 0).any():
         return [f"/{key}_offsets: offsets must start at 0 and increase"]
+    smallest = int(np.diff(offsets).min(initial=MIN_JPEG_BYTES))
+    if smallest < MIN_JPEG_BYTES:
+        return [
+            f"/{key}: a frame of {smallest} byte(s), fewer than the {MIN_JPEG_BYTES} of a JPEG "
+            "image's start and end markers"
+        ]
     if offsets[-1] != size:
         return [
             f"/{key}: the byte stream holds {size} bytes, the offsets end at {offsets[-1]} "
@@ -307,6 +315,7 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "MAX_FRAMES",
+    "MIN_JPEG_BYTES",
     "Layout",
     "check_layout",
     "decoded_attr",
