@@ -28,11 +28,15 @@ import h5py
 import numpy as np
 
 from multinet.atomic import fsync_dir
+from multinet.h5_safety import UnsafeFileError, outside_references
+from multinet.run_layout import MAX_FRAME_PIXELS, MAX_SIDE, MIN_JPEG_BYTES, mode_names
 from multinet.runs import CAMERAS, FORMAT_NAME, RUN_SUFFIX
 from multinet.validate import validate
 
 PER_FRAME = ("camera/timestamp", "control/steer", "control/motor", "mode/behavioral",
              "mode/operation")
+MAX_COMPRESSION = 100  # LZF (raw frames) shrinks data at most ~90 times: 3 bytes for 264
+COPY_BYTES = 64 << 20  # a cut dataset is copied this many bytes at a time
 PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.partial$")
 
 
@@ -90,9 +94,16 @@ def recover_partial(partial: Path, *, note: Mapping[str, Any] | None = None) -> 
     partial = Path(partial)
     final = final_name(partial)
     tmp = partial.with_name(f".{final.name}.{os.getpid()}.recovering")
+    if partial.is_symlink():
+        raise RecoveryError(f"{partial.name} is a symbolic link, not a run writer's partial file")
     try:
-        with open(partial, "rb") as raw, h5py.File(ClearedWriteFlag(raw), "r") as src:
-            n, declared = whole_frames(src, partial.stat().st_size)
+        fd = os.open(partial, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        with open(fd, "rb") as raw, h5py.File(ClearedWriteFlag(raw), "r") as src:
+            outside = outside_references(src)
+            if outside:
+                more = f" (and {len(outside) - 1} more)" if len(outside) > 1 else ""
+                raise RecoveryError(f"{partial.name}: {outside[0]}{more}")
+            n, declared = whole_frames(src, os.fstat(raw.fileno()).st_size)
             if n == 0:
                 raise RecoveryError(f"{partial.name}: no whole frame was written")
             with h5py.File(tmp, "w", libver=("v110", "v110")) as dst:
@@ -227,6 +238,8 @@ def whole_frames(f: h5py.File, file_size: int) -> tuple[int, int]:
         key = f"camera/{side}"
         lengths.append(len(f[f"{key}_offsets"]) - 1 if encoding == "jpeg" else len(f[key]))
     n = max(0, min(*lengths, file_size // 8))
+    if encoding != "jpeg":
+        n = min(n, _raw_frames_within(f, file_size))
     declared = max(lengths)
     if encoding == "jpeg":
         for side in CAMERAS:
@@ -236,10 +249,30 @@ def whole_frames(f: h5py.File, file_size: int) -> tuple[int, int]:
     return n, declared
 
 
+def _raw_frames_within(f: h5py.File, file_size: int) -> int:
+    """How many raw frames may be read: the declared size within the run layout's limits, and
+    no more frames than the file's bytes could hold, compressed at most MAX_COMPRESSION times
+    (a partial file that declares 8192x8192 frames must not make the reader read gigabytes
+    that are not there; `_copy_cut` reads them COPY_BYTES at a time)."""
+    h, w = f["camera"].attrs.get("height"), f["camera"].attrs.get("width")
+    if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in (h, w)):
+        raise RecoveryError(f"/camera: height and width must be integers, found {h!r}, {w!r}")
+    h, w = int(h), int(w)
+    if not (0 < h <= MAX_SIDE and 0 < w <= MAX_SIDE and h * w <= MAX_FRAME_PIXELS):
+        raise RecoveryError(f"/camera: frames of {h}x{w} pixels; a run has 1..{MAX_SIDE} a "
+                            f"side and at most {MAX_FRAME_PIXELS} pixels a frame")
+    for side in CAMERAS:
+        ds = f[f"camera/{side}"]
+        if ds.dtype != np.uint8 or ds.shape[1:] != (h, w, 3):
+            raise RecoveryError(f"/camera/{side}: expected uint8 (N, {h}, {w}, 3), found "
+                                f"{ds.dtype} {ds.shape}")
+    return file_size * MAX_COMPRESSION // (2 * h * w * 3)  # both cameras' frames are in it
+
+
 def _whole_jpegs(stream: h5py.Dataset, offsets: np.ndarray, file_size: int) -> int:
     """Frames from the start whose bytes lie in the stream and run from SOI to EOI."""
     size = min(len(stream), file_size)
-    ok = (np.diff(offsets) > 1) & (offsets[1:] <= size) & (offsets[:-1] >= 0)
+    ok = (np.diff(offsets) >= MIN_JPEG_BYTES) & (offsets[1:] <= size) & (offsets[:-1] >= 0)
     bad = np.flatnonzero(~ok)
     k = int(bad[0]) if len(bad) else len(offsets) - 1
     if k == 0:
@@ -261,8 +294,11 @@ def _sane_prefix(f: h5py.File, n: int) -> int:
     ok = np.isfinite(t) & (steer >= 0) & (steer <= 1) & (motor >= 0) & (motor <= 1)
     ok[1:] &= np.diff(t) > 0
     for key in ("mode/behavioral", "mode/operation"):
-        names = json.loads(f[key].attrs.get("names", "[]"))
-        ok &= np.asarray(f[key][:n]) < max(1, len(names))
+        try:
+            names = mode_names(f[key], key)
+        except UnsafeFileError as e:
+            raise RecoveryError(str(e)) from None
+        ok &= np.asarray(f[key][:n]) < len(names)
     bad = np.flatnonzero(~ok)
     return int(bad[0]) if len(bad) else n
 
@@ -304,8 +340,14 @@ def _frame_lengths(src: h5py.File, n: int) -> dict[str, int]:
 
 
 def _copy_cut(ds: h5py.Dataset, group: h5py.Group, name: str, length: int) -> None:
-    out = group.create_dataset(name, data=ds[:length], maxshape=ds.maxshape, chunks=ds.chunks,
-                               compression=ds.compression)
+    """The first `length` entries of `ds`, read COPY_BYTES at a time (never all at once)."""
+    out = group.create_dataset(name, shape=(length, *ds.shape[1:]), dtype=ds.dtype,
+                               maxshape=ds.maxshape, chunks=ds.chunks, compression=ds.compression)
+    row = max(1, int(np.prod(ds.shape[1:], dtype=np.int64)) * ds.dtype.itemsize)
+    step = max(1, COPY_BYTES // row)
+    for start in range(0, length, step):
+        stop = min(length, start + step)
+        out[start:stop] = ds[start:stop]
     for key, value in ds.attrs.items():
         out.attrs[key] = value
 
