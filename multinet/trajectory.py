@@ -26,6 +26,7 @@ from multinet.moments import target_frames
 
 Side = Literal["left", "right"]
 FRAME_DT = 1 / 30  # seconds between frames: the paper's (and the simulator's) 30 Hz
+MAX_IMAGE_SIDE = 8192  # pixels, as a run's frames are capped (run_layout.MAX_SIDE)
 
 
 class ParamsError(ValueError):
@@ -37,7 +38,11 @@ def _from_attrs(cls: type, attrs: Mapping[str, Any]) -> Any:
     unknown = sorted(set(attrs) - names)
     if unknown:
         raise ParamsError(f"{cls.__name__}: unknown field(s) {unknown}; known: {sorted(names)}")
-    return cls(**{k: type(getattr(cls, k, 0.0))(v) for k, v in attrs.items()})
+    try:
+        values = {k: type(getattr(cls, k, 0.0))(v) for k, v in attrs.items()}
+    except OverflowError as e:  # int(inf): JSON's 1e999 decodes to inf
+        raise ParamsError(f"{cls.__name__}: a value out of range ({e})") from None
+    return cls(**values)
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,9 @@ class CameraParams:
             raise ParamsError(f"CameraParams.pitch_deg must be in [-45, 45], got {self.pitch_deg}")
         if not (self.width >= 8 and self.height >= 8):
             raise ParamsError(f"CameraParams: image {self.width}x{self.height} is too small")
+        if not (self.width <= MAX_IMAGE_SIDE and self.height <= MAX_IMAGE_SIDE):
+            raise ParamsError(f"CameraParams: image {self.width}x{self.height} is too large "
+                              f"(at most {MAX_IMAGE_SIDE} a side)")
         if not self.height_m > 0:
             raise ParamsError(f"CameraParams.height_m must be positive, got {self.height_m}")
 

@@ -4,7 +4,9 @@ they merely declare, a 1-byte JPEG frame, and camera parameters that overflow.""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
@@ -13,6 +15,7 @@ import pytest
 from multinet.h5_safety import InvalidJsonError, json_depth, parse_json
 from multinet.recovery import RecoveryError, recover_partial, whole_frames
 from multinet.runs import Run, RunFormatError
+from multinet.trajectory import CameraParams, ParamsError, run_geometry
 from multinet.validate import validate
 from tests.hostile_files import SECRET, Edit, replace, root_attr, write_plain
 
@@ -160,3 +163,17 @@ def test_a_one_byte_jpeg_frame_is_named_not_a_traceback(tmp_path: Path) -> None:
         problems
     with Run(path) as run, pytest.raises(RunFormatError, match="a frame of 1 byte"):
         run.jpeg(2)
+
+
+@pytest.mark.parametrize("camera", [{"width": 1e999}, {"height": float("inf")},
+                                    {"width": 100_000}, {"height": 9000}],
+                         ids=["width-1e999", "height-inf", "width-100000", "height-9000"])
+def test_camera_sizes_that_overflow_or_are_huge_are_params_errors(camera: dict) -> None:
+    assert json.loads('{"width": 1e999}')["width"] == float("inf")  # what a run's JSON gives
+    with pytest.raises(ParamsError):
+        CameraParams.from_attrs(camera)
+    run = SimpleNamespace(attrs={"camera": camera}, width=168, height=94, frame_rate=30.0,
+                          path=Path("run.h5"))
+    with pytest.raises(ParamsError, match="run.h5: bad car/camera attributes"):
+        run_geometry(run)
+    assert CameraParams.from_attrs({"width": 8192, "height": 8192}).width == 8192
