@@ -164,13 +164,49 @@ def check_meta(meta: object, path: Path) -> dict:
     if kind == "mtl" and meta.get("mode") not in modes:
         raise CheckpointError(f"{name}: an MTL network must name its 'mode', one of {modes}; "
                               f"got {str(meta.get('mode'))[:40]}")
+    net_config(config, kind, name)
     return meta
+
+
+MAX_SIZE_FACTOR = 4  # a width or channel count over 4x Z2Color's is no checkpoint of ours
+
+
+def net_config(config: dict, kind: str, name: str) -> NetConfig:
+    """The NetConfig a checkpoint declares, checked before anything is allocated for it.
+
+    Its kind must be the metadata's, its widths and channel counts at most MAX_SIZE_FACTOR x the
+    defaults, its input shape Z2Color's: else CheckpointError (a declared fc_width of 10**6
+    would allocate gigabytes before one weight is read).
+    """
+    default = NetConfig()
+    for key in ("conv1_channels", "conv2_channels", "fc_width", "outputs"):
+        value = config.get(key, getattr(default, key))
+        most = MAX_SIZE_FACTOR * getattr(default, key)
+        if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= most:
+            raise CheckpointError(f"{name}: config {key} must be a whole number from 1 to "
+                                  f"{most}, got {str(value)[:40]}")
+    names = config.get("mode_names", list(default.mode_names))
+    if (not isinstance(names, list) or len(names) > MAX_SIZE_FACTOR * default.n_modes
+            or not all(isinstance(m, str) for m in names)):
+        raise CheckpointError(f"{name}: config mode_names must be a list of at most "
+                              f"{MAX_SIZE_FACTOR * default.n_modes} names, got {str(names)[:80]}")
+    shape = config.get("input_shape", list(default.input_shape))
+    if shape != list(default.input_shape):
+        raise CheckpointError(f"{name}: config input_shape must be {list(default.input_shape)}, "
+                              f"got {str(shape)[:40]}")
+    try:
+        built = NetConfig.from_dict(config)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{name}: config is not a network's shape ({e})") from None
+    if built.kind != kind:
+        raise CheckpointError(f"{name}: config kind {built.kind!r} is not the metadata's {kind!r}")
+    return built
 
 
 def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> tuple[nn.Module, dict]:
     """Rebuild the network from meta["config"] and load its weights (as float32), in eval mode."""
     meta = read_meta(path)
-    config = NetConfig.from_dict(meta["config"])
+    config = net_config(meta["config"], meta.get("kind", "multinet"), Path(path).name)
     net = build_net(config)
     tensors = safetensors.torch.load_file(str(path), device="cpu")
     reference = net.state_dict()
