@@ -121,6 +121,25 @@ def labels_path(run_path: str | os.PathLike[str]) -> Path:
     return p.with_name(p.stem + LABELS_SUFFIX)
 
 
+def _int(value: object, what: str) -> int:
+    """A whole number as JSON writes one (not a string, float or bool), else TypeError."""
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise TypeError(f"{what} must be a whole number, not {str(value)[:40]!r}")
+    return value
+
+
+def _edit(e: object) -> LabelEdit:
+    """One edit of a sidecar, its fields type-checked (range checks are load_labels')."""
+    if not isinstance(e, dict):
+        raise TypeError(f"an edit must be an object, not {type(e).__name__}")
+    edit = LabelEdit(**e)
+    for name in ("start", "stop", "mode", "made_on"):
+        _int(getattr(edit, name), name)
+    if not isinstance(edit.at, str):
+        raise TypeError(f"at must be a string, not {str(edit.at)[:40]!r}")
+    return edit
+
+
 def _parse(data: object, source: Path) -> Labels:
     if (
         not isinstance(data, dict)
@@ -131,8 +150,9 @@ def _parse(data: object, source: Path) -> Labels:
             f"{source}: not a multinet labels file (versions {', '.join(map(str, READS))})"
         )
     try:
-        edits = [LabelEdit(**e) for e in data["edits"]]
-        base = [(int(a), int(b), int(m)) for a, b, m in data.get("base", [])]
+        edits = [_edit(e) for e in data["edits"]]
+        base = [(_int(a, "start"), _int(b, "stop"), _int(m, "mode"))
+                for a, b, m in data.get("base", [])]
         return Labels(str(data["run_id"]), int(data["n_frames"]), int(data["version"]), edits,
                       base, int(data.get("folded", 0)))
     except (KeyError, TypeError, ValueError) as e:
@@ -241,7 +261,7 @@ def undo_edit(run: Run, *, version: int) -> Labels:
         if not labels.edits and labels.folded:
             raise ValueError(
                 f"nothing more to undo: the {labels.folded} oldest edits were folded into the "
-                "labels (undo reaches back a few hundred edits)"
+                f"labels (undo reaches back {UNDO_DEPTH} to {2 * UNDO_DEPTH} edits)"
             )
         if not labels.edits:
             raise ValueError("nothing to undo: the labels are as recorded")

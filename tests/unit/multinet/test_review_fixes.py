@@ -45,3 +45,49 @@ def test_a_hostile_config_is_a_checkpoint_error_never_allocated(
     [info] = list_models(tmp_path)
     assert info.kind == "unknown" and reason.split()[0] in info.error
     assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize("edit", [{"start": "0"}, {"stop": 1.5}, {"start": True},
+                                  {"mode": None}, {"made_on": "0"}, {"at": 5}],
+                         ids=["start-str", "stop-float", "start-bool", "mode-null",
+                              "made-on-str", "at-int"])
+def test_a_sidecar_edit_of_the_wrong_type_is_a_label_format_error(make_run, edit: dict) -> None:
+    from multinet.labels import LabelFormatError, apply_edit, effective_behavioral, labels_path
+    from multinet.runs import Run
+
+    path = make_run(n=5)
+    with Run(path) as run:
+        apply_edit(run, 0, 2, 1, version=0)
+        data = json.loads(labels_path(path).read_text())
+        data["edits"][0].update(edit)
+        labels_path(path).write_text(json.dumps(data))
+        with pytest.raises(LabelFormatError, match="malformed labels file"):
+            effective_behavioral(run)
+
+
+def test_a_folded_base_of_the_wrong_type_is_a_label_format_error(make_run) -> None:
+    from multinet.labels import LabelFormatError, apply_edit, effective_behavioral, labels_path
+    from multinet.runs import Run
+
+    path = make_run(n=5)
+    with Run(path) as run:
+        apply_edit(run, 0, 2, 1, version=0)
+        data = json.loads(labels_path(path).read_text())
+        data |= {"format_version": 2, "folded": 1, "base": [[0, 1.5, 1]]}
+        labels_path(path).write_text(json.dumps(data))
+        with pytest.raises(LabelFormatError, match="malformed labels file"):
+            effective_behavioral(run)
+
+
+def test_undo_past_a_fold_says_how_far_undo_reaches(make_run) -> None:
+    from multinet.labels import UNDO_DEPTH, apply_edit, labels_path, undo_edit
+    from multinet.runs import Run
+
+    path = make_run(n=5)
+    with Run(path) as run:
+        apply_edit(run, 0, 2, 1, version=0)
+        data = json.loads(labels_path(path).read_text())
+        data |= {"format_version": 2, "folded": 1, "base": [[0, 2, 1]], "edits": []}
+        labels_path(path).write_text(json.dumps(data))
+        with pytest.raises(ValueError, match=f"reaches back {UNDO_DEPTH} to {2 * UNDO_DEPTH} "):
+            undo_edit(run, version=1)
