@@ -38,7 +38,7 @@ from multinet.closed_loop import (
     realtime_factor,
     summarize,
 )
-from multinet.links import LinkError, open_lock, refuse_link
+from multinet.links import LinkError, open_lock, refuse_link, stays_inside
 from multinet.moments import MomentConfig, index_run
 from multinet.train import TrainConfig, train
 
@@ -199,14 +199,18 @@ def clear_killed_session(workspace: Path, config: DaggerConfig) -> list[Path]:
 
     They are all its own: the session started only after check_names_free found none.
     """
+    drives = workspace / "runs" / "dagger" / config.name
+    remove_drives = drives.is_dir() and not drives.is_symlink()
+    if remove_drives and not stays_inside(drives, workspace):  # a link above it leads out
+        raise DaggerError(f"{drives} leads out of the workspace (a symbolic link); it is not "
+                          "removed: remove the link, or pick another --name")
     prefix = f"{config.name}-it"
     gone = [p for m in list_models(workspace / "models") if m.name.startswith(prefix)
             for p in m.paths]
     gone += sorted((workspace / "models").glob(f"{prefix}*.state.pt"))
     for path in gone:
         path.unlink(missing_ok=True)
-    drives = workspace / "runs" / "dagger" / config.name
-    if drives.is_dir() and not drives.is_symlink():
+    if remove_drives:
         shutil.rmtree(drives)
         gone.append(drives)
     for manifest in _session_folder(workspace, config).glob("dataset-it*.json"):

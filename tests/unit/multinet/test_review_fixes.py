@@ -91,3 +91,21 @@ def test_undo_past_a_fold_says_how_far_undo_reaches(make_run) -> None:
         labels_path(path).write_text(json.dumps(data))
         with pytest.raises(ValueError, match=f"reaches back {UNDO_DEPTH} to {2 * UNDO_DEPTH} "):
             undo_edit(run, version=1)
+
+
+def test_a_killed_session_never_removes_drives_outside_the_workspace(tmp_path: Path) -> None:
+    from multinet.dagger import SESSION_MARK, DaggerConfig, DaggerError, dagger_session
+
+    ws, outside = tmp_path / "ws", tmp_path / "outside"
+    (outside / "s").mkdir(parents=True)
+    (outside / "s" / "precious.txt").write_text("keep me")
+    (ws / "models").mkdir(parents=True)
+    (ws / "runs").mkdir()
+    (ws / "runs" / "dagger").symlink_to(outside, target_is_directory=True)
+    (ws / "results" / "dagger-s").mkdir(parents=True)
+    (ws / "results" / "dagger-s" / SESSION_MARK).write_text(json.dumps({"state": "running"}))
+    with pytest.raises(DaggerError, match="leads out of the workspace") as e:
+        with dagger_session(ws, DaggerConfig(name="s")):
+            pass
+    assert "\n" not in str(e.value)
+    assert (outside / "s" / "precious.txt").read_text() == "keep me"
