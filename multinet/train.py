@@ -222,7 +222,16 @@ def _start_from(net: nn.Module, config: TrainConfig, k: int) -> None:
         raise TrainError(f"cannot fine-tune from {path.name}: it is a {given.kind} net over "
                          f"{', '.join(given.mode_names)}, this training a {config.kind} net "
                          f"over {', '.join(config.mode_names)}")
-    net.load_state_dict(trained.state_dict())
+    wanted = getattr(net, "config", given)
+    if given != wanted:
+        differ = [f"{k} {v} (not {getattr(wanted, k)})" for k, v in vars(given).items()
+                  if v != getattr(wanted, k)]
+        raise TrainError(f"cannot fine-tune from {path.name}: its network has another shape: "
+                         f"{', '.join(differ)}")
+    try:
+        net.load_state_dict(trained.state_dict())
+    except RuntimeError as e:
+        raise TrainError(f"cannot fine-tune from {path.name}: {_first_line(e)}") from None
 
 
 def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch.device,
@@ -418,6 +427,12 @@ def _load_state(config: TrainConfig, members: list[Member], fingerprint: str) ->
             state["fingerprint"] != fingerprint:
         raise TrainError(f"{path} was written by a different training (settings or data); "
                          "start fresh (resume=False, --fresh) or pick another name")
+    for m in members:
+        entry = state["members"].get(m.label, {"model": {}, "optim": {}})  # absent: KeyError below
+        if not (isinstance(entry, dict) and isinstance(entry.get("model"), dict)
+                and isinstance(entry.get("optim"), dict)):
+            raise TrainError(f"{path}: the training state's 'members' is damaged; delete it or "
+                             "start fresh (--fresh)")
     try:
         for m in members:
             m.module.load_state_dict(state["members"][m.label]["model"])

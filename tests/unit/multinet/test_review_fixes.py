@@ -109,3 +109,55 @@ def test_a_killed_session_never_removes_drives_outside_the_workspace(tmp_path: P
             pass
     assert "\n" not in str(e.value)
     assert (outside / "s" / "precious.txt").read_text() == "keep me"
+
+
+def _tiny_runs(make_run) -> list[str]:
+    import numpy as np
+
+    i = np.arange(60)
+    return [str(make_run(n=60, name=f"run{r}.h5", behavioral=(i // 5 + r) % 3,
+                         steer=0.5 + 0.3 * np.sin(i / 7.0 + r), motor=0.6 + 0 * i))
+            for r in range(2)]
+
+
+def _train_config(runs: list[str], models: Path, **kw: object):  # noqa: ANN202
+    from multinet.moments import MomentConfig
+    from multinet.train import TrainConfig
+
+    base = dict(runs=tuple(runs), models_dir=str(models), epochs=1, batch_size=6,
+                moments_per_epoch=6, moments=MomentConfig(segment_frames=30, val_fraction=0.5),
+                threads=1, seed=3, val_batch_size=64)
+    return TrainConfig(**{**base, **kw})  # type: ignore[arg-type]
+
+
+def test_fine_tuning_from_a_net_of_other_channel_counts_is_one_train_error(
+        make_run, tmp_path: Path) -> None:
+    from multinet.checkpoints import save_checkpoint
+    from multinet.nets import build_net
+    from multinet.train import TrainError, train
+
+    runs = _tiny_runs(make_run)
+    other = tmp_path / "narrow.safetensors"
+    save_checkpoint(other, build_net(NetConfig(conv1_channels=64)),
+                    {"kind": "multinet", "modes": ["direct", "follow", "furtive"]})
+    with pytest.raises(TrainError, match="conv1_channels 64 \\(not 96\\)") as e:
+        train(_train_config(runs, tmp_path / "models", name="x", init_from=(str(other),)))
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("damage", ["tensor", "list", "model-tensor"])
+def test_a_resume_state_with_a_damaged_member_is_one_train_error(
+        make_run, tmp_path: Path, damage: str) -> None:
+    from multinet.train import TrainError, train
+
+    runs, models = _tiny_runs(make_run), tmp_path / "models"
+    train(_train_config(runs, models, name="r"))
+    [path] = models.glob("*.state.pt")
+    state = torch.load(path, weights_only=True)
+    [label] = state["members"]
+    state["members"][label] = {"tensor": torch.zeros(3), "list": [1, 2],
+                               "model-tensor": {"model": torch.zeros(3), "optim": {}}}[damage]
+    torch.save(state, path)
+    with pytest.raises(TrainError, match="the training state's 'members' is damaged") as e:
+        train(_train_config(runs, models, name="r"))
+    assert "\n" not in str(e.value)
