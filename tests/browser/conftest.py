@@ -11,8 +11,6 @@ import os
 import re
 import shutil
 import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +19,7 @@ import httpx
 import pytest
 
 from tests.browser.ui_workspace import make_workspace
-from tests.integration.conftest import stop_server
+from tests.integration.conftest import start_server, stop_server
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_FLAGS = [
@@ -60,31 +58,15 @@ class Server:
         return httpx.Client(base_url=f"{self.url}/api/v1", timeout=30)
 
 
-def _start(workspace: Path, timeout: float = 90) -> Server:
-    cmd = [sys.executable, "-m", "viewer.cli", "serve", str(workspace), "--port", "0"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    line = proc.stdout.readline()  # type: ignore[union-attr]
-    match = re.search(r"at (http://127\.0\.0\.1:\d+)/", line)
-    if not match:
-        _stop(proc)
-        raise RuntimeError(f"multinet-view serve did not start: {line!r}")
-    url = match.group(1)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{url}/api/v1/health", timeout=2).status_code == 200:
-                return Server(url, workspace, proc)
-        except httpx.TransportError:
-            time.sleep(0.2)
-    _stop(proc)
-    raise RuntimeError(f"the server at {url} did not answer within {timeout} s")
+def _start(workspace: Path, timeout: float = 90, *extra: str) -> Server:
+    """`multinet-view serve` in a child process whose output goes to a log file: a pipe nobody
+    reads blocks the server once 64 KB of warnings fill it (a drive then never starts)."""
+    s = start_server(workspace, *extra, timeout=timeout)
+    return Server(s.url, workspace, s.proc)
 
 
 def _stop(proc: subprocess.Popen) -> None:
     stop_server(proc)
-    if proc.stdout:
-        proc.stdout.close()
 
 
 @pytest.fixture(scope="session")

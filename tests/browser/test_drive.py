@@ -40,7 +40,10 @@ def start_drive(page, mode: str = "direct") -> None:  # noqa: ANN001
     page.select_option("[data-drive-model]", MODEL)
     page.select_option("[data-drive-form] [name=mode]", mode)
     page.click("[data-drive-start]")
-    page.wait_for_selector(f"{DRIVE}[data-drive-state='driving'][data-drive-role='controller']")
+    # a cold server's first drive loads torch and the model and generates its world while the
+    # page's predictions compute beside it on 2 cores: once seen past Playwright's 30 s in CI
+    page.wait_for_selector(f"{DRIVE}[data-drive-state='driving'][data-drive-role='controller']",
+                           timeout=90_000)
     page.wait_for_selector(f"{DRIVE}[data-frame]")
 
 

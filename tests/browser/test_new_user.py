@@ -15,17 +15,21 @@ import random
 import re
 import shutil
 import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 from playwright.sync_api import expect
 
-from tests.browser.conftest import VIEWPORT, Console, Server, _need_chromium, _stop, screenshot
+from tests.browser.conftest import (
+    VIEWPORT,
+    Console,
+    Server,
+    _need_chromium,
+    _start,
+    _stop,
+    screenshot,
+)
 
 LONG_NAME = "dagger_live_2026-12-17_multinet_s0_corrections"
 NETWORK_FAILURES = (r"ERR_CONNECTION_REFUSED|Failed to load resource|Failed to fetch"
@@ -52,22 +56,8 @@ def _free_port_block() -> int:
 
 
 def _serve(workspace: Path, port: int, timeout: float = 90) -> Server:
-    cmd = [sys.executable, "-m", "viewer.cli", "serve", str(workspace), "--port", str(port)]
-    deadline = time.monotonic() + timeout
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    url = f"http://127.0.0.1:{port}"
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            out = proc.stdout.read() if proc.stdout else ""
-            raise RuntimeError(f"multinet-view serve --port {port} exited: {out[-2000:]}")
-        try:
-            if httpx.get(f"{url}/api/v1/health", timeout=2).status_code == 200:
-                return Server(url, workspace, proc)
-        except httpx.TransportError:
-            time.sleep(0.2)
-    _stop(proc)
-    raise RuntimeError(f"the server at {url} did not answer within {timeout} s")
+    """The server on this port (its output to a log file, as every test server's)."""
+    return _start(workspace, timeout, "--port", str(port))
 
 
 @pytest.fixture(scope="module")
