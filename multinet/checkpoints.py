@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from multinet.atomic import fsync_dir
+from multinet.h5_safety import json_depth  # the one bounded-nesting scan of JSON text
 from multinet.links import stays_inside
 from multinet.nets import NetConfig, build_net, mode_tensor, prepare_for_inference
 
@@ -117,30 +118,13 @@ def _parse_json(text: str, path: Path) -> object:
     if len(text) > MAX_META_BYTES:
         raise CheckpointError(f"{path.name}: metadata of {len(text)} bytes, over the limit of "
                               f"{MAX_META_BYTES}")
-    if text.count("[") + text.count("{") > MAX_META_DEPTH and _depth(text) > MAX_META_DEPTH:
-        raise CheckpointError(f"{path.name}: metadata nested {_depth(text)} deep, over the "
+    if text.count("[") + text.count("{") > MAX_META_DEPTH and json_depth(text) > MAX_META_DEPTH:
+        raise CheckpointError(f"{path.name}: metadata nested {json_depth(text)} deep, over the "
                               f"limit of {MAX_META_DEPTH}")
     try:
         return json.loads(text)
     except (ValueError, RecursionError) as e:
         raise CheckpointError(f"{path.name}: metadata is not valid JSON ({e})") from None
-
-
-def _depth(text: str) -> int:
-    """How deep JSON text nests, counted before parsing (json.loads recurses once per level)."""
-    depth = deepest = 0
-    in_string = escaped = False
-    for ch in text:
-        if in_string:
-            escaped, in_string = (False, True) if escaped else (ch == "\\", ch != '"')
-        elif ch == '"':
-            in_string = True
-        elif ch in "[{":
-            depth += 1
-            deepest = max(deepest, depth)
-        elif ch in "]}":
-            depth -= 1
-    return deepest
 
 
 def check_meta(meta: object, path: Path) -> dict:
