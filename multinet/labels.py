@@ -12,6 +12,12 @@ kept, the oldest are folded into `base`, the effective modes they left as run-le
 then costs about the same at the 10,000th as at the 1,000th (issue 19 measured 19 ms at 1 and
 239 ms at 3,900 through the API when every edit was kept; `benchmarks/labels_bench.py`).
 A sidecar with a base is format version 2, which an older reader refuses rather than mislabel.
+
+Beside mode edits the sidecar holds frame marks (`multinet.frame_marks`): exclusions (frames left
+out of the data, with a reason), inclusions (an exclusion taken back) and review marks. They share
+the version counter, the undo stack, the stale refusal, the atomic save and the fold. A sidecar
+with any mark is format version 3, so a reader that knows only modes refuses it rather than train
+on frames a person excluded; sidecars without marks are written as before.
 """
 
 from __future__ import annotations
@@ -29,14 +35,30 @@ from pathlib import Path
 import numpy as np
 
 from multinet.atomic import fsync_dir
+from multinet.frame_marks import (
+    ExcludeEdit,
+    FoldedMarks,
+    IncludeEdit,
+    MarkEdit,
+    ReviewEdit,
+    check_reason,
+    exclusion_segments,
+    fold_marks,
+    is_mark,
+    mark_from_json,
+    mark_to_json,
+    mask_of,
+    reviewed_mask,
+    true_ranges,
+)
 from multinet.h5_safety import UnsafeFileError, parse_json
 from multinet.links import LinkError, open_lock, refuse_link
 from multinet.modes import to_segments
 from multinet.runs import Run
 
 LABELS_FORMAT = "multinet-labels"
-LABELS_VERSION = 2  # written when edits were folded into `base`; else version 1, as before
-READS = (1, 2)
+LABELS_VERSION = 3  # 3: frame marks present; 2: edits folded into `base`; else 1, as before
+READS = (1, 2, 3)
 LABELS_SUFFIX = ".labels.json"
 UNDO_DEPTH = 100  # edits always undoable; up to twice as many are kept between folds
 MAX_SIDECAR_CHARS = 64 << 20  # a sidecar is a few KB; a larger one is not ours
@@ -71,14 +93,16 @@ class LabelEdit:
 
 @dataclass
 class Labels:
-    """A run's labels: `base` (folded edits, as segments) then the undoable `edits` in order."""
+    """A run's labels: `base` and `marks` (folded edits, as segments) then the undoable `edits`
+    (mode edits and frame marks, one stack) in order."""
 
     run_id: str
     n_frames: int
     version: int = 0
-    edits: list[LabelEdit] = field(default_factory=list)
+    edits: list[LabelEdit | MarkEdit] = field(default_factory=list)
     base: list[tuple[int, int, int]] = field(default_factory=list)  # (start, stop, mode)
-    folded: int = 0  # how many edits `base` holds
+    folded: int = 0  # how many edits `base` and `marks` hold
+    marks: FoldedMarks = field(default_factory=lambda: FoldedMarks([], []))
 
     def apply_to(self, recorded: np.ndarray) -> np.ndarray:
         """The effective per-frame behavioral modes: recorded modes with the edits in order."""
@@ -86,8 +110,30 @@ class Labels:
         for start, stop, mode in self.base:
             out[start:stop] = mode
         for e in self.edits:
-            out[e.start : e.stop] = e.mode
+            if isinstance(e, LabelEdit):
+                out[e.start : e.stop] = e.mode
         return out
+
+    def exclusions(self) -> list[tuple[int, int, str]]:
+        """The excluded frame ranges (start, stop, reason), in frame order."""
+        return exclusion_segments(self.n_frames, self.marks.excluded, self.edits)
+
+    def excluded(self, n: int | None = None) -> np.ndarray:
+        """(n,) bool, n = the run's frames by default: True where a frame is excluded."""
+        return mask_of(self.n_frames if n is None else n, self.exclusions())
+
+    def reviewed(self, n: int | None = None) -> np.ndarray:
+        """(n,) bool, n = the run's frames by default: True where a moment was reviewed."""
+        return reviewed_mask(self.n_frames if n is None else n, self.marks.reviewed, self.edits)
+
+    def reviewed_ranges(self) -> list[tuple[int, int]]:
+        """The reviewed moments as maximal [start, stop) ranges."""
+        return true_ranges(self.reviewed())
+
+    def has_marks(self) -> bool:
+        """Any frame mark, kept or folded: the sidecar is then format version 3."""
+        return bool(self.marks.excluded or self.marks.reviewed
+                    or any(is_mark(e) for e in self.edits))
 
     def fold(self, recorded: np.ndarray, keep: int = UNDO_DEPTH) -> None:
         """Fold all but the newest `keep` edits into `base`; the effective modes do not change."""
@@ -99,19 +145,25 @@ class Labels:
         marked = np.where(folded != recorded, folded, AS_RECORDED)
         self.base = [(s.start, s.stop, s.value) for s in to_segments(marked)
                      if s.value != AS_RECORDED]
+        self.marks = fold_marks(self.n_frames, self.marks, old)
         self.folded += len(old)
 
     def to_json(self) -> dict:
+        marks = self.has_marks()
         data = {
             "format": LABELS_FORMAT,
-            "format_version": 2 if self.folded else 1,
+            "format_version": 3 if marks else 2 if self.folded else 1,
             "run_id": self.run_id,
             "n_frames": self.n_frames,
             "version": self.version,
-            "edits": [dict(vars(e)) for e in self.edits],  # not asdict: it deep-copies, 5x slower
+            # not asdict: it deep-copies, 5x slower
+            "edits": [mark_to_json(e) if is_mark(e) else dict(vars(e)) for e in self.edits],
         }
         if self.folded:
             data |= {"folded": self.folded, "base": [list(seg) for seg in self.base]}
+        if self.marks.excluded or self.marks.reviewed:
+            data |= {"excluded": [list(seg) for seg in self.marks.excluded],
+                     "reviewed": [list(seg) for seg in self.marks.reviewed]}
         return data
 
 
@@ -128,10 +180,12 @@ def _int(value: object, what: str) -> int:
     return value
 
 
-def _edit(e: object) -> LabelEdit:
+def _edit(e: object) -> LabelEdit | MarkEdit:
     """One edit of a sidecar, its fields type-checked (range checks are load_labels')."""
     if not isinstance(e, dict):
         raise TypeError(f"an edit must be an object, not {type(e).__name__}")
+    if "kind" in e:
+        return mark_from_json(e)
     edit = LabelEdit(**e)
     for name in ("start", "stop", "mode", "made_on"):
         _int(getattr(edit, name), name)
@@ -153,8 +207,13 @@ def _parse(data: object, source: Path) -> Labels:
         edits = [_edit(e) for e in data["edits"]]
         base = [(_int(a, "start"), _int(b, "stop"), _int(m, "mode"))
                 for a, b, m in data.get("base", [])]
+        marks = FoldedMarks(
+            [(_int(a, "start"), _int(b, "stop"), check_reason(r))
+             for a, b, r in data.get("excluded", [])],
+            [(_int(a, "start"), _int(b, "stop")) for a, b in data.get("reviewed", [])],
+        )
         return Labels(str(data["run_id"]), int(data["n_frames"]), int(data["version"]), edits,
-                      base, int(data.get("folded", 0)))
+                      base, int(data.get("folded", 0)), marks)
     except (KeyError, TypeError, ValueError) as e:
         raise LabelFormatError(f"{source}: malformed labels file ({e})") from None
 
@@ -179,12 +238,21 @@ def load_labels(run: Run) -> Labels:
             "move the labels file away"
         )
     n, n_modes = len(run), len(run.behavioral_names)
-    ranges = [(e.start, e.stop, e.mode) for e in labels.edits] + labels.base
-    for start, stop, mode in ranges:  # a hand-edited sidecar must not crash, or mislabel, a run
-        if not (0 <= start < stop <= n and 0 <= mode < n_modes):
+    modes = [(e.start, e.stop, e.mode) for e in labels.edits if isinstance(e, LabelEdit)]
+    for start, stop, mode in modes + labels.base:  # a hand-edited sidecar must not crash, or
+        if not (0 <= start < stop <= n and 0 <= mode < n_modes):  # mislabel, a run
             raise LabelFormatError(
                 f"{path}: edit of frames [{start}, {stop}) to mode {mode} does not fit a "
                 f"run of {n} frames and {n_modes} modes; move the labels file away"
+            )
+    marks = [(e.start, e.stop, e.kind) for e in labels.edits if is_mark(e)]
+    marks += [(a, b, "exclude") for a, b, _ in labels.marks.excluded]
+    marks += [(a, b, "review") for a, b in labels.marks.reviewed]
+    for start, stop, kind in marks:
+        if not 0 <= start < stop <= n:
+            raise LabelFormatError(
+                f"{path}: {kind} mark of frames [{start}, {stop}) does not fit a run of {n} "
+                "frames; move the labels file away"
             )
     return labels
 
@@ -230,28 +298,67 @@ def _check_version(labels: Labels, version: int) -> None:
         raise StaleLabelsError(version, labels.version)
 
 
-def apply_edit(
-    run: Run, start: int, stop: int, mode: int, *, version: int, undo_depth: int = UNDO_DEPTH
-) -> Labels:
-    """Set frames [start, stop) to `mode`, if the labels are still at `version`.
-
-    More than `2 * undo_depth` kept edits are folded down to the newest `undo_depth`.
-    """
+def _check_range(run: Run, start: int, stop: int) -> None:
     n = len(run)
     if not 0 <= start < stop <= n:
         raise ValueError(f"frame range [{start}, {stop}) is empty or outside the run's 0..{n}")
-    if not 0 <= mode < len(run.behavioral_names):
-        names = ", ".join(f"{i} {name}" for i, name in enumerate(run.behavioral_names))
-        raise ValueError(f"behavioral mode {mode} is not one of {names}")
+
+
+def _append(run: Run, make, version: int, undo_depth: int) -> Labels:  # noqa: ANN001
+    """Append the edit `make(at)` if the labels are still at `version`; fold; save atomically.
+
+    More than `2 * undo_depth` kept edits are folded down to the newest `undo_depth`.
+    """
     with _locked(run) as labels:
         _check_version(labels, version)
-        at = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        labels.edits.append(LabelEdit(start, stop, mode, version, at))
+        labels.edits.append(make(datetime.now(timezone.utc).isoformat(timespec="seconds")))
         labels.version += 1
         if len(labels.edits) > 2 * undo_depth:
             labels.fold(run.behavioral, undo_depth)
         save_labels(labels_path(run.path), labels)
         return labels
+
+
+def apply_edit(
+    run: Run, start: int, stop: int, mode: int, *, version: int, undo_depth: int = UNDO_DEPTH
+) -> Labels:
+    """Set frames [start, stop) to `mode`, if the labels are still at `version`."""
+    _check_range(run, start, stop)
+    if not 0 <= mode < len(run.behavioral_names):
+        names = ", ".join(f"{i} {name}" for i, name in enumerate(run.behavioral_names))
+        raise ValueError(f"behavioral mode {mode} is not one of {names}")
+    return _append(run, lambda at: LabelEdit(start, stop, mode, version, at), version, undo_depth)
+
+
+def exclude_frames(
+    run: Run, start: int, stop: int, reason: str = "", *, version: int,
+    undo_depth: int = UNDO_DEPTH,
+) -> Labels:
+    """Exclude frames [start, stop) from the data (with `reason`), if still at `version`."""
+    _check_range(run, start, stop)
+    check_reason(reason)
+    return _append(run, lambda at: ExcludeEdit(start, stop, reason, version, at), version,
+                   undo_depth)
+
+
+def include_frames(
+    run: Run, start: int, stop: int, *, version: int, undo_depth: int = UNDO_DEPTH
+) -> Labels:
+    """Take frames [start, stop) back into the data, if the labels are still at `version`."""
+    _check_range(run, start, stop)
+    return _append(run, lambda at: IncludeEdit(start, stop, version, at), version, undo_depth)
+
+
+def review_frames(
+    run: Run, start: int, stop: int, reviewed: bool = True, *, version: int,
+    undo_depth: int = UNDO_DEPTH,
+) -> Labels:
+    """Mark moments [start, stop) reviewed (or not), if the labels are still at `version`."""
+    _check_range(run, start, stop)
+    if not isinstance(reviewed, bool):
+        raise ValueError(f"reviewed must be True or False, not {reviewed!r}")
+    return _append(run, lambda at: ReviewEdit(start, stop, reviewed, version, at), version,
+                   undo_depth)
 
 
 def undo_edit(run: Run, *, version: int) -> Labels:
