@@ -128,15 +128,33 @@ def gap_frames(timestamps: np.ndarray) -> np.ndarray:
     return np.append(gaps > 2.0 * float(np.median(gaps)), False)
 
 
+def moment_frames(t: np.ndarray, stride: int) -> np.ndarray:
+    """(m, 12) the frames moment(s) t are made of: images t-1 and t, then the 10 targets."""
+    t = np.asarray(t, dtype=np.int64)
+    return np.concatenate((t[:, None] - 1, t[:, None], target_frames(t, stride)), axis=1)
+
+
+def excluded_moments(t: np.ndarray, stride: int, excluded: np.ndarray) -> np.ndarray:
+    """(m,) bool: is moment t out because a person excluded one of its frames?
+
+    The one rule for exclusions (`multinet.labels`, Labels.excluded): a moment is out if ANY of
+    its 2 image frames or 10 target frames is excluded. Training, evaluation, experiments,
+    DAgger and the server's scores all reach it through `valid_moments`.
+    """
+    return np.asarray(excluded, dtype=bool)[moment_frames(t, stride)].any(axis=1)
+
+
 def valid_moments(
-    timestamps: np.ndarray, usable: np.ndarray, stride: int, side: np.ndarray | None = None
+    timestamps: np.ndarray, usable: np.ndarray, stride: int, side: np.ndarray | None = None,
+    excluded: np.ndarray | None = None,
 ) -> np.ndarray:
     """Frames t (int64, ascending) that make valid moments.
 
     Valid: frames t-1 .. t + 10 * stride exist with no timestamp gap over two frame periods;
     t and its 10 target frames are `usable` (their operation mode is one trained on: the targets
-    must be a person's driving, not the network's); and, when `side` is given, every frame of
-    t-1 .. t + 10 * stride has side True, so no frame serves both training and validation.
+    must be a person's driving, not the network's); when `side` is given, every frame of
+    t-1 .. t + 10 * stride has side True, so no frame serves both training and validation; and,
+    when `excluded` is given, no frame of the moment is excluded (`excluded_moments`).
     """
     n, span = len(timestamps), N_STEPS * stride
     t = np.arange(1, n - span, dtype=np.int64)  # (m,) t-1 >= 0 and t + span <= n - 1
@@ -147,6 +165,8 @@ def valid_moments(
     ok &= usable[needed].all(axis=1)
     if side is not None:
         ok &= ~_window_any(~side, t - 1, span + 2)
+    if excluded is not None:
+        ok &= ~excluded_moments(t, stride, excluded)
     return t[ok]
 
 
@@ -189,7 +209,8 @@ def index_run(path: Path, config: MomentConfig, split: Split) -> RunMoments:
                 val_fraction=config.val_fraction, seed=config.split_seed,
             )
             side = val if split == "val" else ~val
-        frames = valid_moments(run.timestamps, usable, config.stride, side)
+        excluded = labels.excluded(len(run))  # frames a person left out of the data
+        frames = valid_moments(run.timestamps, usable, config.stride, side, excluded)
         return RunMoments(
             path=Path(path),
             run_id=run.run_id,
@@ -455,11 +476,13 @@ __all__ = [
     "MomentError",
     "ModeBalancedBatchSampler",
     "RunMoments",
+    "excluded_moments",
     "gap_frames",
     "images_to_input",
     "index_run",
     "mode_to_input",
     "moment_at",
+    "moment_frames",
     "moment_loader",
     "scale_images",
     "target_frames",

@@ -3,9 +3,11 @@
 A request for a run's predictions never waits on the network: the first one queues the run on a
 background thread and gets "computing" with the progress; later ones get the cached result. The
 cache key is (model, the checkpoint files' stamps, run_id, a digest of the effective behavioral
-modes), since the mode is an input: relabelling a run makes new predictions, undoing finds the
-old ones again. Results also go to `WORKSPACE/.cache/predictions/` (atomic), so a restarted
-server does not recompute. A single moment is cheap (about 10 ms) and is computed on the spot.
+modes and exclusions), since the mode is an input and exclusions move the split: relabelling a
+run makes new predictions, undoing finds the old ones again. Results also go to
+`WORKSPACE/.cache/predictions/` (atomic), keyed by the modes alone (an exclusion rescoring reads
+them back, it does not predict again), so a restarted server does not recompute. A single
+moment is cheap (about 10 ms) and is computed on the spot.
 
 What a prediction means is `multinet.predict`'s: the run's labels reach the model through its
 mode map, prediction k of moment t belongs to frame t + (k+1) * stride, and the per-frame
@@ -201,8 +203,9 @@ class LiveModels:
             return self._fail(key, Failed(str(e), 422))
         with self._lock:
             pending = self._pending.setdefault(key, Pending())
-        self._pool.submit(self._compute, key, predictor, entry, modes, state.behavioral, config,
-                          pending)
+        values_file = self._cache_file(model, stamp, entry.run.run_id, state.modes_digest)
+        self._pool.submit(self._compute, key, values_file, predictor, entry, modes,
+                          state.behavioral, config, pending)
         return pending
 
     def _fail(self, key: tuple[str, ...], failed: Failed) -> Failed:
@@ -230,13 +233,15 @@ class LiveModels:
                 )
             time.sleep(0.05)
 
-    def _cache_file(self, key: tuple[str, ...]) -> Path:
-        model, stamp, run_id, digest = key
-        return self.workspace.cache / "predictions" / f"{model}-{stamp}" / f"{run_id}-{digest}.npy"
+    def _cache_file(self, model: str, stamp: str, run_id: str, modes_digest: str) -> Path:
+        """The values on disk: keyed by the modes alone, as exclusions do not change them."""
+        folder = self.workspace.cache / "predictions" / f"{model}-{stamp}"
+        return folder / f"{run_id}-{modes_digest}.npy"
 
     def _compute(
         self,
         key: tuple[str, ...],
+        path: Path,
         predictor: Any,
         entry: OpenRun,
         modes: np.ndarray,
@@ -248,7 +253,6 @@ class LiveModels:
         from multinet.predict import PredictionError, predict_run
 
         try:
-            path = self._cache_file(key)
             values = _load_npy(path, len(entry.run))
             if values is None:
                 values = predict_run(

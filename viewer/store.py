@@ -41,7 +41,8 @@ class LabelState:
 
     labels: Labels
     behavioral: np.ndarray  # (N,) uint8, effective
-    digest: str  # of the effective modes: a cache key that changes when the labels do
+    digest: str  # of the effective modes and exclusions: a key that changes when they do
+    modes_digest: str  # of the effective modes alone: what a model's predictions depend on
     summary: RunSummary
 
 
@@ -65,11 +66,22 @@ class OpenRun:
             state = LabelState(
                 labels,
                 behavioral,
-                hashlib.sha1(behavioral.tobytes()).hexdigest()[:16],
+                _digest(behavioral, labels.exclusions()),
+                _digest(behavioral, []),
                 self.run.summary(behavioral),
             )
             self._labels = (stamp, state)
             return state
+
+
+def _digest(behavioral: np.ndarray, exclusions: list[tuple[int, int, str]]) -> str:
+    """What a prediction's scores depend on in the labels: the effective modes, and the
+    excluded ranges (they leave the split); reviews and reasons do not enter. Without
+    exclusions the digest is the modes' alone, as before, so cached predictions stay valid."""
+    h = hashlib.sha1(behavioral.tobytes())
+    if exclusions:
+        h.update(np.array([(a, b) for a, b, _ in exclusions], dtype=np.int64).tobytes())
+    return h.hexdigest()[:16]
 
 
 def _stamp(path: Path) -> tuple[int, int] | None:
