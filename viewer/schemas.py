@@ -9,6 +9,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
+from multinet.frame_marks import MAX_REASON_CHARS
+
 JobKind = Literal["sample", "train", "experiment", "evaluate", "export", "validate", "dagger",
                   "export-model"]
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
@@ -77,11 +79,30 @@ class SignalsPublic(BaseModel):
 
 
 class LabelEditPublic(BaseModel):
+    """One undoable edit; `kind` says which: a mode edit has `mode`, an exclusion `reason`,
+    a review mark `reviewed` (an inclusion has neither)."""
+
+    kind: Literal["mode", "exclude", "include", "review"] = "mode"
     start: int
     stop: int
-    mode: str
+    mode: str | None = None
+    reason: str | None = None
+    reviewed: bool | None = None
     made_on: int
     at: str
+
+
+class ExclusionPublic(BaseModel):
+    """Frames [start, stop) excluded from training and evaluation, and why."""
+
+    start: int
+    stop: int
+    reason: str
+
+
+class FrameRangePublic(BaseModel):
+    start: int
+    stop: int
 
 
 class LabelsPublic(BaseModel):
@@ -92,6 +113,12 @@ class LabelsPublic(BaseModel):
     segments: list[SegmentPublic]
     folded_edits: int = Field(
         0, description="older edits folded into the labels: kept in effect, no longer undoable"
+    )
+    exclusions: list[ExclusionPublic] = Field(
+        default_factory=list, description="excluded frame ranges, in frame order"
+    )
+    reviewed: list[FrameRangePublic] = Field(
+        default_factory=list, description="reviewed moments as maximal frame ranges"
     )
 
 
@@ -105,6 +132,25 @@ class LabelEditIn(BaseModel):
 
 
 class LabelUndoIn(BaseModel):
+    version: int = Field(ge=0, le=MAX_FRAME)
+
+
+class ExclusionIn(BaseModel):
+    """Exclude frames [start, stop) from the data (or with `include`, take them back)."""
+
+    start: int = Field(ge=0, le=MAX_FRAME)
+    stop: int = Field(ge=0, le=MAX_FRAME)
+    reason: str = Field("", max_length=MAX_REASON_CHARS, examples=["camera covered"])
+    include: bool = Field(False, description="take the frames back in: clear any exclusion")
+    version: int = Field(ge=0, le=MAX_FRAME)
+
+
+class ReviewIn(BaseModel):
+    """Mark moments [start, stop) reviewed (or, with reviewed false, not reviewed)."""
+
+    start: int = Field(ge=0, le=MAX_FRAME)
+    stop: int = Field(ge=0, le=MAX_FRAME)
+    reviewed: bool = True
     version: int = Field(ge=0, le=MAX_FRAME)
 
 

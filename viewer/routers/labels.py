@@ -1,13 +1,37 @@
-"""Labels: read a run's behavioral-mode labels, apply an edit made on a named version, undo."""
+"""Labels: read a run's behavioral-mode labels and frame marks (exclusions, reviews), apply an
+edit made on a named version, undo the latest edit of any kind."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from fastapi import APIRouter, HTTPException
 
-from multinet.labels import LabelFormatError, Labels, StaleLabelsError, apply_edit, undo_edit
+from multinet.frame_marks import ExcludeEdit, ReviewEdit
+from multinet.labels import (
+    LabelEdit,
+    LabelFormatError,
+    Labels,
+    StaleLabelsError,
+    apply_edit,
+    exclude_frames,
+    include_frames,
+    review_frames,
+    undo_edit,
+)
 from viewer.deps import RunDep
 from viewer.routers.runs import NOT_FOUND, segments
-from viewer.schemas import ErrorPublic, LabelEditIn, LabelEditPublic, LabelsPublic, LabelUndoIn
+from viewer.schemas import (
+    ErrorPublic,
+    ExclusionIn,
+    ExclusionPublic,
+    FrameRangePublic,
+    LabelEditIn,
+    LabelEditPublic,
+    LabelsPublic,
+    LabelUndoIn,
+    ReviewIn,
+)
 from viewer.store import OpenRun
 
 router = APIRouter(prefix="/runs/{name}/labels", tags=["labels"])
@@ -26,15 +50,26 @@ def labels_public(entry: OpenRun, labels: Labels | None = None) -> LabelsPublic:
         run=entry.name,
         version=labels.version,
         frames=labels.n_frames,
-        edits=[
-            LabelEditPublic(
-                start=e.start, stop=e.stop, mode=_name(names, e.mode), made_on=e.made_on, at=e.at
-            )
-            for e in labels.edits
-        ],
+        edits=[_edit_public(e, names) for e in labels.edits],
         segments=segments(effective, names),
         folded_edits=labels.folded,
+        exclusions=[ExclusionPublic(start=a, stop=b, reason=r) for a, b, r in labels.exclusions()],
+        reviewed=[FrameRangePublic(start=a, stop=b) for a, b in labels.reviewed_ranges()],
     )
+
+
+def _edit_public(e: object, names: tuple[str, ...]) -> LabelEditPublic:
+    """One edit of any kind as the page lists it."""
+    extra: dict[str, object] = {}
+    if isinstance(e, LabelEdit):
+        extra = {"mode": _name(names, e.mode)}
+    elif isinstance(e, ExcludeEdit):
+        extra = {"reason": e.reason}
+    elif isinstance(e, ReviewEdit):
+        extra = {"reviewed": e.reviewed}
+    kind = "mode" if isinstance(e, LabelEdit) else e.kind  # type: ignore[attr-defined]
+    return LabelEditPublic(kind=kind, start=e.start, stop=e.stop,  # type: ignore[attr-defined]
+                           made_on=e.made_on, at=e.at, **extra)  # type: ignore[attr-defined]
 
 
 def _name(names: tuple[str, ...], mode: int) -> str:
@@ -58,10 +93,35 @@ def create_label_edit(entry: RunDep, edit: LabelEditIn) -> LabelsPublic:
         raise HTTPException(
             422, f"unknown behavioral mode {edit.mode!r}; choose one of {', '.join(names)}"
         )
+    mode = names.index(edit.mode)
+    return _saved(entry, lambda: apply_edit(entry.run, edit.start, edit.stop, mode,
+                                            version=edit.version))
+
+
+@router.post("/exclusions", response_model=LabelsPublic,
+             responses={**NOT_FOUND, **CONFLICT, **BAD_EDIT})
+def create_exclusion(entry: RunDep, edit: ExclusionIn) -> LabelsPublic:
+    """Exclude frames [start, stop) from training and evaluation (with `include`: take them
+    back), if the labels are still at `version`; undone by /undo like any edit."""
+    if edit.include:
+        return _saved(entry, lambda: include_frames(entry.run, edit.start, edit.stop,
+                                                    version=edit.version))
+    return _saved(entry, lambda: exclude_frames(entry.run, edit.start, edit.stop, edit.reason,
+                                                version=edit.version))
+
+
+@router.post("/reviews", response_model=LabelsPublic,
+             responses={**NOT_FOUND, **CONFLICT, **BAD_EDIT})
+def create_review(entry: RunDep, edit: ReviewIn) -> LabelsPublic:
+    """Mark moments [start, stop) reviewed (or not), if the labels are still at `version`."""
+    return _saved(entry, lambda: review_frames(entry.run, edit.start, edit.stop, edit.reviewed,
+                                               version=edit.version))
+
+
+def _saved(entry: RunDep, save: Callable[[], Labels]) -> LabelsPublic:
+    """Run one save: 409 when stale, 422 with the reason for a bad range or unreadable labels."""
     try:
-        labels = apply_edit(
-            entry.run, edit.start, edit.stop, names.index(edit.mode), version=edit.version
-        )
+        labels = save()
     except StaleLabelsError as e:
         raise HTTPException(409, str(e)) from None
     except ValueError as e:  # includes LabelFormatError
