@@ -237,6 +237,35 @@ class RunWriter:
                     f"{name} frame must be uint8 {(self.height, self.width, 3)}, "
                     f"got {img.dtype} {img.shape}"
                 )
+        self._add(left, right, timestamp, steer, motor, behavioral, operation)
+
+    def append_jpeg(
+        self,
+        left: bytes,
+        right: bytes,
+        *,
+        timestamp: float,
+        steer: float,
+        motor: float,
+        behavioral: int,
+        operation: int = OperationMode.EXPERT,
+    ) -> None:
+        """Add one frame given as JPEG files (a jpeg run only), stored as they are.
+
+        For copying frames from run to run (`multinet.curate`): decoding and encoding again
+        would lose quality with every copy. Each header must declare the run's H x W.
+        """
+        if self.encoding != "jpeg":
+            raise ValueError("append_jpeg needs a run written with encoding='jpeg'")
+        for name, data in (("left", left), ("right", right)):
+            h, w, *_ = simplejpeg.decode_jpeg_header(data)
+            if (h, w) != (self.height, self.width):
+                raise ValueError(f"{name} JPEG is {h}x{w}, the run is {self.height}x{self.width}")
+        self._add(left, right, timestamp, steer, motor, behavioral, operation)
+
+    def _add(self, left: np.ndarray | bytes, right: np.ndarray | bytes, timestamp: float,
+             steer: float, motor: float, behavioral: int, operation: int) -> None:
+        """Check the signals and buffer one frame (images as arrays, or JPEG bytes as given)."""
         if not timestamp > self._last_t:
             raise ValueError(f"timestamps must increase: {timestamp} after {self._last_t}")
         for name, v in (("steer", steer), ("motor", motor)):
@@ -247,8 +276,9 @@ class RunWriter:
         self._last_t = timestamp
         p = self._pending
         if self.encoding == "jpeg":
-            p["camera/left"].append(encode_jpeg(left, self.jpeg_quality))
-            p["camera/right"].append(encode_jpeg(right, self.jpeg_quality))
+            for key, img in (("camera/left", left), ("camera/right", right)):
+                as_jpeg = img if isinstance(img, bytes) else encode_jpeg(img, self.jpeg_quality)
+                p[key].append(as_jpeg)
         else:
             p["camera/left"].append(left)
             p["camera/right"].append(right)
@@ -556,6 +586,19 @@ class Run:
                 f"{MAX_EXTRA_BYTES} bytes a reader loads"
             )
         return ds[...]
+
+    def extra_datasets(self) -> list[str]:
+        """Names of the datasets stored beyond the format's own (`world/path`, `sim/pose`).
+
+        The file's layout was checked when it was opened: no links leave it.
+        """
+        names: list[str] = []
+        own = {*RunWriter._keys(), *(f"camera/{c}_offsets" for c in CAMERAS)}
+        self._file().visititems(
+            lambda name, obj: names.append(name)
+            if isinstance(obj, h5py.Dataset) and name not in own else None
+        )
+        return sorted(names)
 
     def dataset_attrs(self, name: str) -> dict[str, Any]:
         f = self._file()

@@ -12,6 +12,8 @@ import argparse
 from pathlib import Path
 
 from viewer.commands import CommandError
+from viewer.commands.run_choice import run_file as _run_file
+from viewer.commands.run_choice import workspace_of as _workspace_of
 
 HELP = "export a run (and models' predictions) as a Rerun .rrd recording"
 
@@ -31,32 +33,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames between a moment's 10 values, as the models were trained (1)")
     p.add_argument("--batch-size", type=int, default=64,
                    help="moments per forward pass when predicting (64)")
-
-
-def _workspace_of(run_file: Path, given: Path | None) -> Path | None:
-    if given is not None:
-        return given
-    for parent in run_file.resolve().parents:
-        if parent.name == "runs":
-            return parent.parent
-    return None
-
-
-def _run_file(run: str, workspace: Path | None) -> Path:
-    path = Path(run)
-    if path.suffix == ".h5" or path.exists():
-        if not path.is_file():
-            raise CommandError(f"no such run file: {path}")
-        return path
-    if workspace is None:
-        raise CommandError(f"no run file {run!r}; give a path to a .h5 file or --workspace DIR")
-    from viewer.workspace import Workspace
-
-    index = Workspace.open(workspace, create=False).run_index()
-    if run not in index:
-        known = ", ".join(sorted(index)[:10]) or "none"
-        raise CommandError(f"no run named {run!r} in {workspace}/runs (runs: {known})")
-    return index[run]
 
 
 def _find_model(name: str, models_dir: Path | None):  # -> ModelInfo
