@@ -249,6 +249,7 @@ class PalettePublic(BaseModel):
     behavioral: dict[str, str]
     operation: dict[str, str]
     fallback: str
+    excluded: str = Field(description="the hatch over excluded frames on the timeline")
 
 
 class PathPublic(BaseModel):

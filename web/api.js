@@ -124,6 +124,8 @@ export const frameUrl = (run, index, camera) =>
 export const getLabels = (run) => getJson(`/runs/${enc(run)}/labels`);
 export const editLabels = (run, edit) => postJson(`/runs/${enc(run)}/labels/edits`, edit);
 export const undoLabels = (run, version) => postJson(`/runs/${enc(run)}/labels/undo`, { version });
+export const excludeFrames = (run, edit) => postJson(`/runs/${enc(run)}/labels/exclusions`, edit);
+export const reviewFrames = (run, edit) => postJson(`/runs/${enc(run)}/labels/reviews`, edit);
 
 export const listModels = () => getJson('/models');
 

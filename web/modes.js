@@ -10,6 +10,7 @@ const FALLBACK = {
   behavioral: { direct: '#3f7fe0', follow: '#2fa36b', furtive: '#e0932b' },
   operation: { expert: '#c9ced6', autonomous: '#8fb3e8', correctional: '#e5484d' },
   fallback: '#888888',
+  excluded: '#1b1f24',
 };
 
 const HEX = /^#[0-9a-fA-F]{6}$/;
@@ -48,6 +49,8 @@ export function setPalette(p) {
     behavioral: colourMap(p.behavioral, 'behavioral'),
     operation: colourMap(p.operation, 'operation'),
     fallback: colour(p.fallback, 'fallback'),
+    // a server from before exclusions sends none: keep the page's own
+    excluded: p.excluded === undefined ? FALLBACK.excluded : colour(p.excluded, 'excluded'),
   };
   palette = next;
   fromServer = true;
@@ -76,6 +79,7 @@ export function resetPalette() {
 export const paletteFromServer = () => fromServer;
 export const groundTruthColor = () => palette.ground_truth;
 export const fallbackColor = () => palette.fallback;
+export const excludedColor = () => palette.excluded;
 export const modeColor = (name) => palette.behavioral[name] || palette.fallback;
 export const operationColor = (name) => palette.operation[name] || palette.fallback;
 
@@ -93,7 +97,7 @@ export function modelColor(name, known = knownModels) {
 
 /** The CSS custom properties of the palette (style.css draws swatches with them). */
 export function paletteCss() {
-  const vars = { '--ground-truth': palette.ground_truth };
+  const vars = { '--ground-truth': palette.ground_truth, '--excluded': palette.excluded };
   for (const [k, v] of Object.entries(palette.behavioral)) vars[`--${k}`] = v;
   for (const [k, v] of Object.entries(palette.operation)) vars[`--op-${k}`] = v;
   return vars;

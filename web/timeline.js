@@ -7,6 +7,7 @@
 import { addPainter, framesDrawn, invalidate } from './render.js';
 import { modeNames, seek, state, subscribe, update } from './state.js';
 import { modeColor, operationColor, toSegments } from './modes.js';
+import { drawExclusions } from './exclusions.js';
 
 const ROWS = { operation: [4, 14], behavioral: [20, 30], range: [54, 14], ticks: [70, 14] };
 const HEIGHT = 86;
@@ -55,6 +56,8 @@ function drawBands() {
   for (const seg of toSegments(sig.operation)) span(seg, ROWS.operation, operationColor(ops[seg.value]));
   const names = modeNames();
   for (const seg of toSegments(sig.behavioral)) span(seg, ROWS.behavioral, modeColor(names[seg.value]));
+  const [top] = ROWS.operation;
+  canvas.dataset.exclusions = drawExclusions(g, xOf, [top, ROWS.behavioral[0] + ROWS.behavioral[1] - top]).join(' ');
   g.fillStyle = '#eef0f3';
   g.fillRect(0, ROWS.range[0], cssWidth, ROWS.range[1]);
   g.fillStyle = '#8a929c';
@@ -158,7 +161,7 @@ export function initTimeline(root) {
   canvas.addEventListener('pointerup', pointerUp);
   canvas.addEventListener('pointercancel', pointerUp);
   new ResizeObserver(resize).observe(canvas);
-  subscribe(['signals', 'detail'], () => { bands = null; invalidate(); });
+  subscribe(['signals', 'detail', 'labels'], () => { bands = null; invalidate(); });
   subscribe(['frame', 'selection'], invalidate);
   addPainter(paint);
   resize();

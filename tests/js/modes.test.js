@@ -5,7 +5,7 @@ import assert from 'node:assert/strict';
 import { beforeEach, test } from 'node:test';
 
 import {
-  PaletteError, groundTruthColor, modeColor, modelColor, operationColor, paletteCss,
+  PaletteError, excludedColor, groundTruthColor, modeColor, modelColor, operationColor, paletteCss,
   paletteFromServer, resetPalette, setModelColors, setPalette, toSegments,
 } from '../../web/modes.js';
 
@@ -72,6 +72,17 @@ test('the CSS variables carry the palette', () => {
   assert.equal(css['--ground-truth'], '#112233');
   assert.equal(css['--furtive'], '#030303');
   assert.equal(css['--op-autonomous'], '#050505');
+});
+
+test('the excluded hatch colour: the server\'s, the page\'s own from an older server, never a bad one', () => {
+  const own = excludedColor();
+  setPalette(SERVER); // a server from before exclusions sends none
+  assert.equal(excludedColor(), own);
+  setPalette({ ...SERVER, excluded: '#0a0b0c' });
+  assert.equal(excludedColor(), '#0a0b0c');
+  assert.equal(paletteCss()['--excluded'], '#0a0b0c');
+  assert.throws(() => setPalette({ ...SERVER, excluded: 'black' }), PaletteError);
+  assert.equal(excludedColor(), '#0a0b0c');
 });
 
 test('run-length segments', () => {

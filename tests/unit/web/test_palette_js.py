@@ -19,6 +19,7 @@ def test_the_page_fallback_colours_are_the_one_palette() -> None:
           console.log(JSON.stringify({
             ground_truth: m.groundTruthColor(),
             fallback: m.fallbackColor(),
+            excluded: m.excludedColor(),
             behavioral: of(['direct', 'follow', 'furtive'], m.modeColor),
             operation: of(['expert', 'autonomous', 'correctional'], m.operationColor),
             models: names.map((k) => m.modelColor(k, names)),
@@ -31,4 +32,4 @@ def test_the_page_fallback_colours_are_the_one_palette() -> None:
     page = json.loads(proc.stdout)
     server = palette.public()
     assert page == {k: server[k] for k in ("ground_truth", "fallback", "behavioral", "operation",
-                                           "models")}
+                                           "models", "excluded")}
