@@ -116,13 +116,13 @@ def trim_run(src: Path, dest: Path, keep: Sequence[tuple[int, int]],
                        attrs=_rebased_attrs(run.attrs, frames, Path(src).name, keep),
                        behavioral_names=run.behavioral_names,
                        operation_names=run.operation_names, run_id=run_id) as writer:
-            add = writer.append_jpeg if run.encoding == "jpeg" else writer.append
-            read = run.jpeg if run.encoding == "jpeg" else run.frame
+            read = run.jpeg if run.encoding == "jpeg" else run.frame  # JPEG: bytes as stored
             for k, f in enumerate(frames.tolist()):
-                add(read(f, "left"), read(f, "right"),
-                    timestamp=float(signals["timestamps"][k]), steer=float(signals["steer"][k]),
-                    motor=float(signals["motor"][k]), behavioral=int(signals["behavioral"][k]),
-                    operation=int(signals["operation"][k]))
+                writer.append(read(f, "left"), read(f, "right"),
+                              timestamp=float(signals["timestamps"][k]),
+                              steer=float(signals["steer"][k]), motor=float(signals["motor"][k]),
+                              behavioral=int(signals["behavioral"][k]),
+                              operation=int(signals["operation"][k]))
                 if progress is not None:
                     progress(k + 1, len(frames))
             for name in run.extra_datasets():

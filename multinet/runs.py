@@ -221,8 +221,8 @@ class RunWriter:
 
     def append(
         self,
-        left: np.ndarray,
-        right: np.ndarray,
+        left: np.ndarray | bytes,
+        right: np.ndarray | bytes,
         *,
         timestamp: float,
         steer: float,
@@ -230,42 +230,25 @@ class RunWriter:
         behavioral: int,
         operation: int = OperationMode.EXPERT,
     ) -> None:
-        """Add one frame: the stereo pair (HxWx3 uint8) and the signals at its timestamp."""
+        """Add one frame: the stereo pair and the signals at its timestamp.
+
+        Frames are HxWx3 uint8 arrays, or, for a jpeg run, JPEG files (bytes) stored as they
+        are: copying frames from run to run (`multinet.curate`) must not decode and encode
+        again, which would lose quality with every copy. A JPEG's header must declare H x W.
+        """
         for name, img in (("left", left), ("right", right)):
-            if img.shape != (self.height, self.width, 3) or img.dtype != np.uint8:
+            if isinstance(img, bytes):
+                if self.encoding != "jpeg":
+                    raise ValueError(f"{name} frame is JPEG bytes; a raw run takes arrays")
+                h, w, *_ = simplejpeg.decode_jpeg_header(img)
+                if (h, w) != (self.height, self.width):
+                    raise ValueError(f"{name} JPEG is {h}x{w}, the run is "
+                                     f"{self.height}x{self.width}")
+            elif img.shape != (self.height, self.width, 3) or img.dtype != np.uint8:
                 raise ValueError(
                     f"{name} frame must be uint8 {(self.height, self.width, 3)}, "
                     f"got {img.dtype} {img.shape}"
                 )
-        self._add(left, right, timestamp, steer, motor, behavioral, operation)
-
-    def append_jpeg(
-        self,
-        left: bytes,
-        right: bytes,
-        *,
-        timestamp: float,
-        steer: float,
-        motor: float,
-        behavioral: int,
-        operation: int = OperationMode.EXPERT,
-    ) -> None:
-        """Add one frame given as JPEG files (a jpeg run only), stored as they are.
-
-        For copying frames from run to run (`multinet.curate`): decoding and encoding again
-        would lose quality with every copy. Each header must declare the run's H x W.
-        """
-        if self.encoding != "jpeg":
-            raise ValueError("append_jpeg needs a run written with encoding='jpeg'")
-        for name, data in (("left", left), ("right", right)):
-            h, w, *_ = simplejpeg.decode_jpeg_header(data)
-            if (h, w) != (self.height, self.width):
-                raise ValueError(f"{name} JPEG is {h}x{w}, the run is {self.height}x{self.width}")
-        self._add(left, right, timestamp, steer, motor, behavioral, operation)
-
-    def _add(self, left: np.ndarray | bytes, right: np.ndarray | bytes, timestamp: float,
-             steer: float, motor: float, behavioral: int, operation: int) -> None:
-        """Check the signals and buffer one frame (images as arrays, or JPEG bytes as given)."""
         if not timestamp > self._last_t:
             raise ValueError(f"timestamps must increase: {timestamp} after {self._last_t}")
         for name, v in (("steer", steer), ("motor", motor)):

@@ -160,7 +160,8 @@ def test_label_a_range_keep_it_after_reload_undo_and_conflict(page, server: Serv
         labels = api.get("/runs/sidewalk_001/labels").json()
     assert labels["version"] == 1
     assert labels["edits"][0] | {"at": None} == {
-        "start": start, "stop": stop + 1, "mode": "furtive", "made_on": 0, "at": None}
+        "kind": "mode", "start": start, "stop": stop + 1, "mode": "furtive", "reason": None,
+        "reviewed": None, "made_on": 0, "at": None}
     page.reload()
     page.wait_for_selector("body[data-ready='true']")
     expect(page.locator("[data-edits] li")).to_have_count(1)

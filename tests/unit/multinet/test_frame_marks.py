@@ -157,36 +157,31 @@ def test_folding_keeps_exclusions_and_reviews(make_run) -> None:
         assert data["format_version"] == 3 and "excluded" in data and "reviewed" in data
 
 
-@pytest.mark.parametrize("mark", [
-    {"kind": "exclude", "start": 0, "stop": 11, "reason": "", "made_on": 0, "at": ""},
-    {"kind": "review", "start": 3, "stop": 3, "reviewed": True, "made_on": 0, "at": ""},
-])
-def test_sidecar_marks_that_do_not_fit_the_run_are_refused(make_run, mark: dict) -> None:
-    path = make_run(n=10)
-    with Run(path) as run:
-        exclude_frames(run, 0, 2, version=0)
-        data = json.loads(labels_path(path).read_text())
-        data["edits"][0] = mark
-        labels_path(path).write_text(json.dumps(data))
-        with pytest.raises(LabelFormatError, match="mark of frames .* does not fit a run of 10"):
-            load_labels(run)
-
-
 @pytest.mark.parametrize("mark, message", [
-    ({"kind": "delete", "start": 0, "stop": 2, "made_on": 0}, "unknown edit kind"),
-    ({"kind": "exclude", "start": 0, "stop": 2, "reason": 7, "made_on": 0}, "reason must be"),
-    ({"kind": "review", "start": 0, "stop": 2, "reviewed": 1, "made_on": 0}, "reviewed must"),
-    ({"kind": "include", "start": "0", "stop": 2, "made_on": 0}, "start must be a whole"),
-    ({"kind": "include", "start": 0, "stop": 2, "made_on": 0, "extra": 1}, "unexpected"),
+    ({"kind": "exclude", "start": 0, "stop": 11, "reason": "", "made_on": 0, "at": ""},
+     "exclude mark of frames .* does not fit a run of 10"),
+    ({"kind": "review", "start": 3, "stop": 3, "reviewed": True, "made_on": 0, "at": ""},
+     "review mark of frames .* does not fit a run of 10"),
+    ({"kind": "delete", "start": 0, "stop": 2, "made_on": 0}, "malformed.*unknown edit kind"),
+    ({"kind": "exclude", "start": 0, "stop": 2, "reason": 7, "made_on": 0},
+     "malformed.*reason must be"),
+    ({"kind": "review", "start": 0, "stop": 2, "reviewed": 1, "made_on": 0},
+     "malformed.*reviewed must"),
+    ({"kind": "include", "start": "0", "stop": 2, "made_on": 0},
+     "malformed.*start must be a whole"),
+    ({"kind": "include", "start": 0, "stop": 2, "made_on": 0, "extra": 1},
+     "malformed.*unexpected"),
 ])
-def test_malformed_marks_are_a_format_error(make_run, mark: dict, message: str) -> None:
+def test_hand_edited_marks_that_are_malformed_or_do_not_fit_are_refused(
+    make_run, mark: dict, message: str
+) -> None:
     path = make_run(n=10)
     with Run(path) as run:
         exclude_frames(run, 0, 2, version=0)
         data = json.loads(labels_path(path).read_text())
         data["edits"][0] = mark
         labels_path(path).write_text(json.dumps(data))
-        with pytest.raises(LabelFormatError, match=f"malformed labels file.*{message}"):
+        with pytest.raises(LabelFormatError, match=message):
             load_labels(run)
 
 

@@ -122,3 +122,21 @@ def test_an_existing_name_or_a_path_as_name_is_refused(source: Path, capsys) -> 
     assert main(["curate", str(source), "--keep", "0:10", "--out", "../elsewhere"]) == 2
     assert "one path component" in capsys.readouterr().err
     assert not (source.parent.parent / "elsewhere.h5").exists()
+
+
+def test_run_writer_takes_stored_jpeg_bytes_of_its_size_only(tmp_path: Path) -> None:
+    """What curate copies frames with: JPEG files as they are, checked, never re-encoded."""
+    from multinet.runs import encode_jpeg
+
+    good, small = encode_jpeg(known_frame(3, 0)), encode_jpeg(known_frame(3, 0, 40, 60))
+    with RunWriter(tmp_path / "j.h5") as w:
+        w.append(good, good, timestamp=0.0, steer=0.5, motor=0.5, behavioral=0)
+        with pytest.raises(ValueError, match="left JPEG is 40x60, the run is 94x168"):
+            w.append(small, good, timestamp=1.0, steer=0.5, motor=0.5, behavioral=0)
+    with Run(tmp_path / "j.h5") as run:
+        assert run.jpeg(0) == good and len(run) == 1
+    with RunWriter(tmp_path / "r.h5", encoding="raw") as w:
+        with pytest.raises(ValueError, match="a raw run takes arrays"):
+            w.append(good, good, timestamp=0.0, steer=0.5, motor=0.5, behavioral=0)
+        w.append(known_frame(0, 0), known_frame(0, 1), timestamp=0.0, steer=0.5, motor=0.5,
+                 behavioral=0)
