@@ -26,7 +26,7 @@ import fcntl
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -304,7 +304,8 @@ def _check_range(run: Run, start: int, stop: int) -> None:
         raise ValueError(f"frame range [{start}, {stop}) is empty or outside the run's 0..{n}")
 
 
-def _append(run: Run, make, version: int, undo_depth: int) -> Labels:  # noqa: ANN001
+def _append(run: Run, make: Callable[[str], LabelEdit | MarkEdit], version: int,
+            undo_depth: int) -> Labels:
     """Append the edit `make(at)` if the labels are still at `version`; fold; save atomically.
 
     More than `2 * undo_depth` kept edits are folded down to the newest `undo_depth`.

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 from fastapi import APIRouter, HTTPException
 
-from multinet.frame_marks import ExcludeEdit, ReviewEdit
+from multinet.frame_marks import ExcludeEdit, MarkEdit, ReviewEdit
 from multinet.labels import (
     LabelEdit,
     LabelFormatError,
@@ -58,18 +58,16 @@ def labels_public(entry: OpenRun, labels: Labels | None = None) -> LabelsPublic:
     )
 
 
-def _edit_public(e: object, names: tuple[str, ...]) -> LabelEditPublic:
+def _edit_public(e: LabelEdit | MarkEdit, names: tuple[str, ...]) -> LabelEditPublic:
     """One edit of any kind as the page lists it."""
-    extra: dict[str, object] = {}
+    common = {"start": e.start, "stop": e.stop, "made_on": e.made_on, "at": e.at}
     if isinstance(e, LabelEdit):
-        extra = {"mode": _name(names, e.mode)}
-    elif isinstance(e, ExcludeEdit):
-        extra = {"reason": e.reason}
-    elif isinstance(e, ReviewEdit):
-        extra = {"reviewed": e.reviewed}
-    kind = "mode" if isinstance(e, LabelEdit) else e.kind  # type: ignore[attr-defined]
-    return LabelEditPublic(kind=kind, start=e.start, stop=e.stop,  # type: ignore[attr-defined]
-                           made_on=e.made_on, at=e.at, **extra)  # type: ignore[attr-defined]
+        return LabelEditPublic(kind="mode", mode=_name(names, e.mode), **common)
+    if isinstance(e, ExcludeEdit):
+        return LabelEditPublic(kind=e.kind, reason=e.reason, **common)
+    if isinstance(e, ReviewEdit):
+        return LabelEditPublic(kind=e.kind, reviewed=e.reviewed, **common)
+    return LabelEditPublic(kind=e.kind, **common)
 
 
 def _name(names: tuple[str, ...], mode: int) -> str:
