@@ -86,7 +86,8 @@ def _rebased_attrs(attrs: dict[str, Any], frames: np.ndarray, source: str,
     out = {k: v for k, v in attrs.items() if k not in OWN_ATTRS}
     if isinstance(out.get("takeovers"), list):  # frame numbers of a drive's takeovers
         out["takeovers"] = [{**t, "frame": new_index[t["frame"]]} for t in out["takeovers"]
-                            if isinstance(t, dict) and t.get("frame") in new_index]
+                            if isinstance(t, dict) and isinstance(t.get("frame"), int)
+                            and t["frame"] in new_index]
     out["curated"] = {"from_run_id": str(attrs.get("run_id", "")), "from_file": source,
                       "keep": [list(r) for r in keep]}
     return out
