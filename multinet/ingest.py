@@ -7,7 +7,9 @@ onto the left camera's timestamps:
 
 - steer and motor are linearly interpolated between the samples that bracket the frame; a frame
   whose bracketing samples are not both within the tolerance is dropped (and counted), so a
-  signal is never invented across a hole in its recording;
+  signal is never invented across a hole in its recording; a frame before the signal's first
+  sample or after its last is kept when that sample is at most one signal period (and the
+  tolerance) away, with that sample's value held;
 - the right frame is the one nearest in time; a left frame with no right frame near enough is
   dropped, since the two would not be a stereo pair;
 - modes are held from their last value (a mode is a switch, interpolating it means nothing);
@@ -182,12 +184,21 @@ def _modes(
 def _interpolate(
     st: np.ndarray, sv: np.ndarray, t: np.ndarray, tol: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Values at times t, and a mask of the times with a sample within tol on both sides."""
+    """Values at times t, and a mask of the times the signal covers.
+
+    A time is covered when a sample lies within tol on both sides (interpolated), or when it
+    lies beyond the signal's first or last sample by at most one sample period (the signal's
+    median period) and tol: the edge sample's value is held there. So a frame 0.5 ms before a
+    30 Hz signal starts is kept, while a frame before a signal that starts seconds late is not.
+    """
     before = np.searchsorted(st, t, side="right") - 1  # last sample at or before t
     after = np.searchsorted(st, t, side="left")  # first sample at or after t
     ok = (before >= 0) & (after < st.size)
     ok[ok] &= (t[ok] - st[before[ok]] <= tol) & (st[after[ok]] - t[ok] <= tol)
-    return np.interp(t, st, sv), ok
+    reach = min(_period(st), tol)  # how far past an end a value is held
+    ok |= (t < st[0]) & (st[0] - t <= reach)
+    ok |= (t > st[-1]) & (t - st[-1] <= reach)
+    return np.interp(t, st, sv), ok  # np.interp holds the end values beyond the ends
 
 
 def _hold(st: np.ndarray, sv: np.ndarray, t: np.ndarray, default: int) -> np.ndarray:

@@ -1,4 +1,8 @@
-"""ROS1 bags and ROS2 bags (sqlite3 or mcap storage) -> runs, through the pure-Python `rosbags`.
+"""ROS1 bags, ROS2 bags (sqlite3 or mcap storage) and bare `.mcap` files -> runs.
+
+Bags and ros2-profile `.mcap` files are read through the pure-Python `rosbags`; ros1-profile
+`.mcap` files through the `mcap` library's reader and rosbags' ROS1 typestore
+(`multinet.importers.mcap_ros1`), so every message is decoded by the same code.
 
 A topic map says which topic is the left image, the right image, steer, motor, the behavioral
 and the operation mode; topics not named are found by their names and types (see `_AUTO`).
@@ -35,7 +39,12 @@ ROLES: dict[str, tuple[str, ...]] = {"left": IMAGE, "right": IMAGE, "steer": SIG
                                      "motor": SIGNAL, "behavioral": MODE, "operation": MODE}
 # Topic names that a role is found by when the map does not name it.
 _AUTO = {"steer": r"steer|angle", "motor": r"motor|throttle", "behavioral": r"behavio",
-         "operation": r"operation|drive_?mode"}
+         "operation": r"operation|drive_?mode|pilot_?mode|user_?mode|autonomy"}
+# A mode topic with a generic name (`/mode`, `mode`, `/car/state`, `*/mode_status`): its role
+# comes from what its String messages hold (behavioral or operation names); an Int32 one named
+# like this is the operation mode (who drives is what cars publish as a bare `mode`).
+_GENERIC_MODE = r"(^|/)(mode|modes|state|status|mode_status)$|(^|/)mode[^/]*$"
+MODE_SAMPLES = 50  # String messages read per candidate topic to tell its role by content
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
 TimeSource = Literal["header", "bag"]
 
@@ -85,7 +94,7 @@ class RosbagOptions:
 
 
 def _anyreader(path: Path) -> Any:
-    """An unopened rosbags AnyReader for one bag.
+    """An unopened reader for one bag: rosbags' AnyReader, or ours for a ros1-profile .mcap.
 
     ROS2 bags before Iron do not carry their message definitions, so the standard ones
     (std_msgs, sensor_msgs: unchanged across distributions) come from rosbags' Humble store.
@@ -96,18 +105,29 @@ def _anyreader(path: Path) -> Any:
     except ImportError:
         raise SourceError("reading ROS bags needs the rosbags library: "
                           "pip install 'multinet-view[import]'") from None
+    if path.is_file() and path.suffix == ".mcap":
+        from multinet.importers.mcap_ros1 import McapRos1Reader, mcap_profile
+
+        profile = mcap_profile(path)
+        if profile == "ros1":
+            return McapRos1Reader(path)
+        if profile != "ros2":
+            raise SourceError(f"{path}: MCAP profile {profile!r} is not ros1 or ros2; only ROS "
+                              "messages can be imported")
     return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
 def bag_path(path: str | Path) -> Path:
-    """The path rosbags opens: a ROS1 .bag file, or a ROS2 bag folder (also from its .db3/.mcap)."""
+    """The path a reader opens: a ROS1 .bag, a ROS2 bag folder (also from its .db3/.mcap), or a
+    bare .mcap file (no metadata.yaml beside it: what Foxglove and the MCAP CLI write)."""
     p = Path(path)
     if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
         return p.parent
     if not p.exists():
         raise SourceError(f"{p}: no such bag")
-    if p.is_file() and p.suffix != ".bag":
-        raise SourceError(f"{p}: a ROS1 bag ends in .bag, a ROS2 bag is a folder")
+    if p.is_file() and p.suffix not in (".bag", ".mcap"):
+        raise SourceError(f"{p}: a ROS1 bag ends in .bag, an MCAP file in .mcap, a ROS2 bag is "
+                          "a folder")
     if p.is_dir():  # metadata.yaml and the storage files it names: none may lead out
         for entry in p.iterdir():
             inside_source(p, entry, str(p))
@@ -155,8 +175,17 @@ def list_topics(bag: str | Path) -> list[TopicInfo]:
         b.close()
 
 
-def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag") -> dict:
-    """role -> topic name (or None for an absent optional role), checked against the bag."""
+def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag", *,
+                   samples: Mapping[str, list[Any]] | None = None,
+                   modes: tuple[ModeNames, ModeNames] | None = None,
+                   why: dict[str, str] | None = None) -> dict:
+    """role -> topic name (or None for an absent optional role), checked against the bag.
+
+    A mode role not named and not found by its name (`_AUTO`) is looked for among the topics
+    with a generic mode name and the String topics, by the values in `samples` (topic -> its
+    first messages' values, `mode_samples`), read as names by `modes` (behavioral, operation;
+    the maps given). `why`, when given, gets role -> how a role found automatically was found.
+    """
     by_name = {t.name: t for t in topics}
     roles: dict[str, str | None] = {}
     for role, types in ROLES.items():
@@ -184,6 +213,12 @@ def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag")
             found = [t for t in free if t.msgtype in ROLES[role] and t.name not in roles.values()
                      and re.search(pattern, t.name, re.IGNORECASE)]
             roles[role] = _one_of(found, role, where) if len(found) != 1 else found[0].name
+            if roles[role] is not None and why is not None:
+                why[role] = f"by name ({pattern})"
+    for role, (topic, reason) in _modes_by_content(free, roles, samples or {}, modes).items():
+        roles[role] = topic
+        if why is not None:
+            why[role] = reason
     for role in ("left", "steer", "motor"):
         if roles.get(role) is None:
             raise SourceError(
@@ -191,6 +226,86 @@ def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag")
                 f"{_AUTO.get(role, 'image topics')} of type {' or '.join(ROLES[role])}); "
                 f"name it with --{role} TOPIC (--list shows the topics)")
     return roles
+
+
+def _content_role(values: list[Any], modes: tuple[ModeNames, ModeNames]) -> str | None:
+    """'behavioral' or 'operation' when every text value is a name (or alias) of one kind only."""
+    texts = [v for v in values if isinstance(v, str)]
+    if not texts or len(texts) != len(values):
+        return None
+    fits = [all(names.index(v) is not None for v in texts) for names in modes]
+    if fits == [True, False]:
+        return "behavioral"
+    if fits == [False, True]:
+        return "operation"
+    return None
+
+
+def _modes_by_content(free: list[TopicInfo], roles: dict, samples: Mapping[str, list[Any]],
+                      modes: tuple[ModeNames, ModeNames] | None) -> dict[str, tuple[str, str]]:
+    """Mode roles still open -> (topic, why): a String topic whose sampled values are all mode
+    names of one kind, or an Int32 topic with a generic mode name (the operation mode)."""
+    modes = modes or (ModeNames.behavioral(), ModeNames.operation())
+    found: dict[str, list[tuple[str, str]]] = {"behavioral": [], "operation": []}
+    taken = {t for t in roles.values() if t}
+    for t in free:
+        if t.name in taken or t.msgtype not in MODE:
+            continue
+        generic = re.search(_GENERIC_MODE, t.name, re.IGNORECASE) is not None
+        if t.msgtype == "std_msgs/msg/String" and t.name in samples:
+            role = _content_role(samples[t.name], modes)
+            if role is not None:
+                shown = ", ".join(sorted({str(v) for v in samples[t.name]})[:4])
+                found[role].append((t.name, f"by content ({shown})"))
+        elif t.msgtype == "std_msgs/msg/Int32" and generic:
+            found["operation"].append((t.name, "by name: an Int32 mode topic is the operation"))
+    out: dict[str, tuple[str, str]] = {}
+    for role, hits in found.items():
+        if roles.get(role) is None and len(hits) == 1:
+            out[role] = hits[0]
+    return out
+
+
+def mode_samples(bag: _Bag, topics: list[TopicInfo],
+                 limit: int = MODE_SAMPLES) -> dict[str, list[Any]]:
+    """The first `limit` values of each String topic: what tells a mode topic by its content."""
+    wanted = {t.name for t in topics if t.msgtype == "std_msgs/msg/String" and t.count > 0}
+    out: dict[str, list[Any]] = {name: [] for name in wanted}
+    open_ = set(wanted)
+    if not open_:
+        return out
+    for topic, _, msg in bag.messages(wanted):
+        if topic in open_:
+            out[topic].append(str(msg.data).strip())
+            if len(out[topic]) >= limit:
+                open_.discard(topic)
+                if not open_:
+                    break
+    return out
+
+
+def suggest_topics(bag: str | Path, given: TopicMap | None = None,
+                   options: RosbagOptions | None = None) -> tuple[list[TopicInfo], dict, dict]:
+    """(topics, role -> topic, role -> how it was found): what `--list` shows and import uses.
+
+    Raises SourceError when a required role cannot be found (the message says which).
+    """
+    opts = options or RosbagOptions()
+    path = bag_path(bag)
+    b = _Bag(path)
+    try:
+        topics = b.topics()
+        samples = mode_samples(b, topics)
+    finally:
+        b.close()
+    why: dict[str, str] = {}
+    roles = resolve_topics(topics, given or TopicMap(), str(path), samples=samples,
+                           modes=_mode_names(opts), why=why)
+    return topics, roles, why
+
+
+def _mode_names(opts: RosbagOptions) -> tuple[ModeNames, ModeNames]:
+    return ModeNames.behavioral(opts.behavioral_map), ModeNames.operation(opts.operation_map)
 
 
 def _one_of(found: list[TopicInfo], role: str, where: str) -> str | None:
@@ -359,7 +474,9 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
     out = run_path(Path(runs_dir), run_name(name or path.resolve().stem))
     b = _Bag(path)
     try:
-        roles = resolve_topics(b.topics(), topics or TopicMap(), str(path))
+        found = b.topics()
+        roles = resolve_topics(found, topics or TopicMap(), str(path),
+                               samples=mode_samples(b, found), modes=_mode_names(opts))
         try:
             streams = _read_streams(b, roles, opts)
         except SourceError as e:
@@ -415,5 +532,7 @@ __all__ = [
     "decode_image",
     "list_topics",
     "plan_rosbag",
+    "mode_samples",
     "resolve_topics",
+    "suggest_topics",
 ]

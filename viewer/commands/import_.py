@@ -30,10 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                          "e.g. Left_Lane=direct,Right_Lane=follow")
     dk.set_defaults(_import=_import_donkeycar)
 
-    rb = sub.add_parser("rosbag", help="ROS1 bags or ROS2 bags (sqlite3, mcap)",
-                        description="Import ROS1 bags or ROS2 bag folders (sqlite3 or mcap); "
-                                    "one run per bag. Topics not named are found by name.")
-    rb.add_argument("bags", nargs="+", type=Path, metavar="BAG", help=".bag files or ROS2 folders")
+    rb = sub.add_parser("rosbag", help="ROS1 bags, ROS2 bags (sqlite3, mcap), bare .mcap files",
+                        description="Import ROS1 bags, ROS2 bag folders (sqlite3 or mcap) or "
+                                    "bare .mcap files (ros1 or ros2 profile); one run per bag. "
+                                    "Topics not named are found by name, mode topics also by "
+                                    "their content (docs/IMPORT.md).")
+    rb.add_argument("bags", nargs="+", type=Path, metavar="BAG",
+                    help=".bag files, ROS2 folders or .mcap files")
     rb.add_argument("--list", action="store_true",
                     help="print the topics with types and counts, and the topic map, then stop")
     _common(rb, out_required=False)
@@ -144,20 +147,26 @@ def _import_rosbag(args: argparse.Namespace) -> int:
 
 def _print_topics(bag: Path, given: Any) -> None:
     from multinet.importers.common import SourceError
-    from multinet.importers.rosbag import list_topics, resolve_topics
+    from multinet.importers.rosbag import list_topics, suggest_topics
 
-    topics = list_topics(bag)
+    try:
+        topics, roles, why = suggest_topics(bag, given)
+        problem = None
+    except SourceError as e:
+        topics, roles, why, problem = list_topics(bag), {}, {}, e
     width = max([len(t.name) for t in topics] + [5])
     twidth = max([len(t.msgtype) for t in topics] + [4])
     print(f"{bag}")
     print(f"  {'TOPIC':<{width}}  {'TYPE':<{twidth}}  COUNT")
     for t in topics:
         print(f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count}")
-    try:
-        roles = resolve_topics(topics, given, str(bag))
-        print("  map: " + ", ".join(f"{r}={t or '-'}" for r, t in roles.items()))
-    except SourceError as e:
-        print(f"  map: incomplete: {e}")
+    if problem is not None:
+        print(f"  map: incomplete: {problem}")
+        return
+    print("  map: " + ", ".join(f"{r}={t or '-'}" for r, t in roles.items()))
+    for role, reason in why.items():
+        if role in ("behavioral", "operation") and roles.get(role):
+            print(f"    {role}: {roles[role]} found {reason}")
 
 
 def _write_all(plans: list[Any]) -> int:

@@ -259,3 +259,25 @@ def test_bad_streams_are_refused_and_leave_nothing(
     with pytest.raises(IngestError, match=message):
         ingest(tmp_path / "bad.h5", **streams)
     _assert_nothing_written(tmp_path)
+
+
+def test_edge_frame_within_one_sample_period_is_kept_with_the_edge_value() -> None:
+    """The first steer sample 0.5 ms after the first frame, the last 0.5 ms before the last:
+    both edge frames are kept, holding the edge sample's value (issue 14)."""
+    t = np.arange(10) / 30.0
+    st = np.linspace(t[0] + 0.0005, t[-1] - 0.0005, 15)
+    sv = np.linspace(0.2, 0.8, 15)
+    plan = synchronize(t, None, SignalStream(st, sv), _const(t))
+    assert plan.dropped == 0 and plan.dropped_by == {}
+    np.testing.assert_allclose(plan.timestamps, t)
+    assert plan.steer[0] == pytest.approx(0.2) and plan.steer[-1] == pytest.approx(0.8)
+
+
+def test_edge_frame_farther_than_one_sample_period_is_dropped() -> None:
+    """Extrapolation reaches one signal period, not the whole tolerance: a signal (period
+    0.02 s) that starts 0.06 s after the camera leaves the two frames before it dropped."""
+    t = np.arange(10) / 30.0
+    st = np.arange(0.06, t[-1] + 0.02, 0.02)
+    plan = synchronize(t, None, SignalStream(st, np.full(st.size, 0.5)), _const(t))
+    np.testing.assert_allclose(plan.timestamps, t[2:])  # 60 and 27 ms before the first sample
+    assert plan.dropped_by == {"no steer sample within 0.067 s on both sides": 2}
