@@ -6,9 +6,10 @@ Bags and ros2-profile `.mcap` files are read through the pure-Python `rosbags`; 
 
 A topic map says which topic is the left image, the right image, steer, motor, the behavioral
 and the operation mode; topics not named are found by their names and types (see `_AUTO`).
-Images are sensor_msgs Image (rgb8, bgr8, rgba8, bgra8, mono8) or CompressedImage (JPEG, PNG);
-signals are std_msgs Float32, Float64, Int32 or String (numeric text), mapped linearly onto
-[0, 1]; modes are Int32 indices or String names. Each stream keeps its own timestamps, the
+Images are sensor_msgs Image (rgb8, bgr8, rgba8, bgra8, mono8) or CompressedImage (JPEG, PNG),
+or foxglove_msgs CompressedImage; signals are std_msgs Float32, Float64, Int32 or String
+(numeric text), or the `steer`/`motor` fields of `multinet_msgs/msg/Controls` (what
+`export mcap` writes), mapped linearly onto [0, 1]; modes are Int32 indices or String names. Each stream keeps its own timestamps, the
 header stamp (capture time) when the messages carry one, else the bag's receive time, and
 `multinet.ingest` brings them onto the left camera's frames.
 
@@ -31,9 +32,12 @@ from multinet.importers.sources import inside_source, read_image
 from multinet.ingest import FrameStream, IngestReport, ModeStream, SignalStream, ingest
 from multinet.runs import Encoding
 
-IMAGE = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+IMAGE = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage",
+         "foxglove_msgs/msg/CompressedImage")
+# steer and motor in one message (float fields named steer and motor): what `export mcap` writes
+CONTROLS = "multinet_msgs/msg/Controls"
 SIGNAL = ("std_msgs/msg/Float32", "std_msgs/msg/Float64", "std_msgs/msg/Int32",
-          "std_msgs/msg/String")
+          "std_msgs/msg/String", CONTROLS)
 MODE = ("std_msgs/msg/Int32", "std_msgs/msg/String")
 ROLES: dict[str, tuple[str, ...]] = {"left": IMAGE, "right": IMAGE, "steer": SIGNAL,
                                      "motor": SIGNAL, "behavioral": MODE, "operation": MODE}
@@ -208,6 +212,10 @@ def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag",
                                        and t.msgtype in IMAGE], "right", where)
     if given.mono:
         roles["right"] = None
+    controls = [t for t in free if t.msgtype == CONTROLS and t.name not in roles.values()]
+    if len(controls) == 1:  # one message holds both; a role named on the command line stays
+        for role in ("steer", "motor"):
+            roles.setdefault(role, controls[0].name)
     for role, pattern in _AUTO.items():
         if role not in roles:
             found = [t for t in free if t.msgtype in ROLES[role] and t.name not in roles.values()
@@ -357,10 +365,12 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
 
 
 def _stamp(msg: Any) -> int | None:
+    """The capture time: a ROS header's stamp, or Foxglove's `timestamp` field."""
     header = getattr(msg, "header", None)
-    if header is None:
+    stamp = header.stamp if header is not None else getattr(msg, "timestamp", None)
+    if stamp is None:
         return None
-    ns = int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
+    ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
     return ns or None
 
 
@@ -384,7 +394,7 @@ class _Stream:
 def _value(role: str, topic: str, k: int, msg: Any, modes: dict[str, ModeNames]) -> Any:
     if role in ("left", "right"):
         return None  # frames are read again, lazily, when the run is written
-    data = msg.data
+    data = getattr(msg, role) if not hasattr(msg, "data") and hasattr(msg, role) else msg.data
     if role in modes:
         index = modes[role].index(data)
         if index is None:

@@ -1,0 +1,163 @@
+"""A run -> one `.mcap` file (ros2 profile, CDR) with Foxglove's well-known schemas.
+
+Foxglove opens it as it is, the `mcap` Python reader (with `mcap_ros2`'s decoder) and rosbags'
+reader read it, and `multinet-view import rosbag FILE.mcap` brings the same run back:
+
+- `/camera/left/image/compressed`, `/camera/right/image/compressed`:
+  `foxglove_msgs/msg/CompressedImage`, the stored JPEG bytes, `timestamp` = capture time;
+- `/controls`: `multinet_msgs/msg/Controls`, `steer` and `motor` as float32 in DonkeyCar's and
+  ROS's [-1, 1] (2 x the run's value - 1);
+- `/mode/behavioral`, `/mode/operation`: `std_msgs/msg/String`, the mode's name at each change
+  (behavioral: the effective labels);
+- `/model/<name>/path`: `foxglove_msgs/msg/PosesInFrame`, the path a model's 10 predicted
+  values drive from each moment, in the car frame (`base_link`: x forward, y left, metres).
+
+Every message's log time is the frame's capture time (the run's own timestamps). The run's
+identity and the value mapping are in the file's metadata record `multinet`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multinet.exporters.common import (
+    ExportError,
+    ExportRequest,
+    RunContent,
+    atomic_output,
+    one_run,
+)
+from multinet.modes import to_segments
+from multinet.predict import split_prediction
+from multinet.runs import CAMERAS, Run
+from multinet.trajectory import predict_paths, run_geometry
+
+SEP = "=" * 80
+TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+IMAGE = "foxglove_msgs/msg/CompressedImage"
+CONTROLS = "multinet_msgs/msg/Controls"
+STRING = "std_msgs/msg/String"
+POSES = "foxglove_msgs/msg/PosesInFrame"
+# ROS 2 message definitions (the concatenated form ROS 2 bags and MCAP files carry)
+SCHEMAS = {
+    IMAGE: f"builtin_interfaces/Time timestamp\nstring frame_id\nuint8[] data\nstring format\n"
+           f"{SEP}\n{TIME}",
+    CONTROLS: f"# steer: -1 full left, 1 full right; motor: -1 full reverse, 0 stop, 1 full\n"
+              f"builtin_interfaces/Time timestamp\nfloat32 steer\nfloat32 motor\n{SEP}\n{TIME}",
+    STRING: "string data\n",
+    POSES: f"builtin_interfaces/Time timestamp\nstring frame_id\ngeometry_msgs/Pose[] poses\n"
+           f"{SEP}\n{TIME}{SEP}\nMSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n"
+           f"{SEP}\nMSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+           f"{SEP}\nMSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\n"
+           f"float64 w 1\n",
+}
+CONTROLS_TOPIC = "/controls"
+CAR_FRAME = "base_link"
+
+
+def image_topic(side: str) -> str:
+    return f"/camera/{side}/image/compressed"
+
+
+def path_topic(model: str) -> str:
+    """A model's path topic; ROS names allow letters, digits and '_' in a part."""
+    part = re.sub(r"[^A-Za-z0-9_]", "_", model)
+    return f"/model/{part if part[:1].isalpha() else 'm_' + part}/path"
+
+
+def _writer(f: Any) -> Any:
+    try:
+        from mcap_ros2.writer import Writer
+    except ImportError:
+        raise ExportError("writing .mcap files needs mcap-ros2-support: "
+                          "pip install 'multinet-view[import]'") from None
+    return Writer(f)
+
+
+def _time(ns: int) -> dict[str, int]:
+    return {"sec": int(ns // 10**9), "nanosec": int(ns % 10**9)}
+
+
+def _mode_changes(values: np.ndarray, names: tuple[str, ...]) -> list[tuple[int, str]]:
+    return [(s.start, names[s.value]) for s in to_segments(values)]
+
+
+def _paths(run: Run, pred: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """(moments, (F, 11, 2) car-frame paths) of one model's predictions."""
+    moments = np.flatnonzero(np.isfinite(pred).all(axis=1))
+    steer, motor = split_prediction(pred[moments])
+    geo = run_geometry(run, stride)
+    return moments, predict_paths(steer, motor, car=geo.car, dt=geo.dt)
+
+
+def export(request: ExportRequest) -> Path:
+    """Write runs[0] (and its predictions) to request.out (.mcap); returns the path."""
+    run_path = one_run(request, "an .mcap export")
+    out = Path(request.out)
+    if out.suffix != ".mcap":
+        raise ExportError(f"--out must be an .mcap file, not {out}")
+    with Run(run_path) as run:
+        content = RunContent.of(run)
+        ns = content.nanoseconds(str(run_path))
+        paths = {name: _paths(run, np.asarray(p, np.float64), request.stride)
+                 for name, p in request.predictions.items()}
+        with atomic_output(out, overwrite=request.overwrite) as tmp, open(tmp, "wb") as f:
+            w = _writer(f)
+            schemas = {name: w.register_msgdef(name, text) for name, text in SCHEMAS.items()}
+            w.add_metadata("multinet", {
+                "run": content.name, "run_id": content.run_id, "frames": str(len(run)),
+                "stereo": str(content.stereo).lower(),
+                "controls": "steer = 2 * run steer - 1, motor = 2 * run motor - 1",
+                "modes": json.dumps({"behavioral": list(content.behavioral_names),
+                                     "operation": list(content.operation_names)}),
+                "models": ",".join(request.predictions)})
+            changes = _changes_by_frame(content)
+            by_frame = {name: dict(zip(moments.tolist(), xy, strict=True))
+                        for name, (moments, xy) in paths.items()}
+            n = len(run)
+            for i in range(n):  # in time order: readers need not sort
+                t = int(ns[i])
+                for lane, name in changes.get(i, []):
+                    w.write_message(f"/mode/{lane}", schemas[STRING], {"data": name},
+                                    log_time=t, publish_time=t)
+                for model, at in by_frame.items():
+                    if i in at:
+                        w.write_message(path_topic(model), schemas[POSES], _poses(at[i], t),
+                                        log_time=t, publish_time=t)
+                for side in CAMERAS:
+                    w.write_message(image_topic(side), schemas[IMAGE], {
+                        "timestamp": _time(t), "frame_id": f"camera_{side}",
+                        "data": run.jpeg(i, side), "format": "jpeg"}, log_time=t, publish_time=t)
+                w.write_message(CONTROLS_TOPIC, schemas[CONTROLS], {
+                    "timestamp": _time(t), "steer": float(2 * content.steer[i] - 1),
+                    "motor": float(2 * content.motor[i] - 1)}, log_time=t, publish_time=t)
+                if i % 64 == 0 or i == n - 1:
+                    request.tick((i + 1) / n)
+            w.finish()
+    return out
+
+
+def _changes_by_frame(content: RunContent) -> dict[int, list[tuple[str, str]]]:
+    """frame -> [(lane, mode name)] where a mode lane changes (and at frame 0)."""
+    out: dict[int, list[tuple[str, str]]] = {}
+    for lane, values, names in (("behavioral", content.behavioral, content.behavioral_names),
+                                ("operation", content.operation, content.operation_names)):
+        for start, name in _mode_changes(values, names):
+            out.setdefault(start, []).append((lane, name))
+    return out
+
+
+def _poses(xy: np.ndarray, t: int) -> dict[str, Any]:
+    """One path (P, 2) metres in the car frame as a PosesInFrame message."""
+    return {"timestamp": _time(t), "frame_id": CAR_FRAME, "poses": [
+        {"position": {"x": float(x), "y": float(y), "z": 0.0},
+         "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}} for x, y in xy]}
+
+
+__all__ = ["CONTROLS", "CONTROLS_TOPIC", "IMAGE", "POSES", "SCHEMAS", "export", "image_topic",
+           "path_topic"]
