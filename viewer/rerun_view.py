@@ -31,6 +31,7 @@ import numpy as np
 import rerun as rr
 
 from multinet.atomic import fsync_dir
+from multinet.exporters.common import ExportError, ExportRequest, one_run
 from multinet.labels import effective_behavioral
 from multinet.modes import OperationMode, to_segments
 from multinet.moments import N_STEPS
@@ -253,6 +254,16 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
     return out
 
 
+def export(request: ExportRequest) -> Path:
+    """`multinet-view export rrd`: one run (and its predictions) as an .rrd, atomically."""
+    run_path = one_run(request, "an .rrd recording")
+    if Path(request.out).suffix != ".rrd":
+        raise ExportError(f"--out must be an .rrd file, not {request.out}")
+    return export_rrd(run_path, Path(request.out), predictions=request.predictions,
+                      progress=request.progress, overwrite=request.overwrite,
+                      stride=request.stride, colors=request.colors)
+
+
 # ---------------------------------------------------------------------------- the service
 
 
@@ -412,6 +423,7 @@ __all__ = [
     "PortInUseError",
     "RerunService",
     "RerunViewError",
+    "export",
     "export_rrd",
     "log_run",
     "make_blueprint",

@@ -9,9 +9,10 @@ and the operation mode; topics not named are found by their names and types (see
 Images are sensor_msgs Image (rgb8, bgr8, rgba8, bgra8, mono8) or CompressedImage (JPEG, PNG),
 or foxglove_msgs CompressedImage; signals are std_msgs Float32, Float64, Int32 or String
 (numeric text), or the `steer`/`motor` fields of `multinet_msgs/msg/Controls` (what
-`export mcap` writes), mapped linearly onto [0, 1]; modes are Int32 indices or String names. Each stream keeps its own timestamps, the
-header stamp (capture time) when the messages carry one, else the bag's receive time, and
-`multinet.ingest` brings them onto the left camera's frames.
+`export mcap` writes), mapped linearly onto [0, 1]; modes are Int32 indices or String names.
+Each stream keeps its own timestamps, the header stamp (capture time) when the messages carry
+one, else the bag's receive time, and `multinet.ingest` brings them onto the left camera's
+frames.
 
 `rosbags` is the optional extra `import`; without it, a SourceError says how to install it.
 """

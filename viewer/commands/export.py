@@ -1,29 +1,54 @@
-"""`multinet-view export RUN --out FILE.rrd [--models NAME ...]`: a run as a Rerun recording.
+"""`multinet-view export [FORMAT] RUN --out OUT`: a run in another tool's format.
 
-The recording holds the run's frames, steer and motor, mode lanes and corrections, and, for each
-model named, its predictions over the whole run (as series and as paths on the camera images);
-see viewer/rerun_view.py. Open it with `rerun FILE.rrd`. The file appears only when complete
-(written under a temporary name, then renamed), so an interrupted export leaves nothing behind.
+Formats (`FORMATS`, one line each): `rrd` (a Rerun recording with models' predictions, see
+viewer/rerun_view.py; the default: `export RUN --out FILE.rrd` is `export rrd RUN ...`), `mcap`
+(Foxglove's schemas, multinet/exporters/mcap.py), `donkeycar` (a tub v2,
+multinet/exporters/donkeycar.py). A first word that is not a format name is the run, so every
+older command line works; a run named like a format is `export rrd NAME`. Each output appears
+only when complete (written under a temporary name, then renamed), so an interrupted export
+leaves nothing behind. What each format keeps and loses: docs/EXPORT.md.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 from viewer.commands import CommandError
 
-HELP = "export a run (and models' predictions) as a Rerun .rrd recording"
+HELP = "export a run as a Rerun .rrd (with models' predictions), an .mcap or a DonkeyCar tub"
+
+
+@dataclass(frozen=True)
+class Format:
+    """An export format: the module whose `export(ExportRequest) -> Path` writes it."""
+
+    module: str
+    out: str  # what --out is, e.g. "FILE.mcap" or "TUB" (a folder)
+    suffix: str  # the output's suffix; "" for a folder
+    many: bool = False  # several runs into one output
+    models: bool = False  # carries models' predictions (--models)
+
+
+FORMATS: dict[str, Format] = {
+    "rrd": Format("viewer.rerun_view", "FILE.rrd", ".rrd", models=True),
+    "mcap": Format("multinet.exporters.mcap", "FILE.mcap", ".mcap", models=True),
+    "donkeycar": Format("multinet.exporters.donkeycar", "TUB", ""),
+}
+DEFAULT_FORMAT = "rrd"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", metavar="RUN",
-                   help="a run file (.h5), or a run name in the workspace's runs/")
-    p.add_argument("--out", type=Path, default=None, metavar="FILE.rrd",
-                   help="the recording to write (default: WORKSPACE/recordings/<run>.rrd, or "
-                        "beside the run); an existing .rrd is replaced, atomically")
+    p.add_argument("run", nargs="+", metavar="[FORMAT] RUN",
+                   help=f"a format ({', '.join(FORMATS)}; default {DEFAULT_FORMAT}), then a run "
+                        "file (.h5) or a run name in the workspace's runs/")
+    p.add_argument("--out", type=Path, default=None, metavar="OUT",
+                   help="what to write: FILE.rrd (default: WORKSPACE/recordings/<run>.rrd, or "
+                        "beside the run), FILE.mcap, or a new TUB folder for donkeycar; an "
+                        "existing file is replaced, atomically; an existing folder never")
     p.add_argument("--models", nargs="*", default=[], metavar="NAME",
-                   help="models in WORKSPACE/models (names as `serve` lists them) or "
+                   help="(rrd, mcap) models in WORKSPACE/models (names as `serve` lists them) or "
                         "checkpoint files (.safetensors) whose predictions to include")
     p.add_argument("--workspace", type=Path, default=None, metavar="DIR",
                    help="the data folder (default: the one holding RUN, if any)")
@@ -31,6 +56,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames between a moment's 10 values, as the models were trained (1)")
     p.add_argument("--batch-size", type=int, default=64,
                    help="moments per forward pass when predicting (64)")
+
+
+def split_format(words: list[str]) -> tuple[str, list[str]]:
+    """(format, runs) from the positional words: a leading format name, else rrd."""
+    if words and words[0] in FORMATS:
+        if len(words) == 1:
+            raise CommandError(f"export {words[0]} needs a RUN (a run named {words[0]!r}: "
+                               f"export {DEFAULT_FORMAT} {words[0]})")
+        return words[0], words[1:]
+    return DEFAULT_FORMAT, words
 
 
 def _workspace_of(run_file: Path, given: Path | None) -> Path | None:
@@ -114,38 +149,66 @@ def _predictions(run_file: Path, models: list[str], models_dir: Path | None,
 
 
 def run(args: argparse.Namespace) -> int:
+    import importlib
+
     from tqdm import tqdm
 
-    from multinet.runs import RunFormatError
-    from viewer.rerun_view import export_rrd
+    from multinet.exporters import ExportError, ExportRequest
+    from multinet.runs import Run, RunFormatError
 
+    fmt_name, names = split_format(list(args.run))
+    fmt = FORMATS[fmt_name]
     if args.stride < 1 or args.batch_size < 1:
         raise CommandError("--stride and --batch-size must be at least 1")
     if args.workspace is not None and not args.workspace.is_dir():
         raise CommandError(f"no such workspace folder: {args.workspace}")
-    run_file = _run_file(args.run, args.workspace)
-    workspace = _workspace_of(run_file, args.workspace)
-    out = args.out
-    if out is None:
-        folder = workspace / "recordings" if workspace is not None else run_file.parent
-        out = folder / f"{run_file.stem}.rrd"
-    if out.suffix != ".rrd":
-        raise CommandError(f"--out must be an .rrd file, not {out}")
-    if out.exists() and not out.is_file():
-        raise CommandError(f"--out {out} is a folder; give a file name ending in .rrd")
+    if len(names) > 1 and not fmt.many:
+        raise CommandError(f"export {fmt_name} takes one RUN, not {len(names)}")
+    if args.models and not fmt.models:
+        raise CommandError(f"export {fmt_name} carries no predictions; leave out --models")
+    run_files = [_run_file(name, args.workspace) for name in names]
+    for f in run_files:  # a damaged run is one line before any bar starts
+        try:
+            with Run(f):
+                pass
+        except RunFormatError as e:
+            raise CommandError(str(e)) from None
+    workspace = _workspace_of(run_files[0], args.workspace)
+    out = _out_path(args.out, fmt_name, fmt, run_files[0], workspace)
     try:
-        predictions = _predictions(run_file, list(args.models), workspace and workspace / "models",
+        predictions = _predictions(run_files[0], list(args.models),
+                                   workspace and workspace / "models",
                                    args.batch_size) if args.models else {}
-        with tqdm(total=100, desc="export", unit="%") as bar:
-            path = export_rrd(run_file, out, predictions=predictions, overwrite=True,
-                              stride=args.stride, colors=_workspace_colors(workspace),
-                              progress=lambda f: bar.update(round(f * 100) - bar.n))
-    except RunFormatError as e:
+        module = importlib.import_module(fmt.module)
+        with tqdm(total=100, desc=f"export {fmt_name}", unit="%") as bar:
+            request = ExportRequest(
+                tuple(run_files), out, predictions=predictions, stride=args.stride,
+                colors=_workspace_colors(workspace) if fmt_name == "rrd" else None,
+                progress=lambda f: bar.update(round(f * 100) - bar.n))
+            path = module.export(request)
+    except (RunFormatError, ExportError) as e:
         raise CommandError(str(e)) from None
     except OSError as e:
         raise CommandError(f"could not write {out}: {e.strerror or e}") from None
-    _report(path, run_file, predictions)
+    _report(path, fmt_name, run_files, predictions)
     return 0
+
+
+def _out_path(given: Path | None, fmt_name: str, fmt: Format, run_file: Path,
+              workspace: Path | None) -> Path:
+    """--out checked against the format; the .rrd default is WORKSPACE/recordings/<run>.rrd."""
+    if given is None:
+        if fmt_name != "rrd":
+            raise CommandError(f"export {fmt_name} needs --out {fmt.out}")
+        folder = workspace / "recordings" if workspace is not None else run_file.parent
+        return folder / f"{run_file.stem}.rrd"
+    if fmt.suffix and given.suffix != fmt.suffix:
+        raise CommandError(f"--out must be an {fmt.suffix} file, not {given}")
+    if fmt.suffix and given.exists() and not given.is_file():
+        raise CommandError(f"--out {given} is a folder; give a file name ending in {fmt.suffix}")
+    if not fmt.suffix and given.exists():
+        raise CommandError(f"--out {given} exists; a {fmt_name} export writes a new folder")
+    return given
 
 
 def _workspace_colors(workspace: Path | None) -> dict[str, str] | None:
@@ -161,10 +224,15 @@ def _workspace_colors(workspace: Path | None) -> dict[str, str] | None:
         return None
 
 
-def _report(path: Path, run_file: Path, predictions: dict) -> None:
+def _report(path: Path, fmt_name: str, run_files: list[Path], predictions: dict) -> None:
     from viewer.progress import report
 
-    size = path.stat().st_size
+    size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) if path.is_dir() \
+        else path.stat().st_size
     models = ", ".join(predictions) or "no models"
-    print(f"{path}: {run_file.name} with {models} ({size / 1e6:.1f} MB); open with `rerun {path}`")
-    report(1.0, "exported", recording=str(path), size=size, models=list(predictions))
+    runs = ", ".join(f.name for f in run_files)
+    how = {"rrd": f"open with `rerun {path}`", "mcap": "open with Foxglove or `mcap info`",
+           "donkeycar": "a DonkeyCar tub v2"}.get(fmt_name, fmt_name)
+    print(f"{path}: {runs} with {models} ({size / 1e6:.1f} MB); {how}")
+    extra = {"recording": str(path)} if fmt_name == "rrd" else {"output": str(path)}
+    report(1.0, "exported", **extra, format=fmt_name, size=size, models=list(predictions))

@@ -49,7 +49,9 @@ def create_recording(
             live.info(model)
         except ModelNotFound as e:
             raise HTTPException(404, str(e)) from None
-    params: dict = {"run": body.run}  # export finds runs by name, and writes recordings/<run>.rrd
+    # export finds runs by name, and writes recordings/<run>.rrd; the format is named, so a run
+    # called like a format (`mcap`) is still the run
+    params: dict = {"run": ["rrd", body.run]}
     if body.models:
         params["models"] = list(body.models)
     return job_public(submit(jobs, "export", params))
