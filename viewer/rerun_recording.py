@@ -9,7 +9,9 @@ a few chunks a second (one `send_columns` chunk per entity and frame made the we
 a live stream at a few frames a second). `rr.log` adds Rerun's own `log_time` and `log_tick`
 timelines to those rows; `frame` and `time` are the same in both.
 
-Entities, on the timelines `frame` (frame index) and `time` (seconds since the first frame):
+Entities, on the timelines `frame` (frame index) and `time` (the run's own capture clock: a
+timestamp where the run's times are seconds since the Unix epoch, as imported recordings' are,
+else a duration on the run's clock, e.g. seconds since a simulated drive began):
 - `camera/left`, `camera/right`: the stereo frames as JPEG (`EncodedImage`);
 - `camera/<side>/path/<series>`: the path the series' 10 steer/motor values drive from the
   moment at that frame, projected into the image (`LineStrips2D`);
@@ -17,7 +19,9 @@ Entities, on the timelines `frame` (frame index) and `time` (seconds since the f
   value; a model's series is its first predicted value placed by the one alignment rule
   (prediction k of the moment at t belongs to frame t + (k+1)*stride,
   `multinet.moments.target_frames`), so it lies over the truth it should match;
-- `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`).
+- `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`); the
+  behavioral lane holds the effective labels, and `modes/recorded` (only where a person
+  relabelled frames) the behavioral modes as recorded.
 `<series>` is `ground_truth` or a model name (escaped as one path part). Colours come from
 `viewer.palette`.
 """
@@ -37,7 +41,8 @@ from viewer import palette
 
 APP_ID = "multinet-view"
 FRAME = "frame"  # timeline: frame index, what the web page's timeline shows
-TIME = "time"  # timeline: seconds since the run's first frame
+TIME = "time"  # timeline: the run's capture time (a timestamp, or a duration on its clock)
+EPOCH_S = 1e8  # times at least this large (1973 on) are seconds since the Unix epoch
 GROUND_TRUTH = "ground_truth"
 CORRECTION = "correction"
 LANES = ("behavioral", "operation")
@@ -146,24 +151,33 @@ def strip_column(uv: np.ndarray, ok: np.ndarray) -> tuple[pa.Array, np.ndarray]:
 class RecordingWriter:
     """Writes a run's streams into one `rr.RecordingStream`, column-wise, row counts free.
 
-    `frames` are frame indices and `seconds` the matching times since the run's first frame;
+    `frames` are frame indices and `seconds` the matching capture times on the run's clock;
     every method takes them as arrays of the rows it writes (one row for a live frame).
+    `epoch` makes the `time` timeline a timestamp (seconds since the Unix epoch, shown as dates)
+    rather than a duration; one recording uses one kind throughout (`clock_is_epoch`).
     """
 
-    def __init__(self, rec: rr.RecordingStream, *, rows: bool = False) -> None:
+    def __init__(self, rec: rr.RecordingStream, *, rows: bool = False,
+                 epoch: bool = False) -> None:
         self.rec = rec
         self.rows = rows  # single rows through rr.log (live), not one chunk each
+        self.epoch = epoch
+
+    def _time(self, seconds: np.ndarray) -> dict[str, np.ndarray]:
+        kind = "timestamp" if self.epoch else "duration"
+        return {kind: np.asarray(seconds, dtype=np.float64)}
 
     def _indexes(self, frames: np.ndarray, seconds: np.ndarray) -> list[rr.TimeColumn]:
         return [rr.TimeColumn(FRAME, sequence=np.asarray(frames, dtype=np.int64)),
-                rr.TimeColumn(TIME, duration=np.asarray(seconds, dtype=np.float64))]
+                rr.TimeColumn(TIME, **self._time(seconds))]
 
     def _one_row(self, frames: np.ndarray, seconds: np.ndarray) -> bool:
         """True (and the time set on the stream) when there is a single row to write."""
         if not self.rows or len(frames) != 1:
             return False
         self.rec.set_time(FRAME, sequence=int(np.asarray(frames)[0]))
-        self.rec.set_time(TIME, duration=float(np.asarray(seconds)[0]))
+        kind = "timestamp" if self.epoch else "duration"
+        self.rec.set_time(TIME, **{kind: float(np.asarray(seconds)[0])})
         return True
 
     # ---- what does not change -------------------------------------------------------------
@@ -185,10 +199,14 @@ class RecordingWriter:
             self.rec.log(path_entity(side, series),
                          rr.LineStrips2D.from_fields(colors=[rgb], radii=PATH_RADIUS), static=True)
 
-    def log_lanes(self, behavioral_names: Sequence[str], operation_names: Sequence[str]) -> None:
-        """The lanes' states and their palette colours."""
-        for lane, names, color in (("behavioral", behavioral_names, palette.behavioral_color),
-                                   ("operation", operation_names, palette.operation_color)):
+    def log_lanes(self, behavioral_names: Sequence[str], operation_names: Sequence[str], *,
+                  recorded: bool = False) -> None:
+        """The lanes' states and their palette colours (`recorded`: the as-recorded lane too)."""
+        lanes = [("behavioral", behavioral_names, palette.behavioral_color),
+                 ("operation", operation_names, palette.operation_color)]
+        if recorded:
+            lanes.append(("recorded", behavioral_names, palette.behavioral_color))
+        for lane, names, color in lanes:
             rgba = np.array([palette.rgba32(color(n)) for n in names], dtype=np.uint32)
             self.rec.log(f"modes/{lane}", rr.StateConfiguration(values=list(names), colors=rgba),
                          static=True)
@@ -235,12 +253,18 @@ class RecordingWriter:
 
     def log_states(self, lane: str, frames: np.ndarray, seconds: np.ndarray,
                    states: Sequence[str]) -> None:
-        """Lane `lane` ("behavioral", "operation", "correction") changes to these states."""
+        """Lane `lane` ("behavioral", "operation", "correction", "recorded") changes to these."""
         if self._one_row(frames, seconds):
             self.rec.log(f"modes/{lane}", rr.StateChange(state=list(states)))
             return
         self.rec.send_columns(f"modes/{lane}", indexes=self._indexes(frames, seconds),
                               columns=rr.StateChange.columns(state=list(states)), strict=True)
+
+
+def clock_is_epoch(timestamps: np.ndarray) -> bool:
+    """Whether a run's capture times are seconds since the Unix epoch (shown as dates)."""
+    t = np.asarray(timestamps, dtype=np.float64)
+    return bool(t.size) and float(t[0]) >= EPOCH_S
 
 
 def model_series_colors(models: Sequence[str],
@@ -258,6 +282,7 @@ __all__ = [
     "N_STEPS",
     "TIME",
     "RecordingWriter",
+    "clock_is_epoch",
     "entity_part",
     "first_prediction_frames",
     "make_blueprint",

@@ -15,6 +15,7 @@ and docs/SECURITY.md.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import socket
@@ -32,7 +33,7 @@ import rerun as rr
 
 from multinet.atomic import fsync_dir
 from multinet.exporters.common import ExportError, ExportRequest, one_run
-from multinet.labels import effective_behavioral
+from multinet.labels import effective_behavioral, load_labels
 from multinet.modes import OperationMode, to_segments
 from multinet.moments import N_STEPS
 from multinet.predict import split_prediction
@@ -47,6 +48,7 @@ from viewer.rerun_recording import (
     GROUND_TRUTH,
     TIME,
     RecordingWriter,
+    clock_is_epoch,
     first_prediction_frames,
     make_blueprint,
     model_series_colors,
@@ -93,8 +95,9 @@ def pick_port(host: str, port: int, what: str) -> int:
 
 
 def _seconds(run: Run, frames: np.ndarray) -> np.ndarray:
-    t = np.asarray(run.timestamps, dtype=np.float64)
-    return t[frames] - t[0]  # seconds since the first frame
+    """The frames' capture times on the run's own clock (the `time` timeline), not the
+    export's: a recording opened later shows when the run was driven."""
+    return np.asarray(run.timestamps, dtype=np.float64)[frames]
 
 
 def _log_images(w: RecordingWriter, run: Run,
@@ -142,8 +145,18 @@ def _log_paths(w: RecordingWriter, run: Run, name: str, frames: np.ndarray,
 
 
 def _log_modes(w: RecordingWriter, run: Run, behavioral: np.ndarray) -> None:
-    """Behavioral and operation modes, and corrections, as lanes that change at segment starts."""
-    w.log_lanes(run.behavioral_names, run.operation_names)
+    """Behavioral and operation modes, and corrections, as lanes that change at segment starts.
+
+    `behavioral` is what a person last labelled; where it differs from the recording, the
+    recorded modes get their own lane (`modes/recorded`), so both travel in the file.
+    """
+    relabelled = bool((np.asarray(behavioral) != np.asarray(run.behavioral)).any())
+    w.log_lanes(run.behavioral_names, run.operation_names, recorded=relabelled)
+    if relabelled:
+        segments = to_segments(np.asarray(run.behavioral))
+        frames = np.array([s.start for s in segments], dtype=np.int64)
+        w.log_states("recorded", frames, _seconds(run, frames),
+                     [run.behavioral_names[s.value] for s in segments])
     for lane, values, names in (("behavioral", behavioral, run.behavioral_names),
                                 ("operation", run.operation, run.operation_names)):
         segments = to_segments(values)
@@ -154,6 +167,22 @@ def _log_modes(w: RecordingWriter, run: Run, behavioral: np.ndarray) -> None:
     frames = np.array([s.start for s in segments], dtype=np.int64)
     states = [CORRECTION if s.value else "" for s in segments]  # "" ends a lane segment
     w.log_states("correction", frames, _seconds(run, frames), states)
+
+
+def _log_labels(rec: rr.RecordingStream, run: Run, behavioral: np.ndarray) -> None:
+    """The label edits themselves (the sidecar's version and edits), as a recording property.
+
+    The lanes show their effect; this keeps which frames a person set to which mode, so a
+    recording opened later says how its labels came to be.
+    """
+    labels = load_labels(run)
+    if not labels.version:
+        return
+    data = labels.to_json()
+    rec.send_property("labels", rr.AnyValues(
+        version=labels.version, edits=json.dumps(data["edits"]),
+        folded=json.dumps(data.get("base", [])),
+        relabelled_frames=int((np.asarray(behavioral) != np.asarray(run.behavioral)).sum())))
 
 
 def _check_inputs(run: Run, predictions: Predictions | None,
@@ -189,10 +218,11 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
     """
     with Run(run_path) as run:
         preds, behavioral = _check_inputs(run, predictions, behavioral)
-        w = RecordingWriter(rec)
+        w = RecordingWriter(rec, epoch=clock_is_epoch(run.timestamps))
         w.log_layout(Path(run_path).stem, run.width, run.height)
         rec.send_property("run", rr.AnyValues(run_id=run.run_id, file=Path(run_path).name,
                                               frames=len(run), models=",".join(preds)))
+        _log_labels(rec, run, behavioral)
         _log_modes(w, run, behavioral)
         w.log_series_style(GROUND_TRUTH, palette.GROUND_TRUTH)
         _log_controls(w, run)
