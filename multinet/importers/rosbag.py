@@ -494,6 +494,8 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
             raise SourceError(str(e) if str(e).startswith(str(path)) else f"{path}: {e}") \
                 from None
         ros = 2 if b.reader.is2 else 1
+        kind = f"MCAP file, ros{ros} profile" if path.is_file() and path.suffix == ".mcap" \
+            else f"ROS{ros} bag"
     finally:
         b.close()
     notes: list[str] = []
@@ -525,14 +527,14 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
                 steer=steer, motor=motor, behavioral=modes.get("behavioral"),
                 operation=modes.get("operation"), default_behavioral=opts.default_behavioral,
                 default_operation=opts.default_operation, size=opts.size,
-                gap_factor=opts.gap_factor, source=f"ROS{ros} bag: {path.name}", attrs=attrs,
+                gap_factor=opts.gap_factor, source=f"{kind}: {path.name}", attrs=attrs,
                 progress=progress, encoding=opts.encoding,
             )
         finally:
             for c in cursors:
                 c.close()
 
-    return PlannedRun(out, f"{path} (ROS{ros} bag)", int(left_t.size), write, notes)
+    return PlannedRun(out, f"{path} ({kind})", int(left_t.size), write, notes)
 
 
 __all__ = [

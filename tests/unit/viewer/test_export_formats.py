@@ -247,6 +247,14 @@ def test_export_errors_are_one_line(workspace, tmp_path, capsys, argv, message):
     assert not list(tmp_path.glob("x.*")) and not list(tmp_path.glob(".*partial"))
 
 
+def test_times_before_the_epoch_are_refused_by_mcap(make_run, tmp_path, capsys):
+    run = make_run(n=8, encoding="jpeg", timestamps=-1.0 + np.arange(8) / 30.0, name="neg.h5")
+    assert main(["export", "mcap", str(run), "--out", str(tmp_path / "neg.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "neg.h5" in err and "before the epoch" in err
+    assert not (tmp_path / "neg.mcap").exists() and not list(tmp_path.glob(".*partial"))
+
+
 def test_a_damaged_export_is_refused_on_import_naming_the_file(workspace, tmp_path, capsys):
     out = tmp_path / "drive.mcap"
     assert main(["export", "mcap", "drive", "--workspace", str(workspace), "--out",
