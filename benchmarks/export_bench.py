@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from multinet.runs import Run, RunWriter
-from viewer.rerun_view import export_rrd, rerun_executable
+from viewer.rerun_view import export_rrd
+from viewer.rerun_web import rerun_executable
 
 
 def make_run(path: Path, n: int) -> Path:

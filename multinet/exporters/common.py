@@ -106,10 +106,9 @@ def atomic_output(out: Path, *, overwrite: bool, folder: bool = False) -> Iterat
     try:
         yield tmp
         if folder:
-            for f in tmp.rglob("*"):
-                if f.is_file():
-                    with open(f, "rb+") as fh:
-                        os.fsync(fh.fileno())
+            # one flush of everything written, not an fsync per file: a tub is thousands of
+            # images, and 3,000 fsyncs took 20 s here against well under one for a sync
+            os.sync()
             os.rename(tmp, out)  # fails if out appeared meanwhile: never clobber a folder
         else:
             with open(tmp, "rb+") as fh:
