@@ -154,7 +154,9 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from multinet.exporters import ExportError, ExportRequest
+    from multinet.labels import LabelFormatError
     from multinet.runs import Run, RunFormatError
+    from multinet.trajectory import ParamsError
 
     fmt_name, names = split_format(list(args.run))
     fmt = FORMATS[fmt_name]
@@ -186,8 +188,8 @@ def run(args: argparse.Namespace) -> int:
                 colors=_workspace_colors(workspace) if fmt_name == "rrd" else None,
                 progress=lambda f: bar.update(round(f * 100) - bar.n))
             path = module.export(request)
-    except (RunFormatError, ExportError) as e:
-        raise CommandError(str(e)) from None
+    except (RunFormatError, ExportError, LabelFormatError, ParamsError) as e:
+        raise CommandError(str(e)) from None  # a damaged run, labels sidecar or car attributes
     except OSError as e:
         raise CommandError(f"could not write {out}: {e.strerror or e}") from None
     _report(path, fmt_name, run_files, predictions)

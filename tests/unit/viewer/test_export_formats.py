@@ -247,6 +247,18 @@ def test_export_errors_are_one_line(workspace, tmp_path, capsys, argv, message):
     assert not list(tmp_path.glob("x.*")) and not list(tmp_path.glob(".*partial"))
 
 
+@pytest.mark.parametrize("fmt, out", [("mcap", "x.mcap"), ("donkeycar", "tub"), ("rrd", "x.rrd")])
+def test_a_damaged_labels_sidecar_is_one_line(workspace, tmp_path, capsys, fmt, out):
+    from multinet.labels import labels_path
+
+    run = workspace / "runs" / "drive.h5"
+    labels_path(run).write_text("{not json")
+    assert main(["export", fmt, str(run), "--out", str(tmp_path / out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "labels" in err and "Traceback" not in err
+    assert not (tmp_path / out).exists() and not list(tmp_path.glob(".*partial"))
+
+
 def test_times_before_the_epoch_are_refused_by_mcap(make_run, tmp_path, capsys):
     run = make_run(n=8, encoding="jpeg", timestamps=-1.0 + np.arange(8) / 30.0, name="neg.h5")
     assert main(["export", "mcap", str(run), "--out", str(tmp_path / "neg.mcap")]) == 2
