@@ -79,7 +79,7 @@ class McapRos1Reader:
 
         make_reader = _reader_lib()
         self._file = open(self.path, "rb")
-        self._reader = make_reader(self._file)
+        self._reader = make_reader(self._file, validate_crcs=True)
         summary = self._reader.get_summary()
         if summary is None:
             raise SourceError(f"{self.path}: the MCAP file has no summary (was it closed?)")

@@ -159,13 +159,27 @@ class _Bag:
     def messages(self, topics: set[str]) -> Iterator[tuple[str, int, Any]]:
         """(topic, bag time ns, message) in bag order; a message that fails names its topic."""
         conns = [c for c in self.reader.connections if c.topic in topics]
-        for conn, t_ns, raw in self.reader.messages(connections=conns):
+        for conn, t_ns, raw in self._raw(conns):
             try:
                 msg = self.reader.deserialize(raw, conn.msgtype)
             except Exception as e:
                 raise SourceError(f"{self.path}: topic {conn.topic}: a message at bag time "
                                   f"{t_ns / 1e9:.3f} s cannot be decoded ({e})") from None
             yield conn.topic, t_ns, msg
+
+    def _raw(self, conns: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
+        """The reader's raw messages; a damaged chunk (checksum, compression, a record that
+        names no channel) is a SourceError naming the bag, not the reader's own exception."""
+        it = iter(self.reader.messages(connections=conns))
+        while True:
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            except Exception as e:  # rosbags and mcap raise many types for damaged data
+                raise SourceError(f"{self.path}: the recording is damaged ({type(e).__name__}: "
+                                  f"{e})") from None
+            yield item
 
     def close(self) -> None:
         self.reader.close()

@@ -120,6 +120,24 @@ def test_bad_mcap_is_one_line_naming_the_file(tmp_path: Path, content: bytes | N
     assert len(lines) == 1 and str(bad) in lines[0] and problem in lines[0]
 
 
+@pytest.mark.parametrize("fixture", ["car_ros1.mcap", "car_ros2.mcap"])
+def test_damaged_chunk_is_one_line_naming_the_file(tmp_path: Path, fixture: str) -> None:
+    data = bytearray((FIXTURES / fixture).read_bytes())
+    for i in range(1000, 1400):  # inside the first chunk; the summary stays readable
+        data[i] ^= 0x5A
+    bad = tmp_path / fixture
+    bad.write_bytes(bytes(data))
+    for extra in (["--out", str(tmp_path / "ws")], ["--list"]):
+        out = subprocess.run([sys.executable, "-m", "viewer.cli", "import", "rosbag", str(bad),
+                              *extra], capture_output=True, text=True, timeout=120)
+        text = (out.stderr + out.stdout).strip().splitlines()
+        assert "Traceback" not in out.stderr
+        assert any(str(bad) in line and "damaged" in line for line in text), text
+        if "--out" in extra:
+            assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "ws" / "runs").exists() or not list((tmp_path / "ws" / "runs").iterdir())
+
+
 def test_mcap_of_another_profile_is_refused(tmp_path: Path) -> None:
     from mcap.writer import Writer
 
