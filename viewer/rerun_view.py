@@ -33,7 +33,7 @@ import rerun as rr
 
 from multinet.atomic import fsync_dir
 from multinet.exporters.common import ExportError, ExportRequest, one_run
-from multinet.labels import effective_behavioral, load_labels
+from multinet.labels import LabelFormatError, effective_behavioral, load_labels
 from multinet.modes import OperationMode, to_segments
 from multinet.moments import N_STEPS
 from multinet.predict import split_prediction
@@ -175,7 +175,10 @@ def _log_labels(rec: rr.RecordingStream, run: Run, behavioral: np.ndarray) -> No
     The lanes show their effect; this keeps which frames a person set to which mode, so a
     recording opened later says how its labels came to be.
     """
-    labels = load_labels(run)
+    try:
+        labels = load_labels(run)
+    except LabelFormatError:  # a shown run's modes came in `behavioral`; they still draw
+        return
     if not labels.version:
         return
     data = labels.to_json()

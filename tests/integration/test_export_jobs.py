@@ -4,21 +4,16 @@ the output inside the workspace, read back by the peers' readers."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import httpx
 
+from tests.integration.test_jobs import start, wait_for
+
 
 def run_job(client: httpx.Client, params: dict) -> dict:
-    r = client.post("/api/v1/jobs", json={"kind": "export", "params": params})
-    assert r.status_code == 201, r.text
-    job_id = r.json()["id"]
-    deadline = time.monotonic() + 240
-    while (job := client.get(f"/api/v1/jobs/{job_id}").json())["state"] in ("queued", "running"):
-        assert time.monotonic() < deadline
-        time.sleep(0.2)
-    assert job["state"] == "succeeded", client.get(f"/api/v1/jobs/{job_id}/log").text
+    job = wait_for(client, start(client, "export", params)["id"], ("succeeded", "failed"), 240)
+    assert job["state"] == "succeeded", client.get(f"/api/v1/jobs/{job['id']}/log").text
     return job
 
 
