@@ -53,22 +53,29 @@ def read_frames(path: Path) -> int:
     return total
 
 
+def bench_inputs(frames: int, models: int, keep: Path | None,
+                 prefix: str) -> tuple[Path, Path, dict[str, np.ndarray]]:
+    """(folder, the bench run, models' random (N, 20) predictions), the run made once."""
+    folder = keep or Path(tempfile.mkdtemp(prefix=prefix))
+    folder.mkdir(parents=True, exist_ok=True)
+    run_path = folder / f"bench_{frames}.h5"
+    if not run_path.exists():
+        t = time.perf_counter()
+        make_run(run_path, frames)
+        print(f"made {run_path} ({run_path.stat().st_size / 1e6:.1f} MB) "
+              f"in {time.perf_counter() - t:.1f} s")
+    rng = np.random.default_rng(1)
+    return folder, run_path, {f"model_{k}": rng.uniform(0.3, 0.7, (frames, 20))
+                              for k in range(models)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=10_000)
     ap.add_argument("--models", type=int, default=2)
     ap.add_argument("--keep", type=Path, default=None, help="folder to keep the run and .rrd in")
     args = ap.parse_args()
-    folder = args.keep or Path(tempfile.mkdtemp(prefix="export_bench_"))
-    folder.mkdir(parents=True, exist_ok=True)
-    run_path = folder / f"bench_{args.frames}.h5"
-    if not run_path.exists():
-        t = time.perf_counter()
-        make_run(run_path, args.frames)
-        print(f"made {run_path} ({run_path.stat().st_size / 1e6:.1f} MB) "
-              f"in {time.perf_counter() - t:.1f} s")
-    rng = np.random.default_rng(1)
-    preds = {f"model_{k}": rng.uniform(0.3, 0.7, (args.frames, 20)) for k in range(args.models)}
+    folder, run_path, preds = bench_inputs(args.frames, args.models, args.keep, "export_bench_")
 
     t = time.perf_counter()
     nbytes = read_frames(run_path)

@@ -15,17 +15,14 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from export_bench import make_run, read_frames  # noqa: E402
+from export_bench import bench_inputs, read_frames  # noqa: E402
 
 from multinet.exporters import ExportRequest  # noqa: E402
 from multinet.exporters import donkeycar as donkeycar_export  # noqa: E402
@@ -45,13 +42,8 @@ def main() -> None:
     ap.add_argument("--models", type=int, default=1)
     ap.add_argument("--keep", type=Path, default=None, help="folder to keep the outputs in")
     args = ap.parse_args()
-    folder = args.keep or Path(tempfile.mkdtemp(prefix="export_formats_bench_"))
-    folder.mkdir(parents=True, exist_ok=True)
-    run_path = folder / f"bench_{args.frames}.h5"
-    if not run_path.exists():
-        make_run(run_path, args.frames)
-    rng = np.random.default_rng(1)
-    preds = {f"model_{k}": rng.uniform(0.3, 0.7, (args.frames, 20)) for k in range(args.models)}
+    folder, run_path, preds = bench_inputs(args.frames, args.models, args.keep,
+                                           "export_formats_bench_")
     tub = folder / "bench_tub"
     shutil.rmtree(tub, ignore_errors=True)
 
