@@ -71,12 +71,16 @@ def path_topic(model: str) -> str:
 
 
 def _writer(f: Any) -> Any:
+    """mcap-ros2-support's writer, chunks LZ4-compressed: JPEG frames barely shrink (the
+    930-frame sample run: 3.46 MB with LZ4, 3.30 MB with zstd), and zstd took a sixth of the
+    export's time in a profile; every MCAP reader here reads LZ4."""
     try:
+        from mcap.writer import CompressionType
         from mcap_ros2.writer import Writer
     except ImportError:
         raise ExportError("writing .mcap files needs mcap-ros2-support: "
                           "pip install 'multinet-view[import]'") from None
-    return Writer(f)
+    return Writer(f, compression=CompressionType.LZ4)
 
 
 def _time(ns: int) -> dict[str, int]:
