@@ -279,7 +279,7 @@ def test_a_damaged_export_is_refused_on_import_naming_the_file(workspace, tmp_pa
     assert str(cut) in err and "\n" not in err and "Traceback" not in err
 
 
-def test_cli_module_runs(workspace, tmp_path):
+def test_export_help_lists_the_formats():
     done = subprocess.run([sys.executable, "-m", "viewer.cli", "export", "--help"],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and "rrd, mcap, donkeycar" in done.stdout
