@@ -1,0 +1,59 @@
+"""The LeRobot dataset layout (codebase v2.1 and v3.0): the one description import and export share.
+
+A LeRobot dataset is a folder: `meta/info.json` (codebase version, fps, features, path templates),
+per-frame values in parquet files, camera frames in mp4 files (or PNG bytes in the parquet), and
+episode and task tables. v2.1 keeps one parquet and one mp4 per episode and lists episodes in
+`meta/episodes.jsonl`; v3.0 packs many episodes per file and lists them in
+`meta/episodes/chunk-*/file-*.parquet`, each with its rows (`dataset_from_index`..`to_index`) and
+its stretch of each video (`videos/KEY/from_timestamp`..`to_timestamp`).
+
+What multinet writes into a dataset (and reads back first when it finds it): both steer and motor
+as `observation.state` and `action`, element names `steer` and `motor` in multinet's own units
+([0, 1]); the cameras as `observation.images.left` / `.right`; the behavioral mode as the task;
+`intervention` (1 where a human corrected the network, LeRobot's HG-DAgger convention) and
+`operation_mode` (the operation mode's index, so expert and autonomous driving stay apart).
+"""
+
+from __future__ import annotations
+
+SUPPORTED_VERSIONS = ("v2.1", "v3.0")
+WRITTEN_VERSION = "v3.0"
+
+INFO = "meta/info.json"
+STATS = "meta/stats.json"
+# v3.0
+TASKS_PARQUET = "meta/tasks.parquet"
+EPISODES_GLOB = "meta/episodes/chunk-*/file-*.parquet"
+EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+# v2.1
+EPISODES_JSONL = "meta/episodes.jsonl"
+TASKS_JSONL = "meta/tasks.jsonl"
+EPISODES_STATS_JSONL = "meta/episodes_stats.jsonl"
+
+CHUNKS_SIZE = 1000  # LeRobot's default: files per chunk folder
+DATA_FILES_SIZE_MB = 100
+VIDEO_FILES_SIZE_MB = 200
+
+# Columns every LeRobot data file has besides the dataset's own features.
+INDEX_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+
+STATE, ACTION = "observation.state", "action"
+CAMERAS = {"left": "observation.images.left", "right": "observation.images.right"}
+CONTROL_NAMES = ("steer", "motor")  # element names of state and action, multinet units [0, 1]
+INTERVENTION = "intervention"
+OPERATION_MODE = "operation_mode"
+
+# Element (or scalar feature) names a control is found by, when --steer / --motor are not given.
+STEER_WORDS = ("steer", "steering", "angle", "steering_angle", "user/angle")
+MOTOR_WORDS = ("motor", "throttle", "user/throttle")
+INTERVENTION_NAMES = (INTERVENTION, "is_intervention", "complementary_info.is_intervention")
+
+__all__ = [
+    "ACTION", "CAMERAS", "CHUNKS_SIZE", "CONTROL_NAMES", "DATA_FILES_SIZE_MB", "DATA_PATH",
+    "EPISODES_GLOB", "EPISODES_JSONL", "EPISODES_PATH", "EPISODES_STATS_JSONL", "INDEX_COLUMNS",
+    "INFO", "INTERVENTION", "INTERVENTION_NAMES", "MOTOR_WORDS", "OPERATION_MODE", "STATE",
+    "STATS", "STEER_WORDS", "SUPPORTED_VERSIONS", "TASKS_JSONL", "TASKS_PARQUET",
+    "VIDEO_FILES_SIZE_MB", "VIDEO_PATH", "WRITTEN_VERSION",
+]
