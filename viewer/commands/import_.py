@@ -1,4 +1,4 @@
-"""`multinet-view import donkeycar|rosbag SOURCE... --out WORKSPACE`: peers' recordings -> runs.
+"""`multinet-view import donkeycar|rosbag|lerobot SOURCE... --out WORKSPACE`: peers' recordings -> runs.
 
 Every source is read and checked before any run is written, so a damaged third tub stops the
 import before the first two are written; each run is then written atomically (see
@@ -14,7 +14,7 @@ from typing import Any
 from viewer.commands import CommandError
 from viewer.names import SanitizedFileName
 
-HELP = "import DonkeyCar tubs or ROS bags into a workspace as runs"
+HELP = "import DonkeyCar tubs, ROS bags or LeRobot datasets into a workspace as runs"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -58,6 +58,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                     choices=("expert", "autonomous", "correctional"),
                     help="operation mode where the bag has none (default expert)")
     rb.set_defaults(_import=_import_rosbag)
+
+    from viewer.commands import import_lerobot
+
+    import_lerobot.add_parser(sub, _common, _sources, _write_all)
 
 
 def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:

@@ -1,0 +1,120 @@
+"""`multinet-view import lerobot DATASET... --out WORKSPACE`: LeRobot datasets -> runs, one per episode.
+
+A sub-source of `import` (viewer/commands/import_.py adds it with `add_parser`); the reading and
+the translation are in multinet/importers/lerobot.py, the mapping table in docs/IMPORT.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from viewer.commands import CommandError
+
+HELP = "LeRobot datasets (codebase v2.1 or v3.0), one run per episode"
+
+
+def add_parser(sub: Any, common: Any, sources: Any, write_all: Any) -> None:
+    """Add `lerobot` to import's sources. From import_.py: `common` adds the flags every source
+    shares, `sources` checks the source paths, `write_all` writes checked plans (passed in, so
+    neither module imports the other)."""
+    p = sub.add_parser("lerobot", help=HELP,
+                       description="Import LeRobot datasets (codebase v2.1 or v3.0, video or "
+                                   "image features); one run per episode. Features not named "
+                                   "are found by their names.")
+    p.add_argument("datasets", nargs="+", type=Path, metavar="DATASET", help="dataset folders")
+    p.add_argument("--list", action="store_true",
+                   help="print the features, episodes and tasks, and the feature map, then stop")
+    common(p, out_required=False)
+    p.add_argument("--steer", metavar="FEATURE:NAME",
+                   help="the steering element, e.g. action:angle or action:0 (default: an "
+                        "element named steer, steering or angle; action first)")
+    p.add_argument("--motor", metavar="FEATURE:NAME",
+                   help="the motor element, e.g. action:throttle (default: motor or throttle)")
+    p.add_argument("--left", metavar="FEATURE", help="the left (or only) camera feature")
+    p.add_argument("--right", metavar="FEATURE", help="the right camera feature")
+    p.add_argument("--mono", action="store_true",
+                   help="ignore any right camera: the left image fills both sides")
+    p.add_argument("--intervention", metavar="FEATURE",
+                   help="the intervention flag (default: intervention or is_intervention)")
+    p.add_argument("--steer-range", metavar="LO,HI",
+                   help="raw steer LO -> 0 (full left), HI -> 1; default 0,1 for an element "
+                        "named steer (multinet's units), else -1,1")
+    p.add_argument("--motor-range", metavar="LO,HI",
+                   help="raw motor LO -> 0, HI -> 1; default 0,1 for motor, else -1,1")
+    p.add_argument("--mode-from", choices=("auto", "task", "none"), default="auto",
+                   help="behavioral modes from each frame's task (task), never (none), or from "
+                        "the task when every task names a mode (auto, the default)")
+    p.add_argument("--behavioral-map", default="", metavar="TASK=MODE,...",
+                   help="task texts -> direct, follow, furtive, e.g. 'Keep left=direct'")
+    p.add_argument("--default-operation", default="expert",
+                   choices=("expert", "autonomous", "correctional"),
+                   help="operation mode where the dataset has no intervention (default expert)")
+    p.set_defaults(_import=run_import, _sources=sources, _write_all=write_all)
+
+
+def _features(args: argparse.Namespace) -> Any:
+    from multinet.importers.lerobot import FeatureMap
+
+    return FeatureMap(steer=args.steer, motor=args.motor, left=args.left, right=args.right,
+                      intervention=args.intervention, mono=args.mono)
+
+
+def _options(args: argparse.Namespace) -> Any:
+    from multinet.importers.common import LinearMap, parse_mode_map
+    from multinet.importers.lerobot import LeRobotOptions
+    from multinet.modes import BEHAVIORAL_NAMES, OPERATION_NAMES
+
+    try:
+        return LeRobotOptions(
+            steer_range=LinearMap.parse(args.steer_range) if args.steer_range else None,
+            motor_range=LinearMap.parse(args.motor_range) if args.motor_range else None,
+            mode_from=args.mode_from, behavioral_map=parse_mode_map(args.behavioral_map),
+            default_behavioral=BEHAVIORAL_NAMES.index(args.default_behavioral),
+            default_operation=OPERATION_NAMES.index(args.default_operation),
+            gap_factor=args.gap_factor, encoding=args.encoding,
+        )
+    except ValueError as e:  # a malformed range or map
+        raise CommandError(str(e)) from None
+
+
+def print_features(path: Path, given: Any, mode_from: str, behavioral_map: dict) -> None:
+    """What `--list` shows: the dataset's features, episodes and tasks, and the map it would use."""
+    from multinet.importers.common import SourceError
+    from multinet.importers.lerobot import read_dataset, resolve
+
+    ds = read_dataset(path)
+    frames = sum(e.length for e in ds.episodes)
+    print(f"{path}: LeRobot {ds.version}, {ds.fps:g} fps, robot {ds.robot_type or '-'}, "
+          f"{len(ds.episodes)} episode(s), {frames} frames")
+    width = max(len(n) for n in ds.features)
+    for name, f in ds.features.items():
+        print(f"  {name:<{width}}  {f.describe()}")
+    print("  tasks: " + "; ".join(f"{i}={t}" for i, t in sorted(ds.tasks.items())))
+    try:
+        roles = resolve(ds, given, mode_from, behavioral_map)
+        print("  map: " + ", ".join(f"{r}={v}" for r, v in roles.describe().items()))
+    except SourceError as e:
+        print(f"  map: incomplete: {e}")
+
+
+def run_import(args: argparse.Namespace) -> int:
+    from multinet.importers.common import parse_mode_map
+    from multinet.importers.lerobot import plan_lerobot
+    args._sources(args, args.datasets)
+    if args.list:
+        try:
+            mapping = parse_mode_map(args.behavioral_map)
+        except ValueError as e:
+            raise CommandError(str(e)) from None
+        for path in args.datasets:
+            print_features(path, _features(args), args.mode_from, mapping)
+        return 0
+    if args.out is None:
+        raise CommandError("--out WORKSPACE is needed to import (or use --list)")
+    opts = _options(args)
+    plans = [p for path in args.datasets
+             for p in plan_lerobot(path, args.out / "runs", name=args.name,
+                                   features=_features(args), options=opts)]
+    return args._write_all(plans)
