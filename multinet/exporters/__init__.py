@@ -1,0 +1,1 @@
+"""Exporters: runs -> peers' formats (LeRobot datasets), the reverse of multinet.importers."""
