@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from viewer.command_table import COMMANDS
+from viewer.command_table import COMMANDS, EXPORT_FORMATS
 from viewer.commands import CommandError
 from viewer.names import InvalidNameError, check_file_names
 
@@ -42,9 +42,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _format_parser(command: str, name: str) -> argparse.ArgumentParser:
+    """The parser of `export FORMAT` (EXPORT_FORMATS), a command module of its own."""
+    module = importlib.import_module(EXPORT_FORMATS[name])
+    p = argparse.ArgumentParser(prog=f"multinet-view {command} {name}",
+                                description=module.HELP)  # type: ignore[attr-defined]
+    module.add_arguments(p)  # type: ignore[attr-defined]
+    p.set_defaults(_run=module.run, command=f"{command} {name}")  # type: ignore[attr-defined]
+    return p
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["export"] and argv[1:2] and argv[1] in EXPORT_FORMATS:
+        args = _format_parser("export", argv[1]).parse_args(argv[2:])
+    else:
+        args = build_parser().parse_args(argv)
     try:
         check_file_names(args)  # names that become paths: one rule, before anything runs
         return int(args._run(args) or 0)

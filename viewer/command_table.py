@@ -21,9 +21,14 @@ COMMANDS: dict[str, str] = {
     "export-model": "viewer.commands.export_model",
     "drive": "viewer.commands.drive",
 }
+# `export FORMAT ...`: formats with a parser of their own, beside `export RUN --out FILE.rrd`
+# (viewer/cli.py dispatches on the word after `export`)
+EXPORT_FORMATS: dict[str, str] = {
+    "lerobot": "viewer.commands.export_lerobot",
+}
 # commands a server job may run: never one that serves (serve, drive) or reads sources from
 # outside the workspace (import)
 JOB_COMMANDS = ("sample", "train", "experiment", "evaluate", "export", "validate", "dagger",
                 "export-model")
 
-__all__ = ["COMMANDS", "JOB_COMMANDS"]
+__all__ = ["COMMANDS", "EXPORT_FORMATS", "JOB_COMMANDS"]

@@ -367,7 +367,8 @@ def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLik
     """
     import av
 
-    av.logging.set_level(av.logging.ERROR)  # SVT-AV1 prints its configuration otherwise
+    av.logging.set_level(av.logging.ERROR)
+    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole configuration otherwise
     paths, out = [Path(r) for r in runs], Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ExportError(f"{out} exists and is not an empty folder; a dataset is never "

@@ -13,7 +13,8 @@ from pathlib import Path
 
 from viewer.commands import CommandError
 
-HELP = "export a run (and models' predictions) as a Rerun .rrd recording"
+HELP = ("export a run (and models' predictions) as a Rerun .rrd recording; "
+        "`export lerobot RUN... --out DIR` writes a LeRobot dataset")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
