@@ -229,7 +229,8 @@ def read_dataset(path: str | Path) -> Dataset:
     """Read and check a dataset's metadata (info, tasks, episodes); SourceError naming the file."""
     root = Path(path)
     if not root.is_dir():
-        raise SourceError(f"{root}: not a folder; a LeRobot dataset is a folder with meta/info.json")
+        raise SourceError(f"{root}: not a folder; a LeRobot dataset is a folder with "
+                          "meta/info.json")
     info_path = root / fmt.INFO
     info = expect(_json_file(root, fmt.INFO, "the dataset's info"), dict, str(info_path))
     version = info.get("codebase_version")
@@ -483,8 +484,9 @@ def _column(table: Any, name: str, size: int, where: str) -> np.ndarray:
             pa.types.is_large_list(col.type):
         lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
         if (lengths != size).any():
-            raise SourceError(f"{where}: column {name} has a row of {int(lengths[lengths != size][0])}"
-                              f" values, info.json says {size}")
+            bad = int(lengths[lengths != size][0])
+            raise SourceError(f"{where}: column {name} has a row of {bad} values, info.json "
+                              f"says {size}")
         flat = pc.list_flatten(col).to_numpy(zero_copy_only=False)
         values = np.asarray(flat, np.float64).reshape(-1, size)
     else:

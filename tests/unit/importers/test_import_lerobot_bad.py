@@ -1,0 +1,150 @@
+"""Damaged LeRobot datasets: exit code 2 and one line naming the file and what is wrong, and no
+run left behind; foreign task texts fall back to the default mode unless mapped."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from multinet.importers.lerobot import LeRobotOptions, plan_lerobot
+from multinet.runs import Run
+from viewer.cli import main
+
+FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
+V3_DATA = "data/chunk-000/file-000.parquet"
+V3_EPISODES = "meta/episodes/chunk-000/file-000.parquet"
+V3_LEFT = "videos/observation.images.left/chunk-000/file-000.mp4"
+
+
+def _copy(tmp_path: Path, name: str) -> Path:
+    dst = tmp_path / "src" / name
+    shutil.copytree(FIXTURES / name, dst)
+    return dst
+
+
+def _edit_info(ds: Path, **changes) -> None:
+    info = json.loads((ds / "meta/info.json").read_text())
+    info.update(changes)
+    (ds / "meta/info.json").write_text(json.dumps(info))
+
+
+def _truncate(path: Path, keep: float = 0.5) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+
+
+def _fails(tmp_path: Path, ds: Path, capsys, *expected: str) -> str:
+    """`import lerobot` exits 2 with one line holding each expected text; no run is left."""
+    capsys.readouterr()
+    ws = tmp_path / "ws"
+    assert main(["import", "lerobot", str(ds), "--out", str(ws)]) == 2
+    # the progress bar shares stderr; the error is the one line after it
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines()
+           if ln.strip() and "frame/s]" not in ln]
+    assert len(err) == 1 and err[0].startswith("multinet-view import: "), err
+    for text in expected:
+        assert text in err[0], (text, err[0])
+    runs = ws / "runs"
+    assert not runs.exists() or list(runs.iterdir()) == []
+    return err[0]
+
+
+def test_missing_meta(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    (ds / "meta/info.json").unlink()
+    _fails(tmp_path, ds, capsys, str(ds / "meta/info.json"), "missing")
+
+
+def test_missing_episode_table(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v21")
+    (ds / "meta/episodes.jsonl").unlink()
+    _fails(tmp_path, ds, capsys, "meta/episodes.jsonl", "missing")
+
+
+@pytest.mark.parametrize("version", ["v2.0", "v1.6", None, 3])
+def test_wrong_codebase_version(tmp_path: Path, capsys, version) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    _edit_info(ds, codebase_version=version)
+    _fails(tmp_path, ds, capsys, "meta/info.json", f"codebase_version {version!r}", "v2.1, v3.0")
+
+
+def test_truncated_data_parquet(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    _truncate(ds / V3_DATA)
+    _fails(tmp_path, ds, capsys, str(ds / V3_DATA), "not a readable parquet file")
+
+
+def test_truncated_episode_parquet(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    _truncate(ds / V3_EPISODES, 0.8)
+    _fails(tmp_path, ds, capsys, str(ds / V3_EPISODES), "not a readable parquet file")
+
+
+def test_truncated_video(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    _truncate(ds / V3_LEFT, 0.6)
+    _fails(tmp_path, ds, capsys, "file-000.mp4")
+
+
+def test_missing_video(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v21")
+    video = ds / "videos/chunk-000/observation.images.right/episode_000001.mp4"
+    video.unlink()
+    _fails(tmp_path, ds, capsys, str(video), "missing")
+
+
+@pytest.mark.parametrize("template", ["../outside/{chunk_index}-{file_index}.parquet",
+                                      "/etc/{chunk_index}{file_index}.parquet"])
+def test_data_path_escaping_the_dataset(tmp_path: Path, capsys, template: str) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    outside = tmp_path / "src" / "outside"
+    outside.mkdir()
+    shutil.copy(ds / V3_DATA, outside / "0-0.parquet")  # a readable file waits out there
+    _edit_info(ds, data_path=template)
+    _fails(tmp_path, ds, capsys, "data_path", "absolute or climbs out")
+
+
+def test_video_symlinked_out_of_the_dataset(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    secret = tmp_path / "secret.mp4"
+    shutil.move(ds / V3_LEFT, secret)
+    (ds / V3_LEFT).symlink_to(secret)
+    _fails(tmp_path, ds, capsys, "leads outside the source folder")
+
+
+def test_episode_length_disagrees_with_its_rows(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v21")
+    lines = (ds / "meta/episodes.jsonl").read_text().splitlines()
+    first = json.loads(lines[0])
+    first["length"] = 15
+    (ds / "meta/episodes.jsonl").write_text("\n".join([json.dumps(first), *lines[1:]]) + "\n")
+    _fails(tmp_path, ds, capsys, "episode_000000.parquet", "14 rows of episode 0",
+           "says 15")
+
+
+def test_unknown_feature_chosen(tmp_path: Path, capsys) -> None:
+    capsys.readouterr()
+    assert main(["import", "lerobot", str(FIXTURES / "lerobot_v21"), "--out", str(tmp_path),
+                 "--steer", "action:yaw"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no element 'yaw'" in err[0] and "angle, throttle" in err[0]
+
+
+def test_foreign_tasks_default_unless_mapped(tmp_path: Path) -> None:
+    ds = _copy(tmp_path, "lerobot_v21")
+    tasks = ["Keep left", "Follow the car", "Sneak"]
+    (ds / "meta/tasks.jsonl").write_text("".join(
+        json.dumps({"task_index": i, "task": t}) + "\n" for i, t in enumerate(tasks)))
+    plans = plan_lerobot(ds, tmp_path / "a", options=LeRobotOptions(default_behavioral=1))
+    assert any("tasks do not name behavioral modes" in n for n in plans[0].notes)
+    with Run(plans[0].write(None).path) as run:
+        assert set(run.behavioral.tolist()) == {1}
+    mapping = {"Keep left": "direct", "Follow the car": "follow", "Sneak": "furtive"}
+    plans = plan_lerobot(ds, tmp_path / "b", options=LeRobotOptions(behavioral_map=mapping))
+    with Run(plans[1].write(None).path) as run:  # episode 1: furtive (Sneak), then follow
+        assert run.behavioral.tolist() == [2] * 8 + [1] * 2
+    with pytest.raises(Exception, match="'Keep left' is not a behavioral mode"):
+        plan_lerobot(ds, tmp_path / "c", options=LeRobotOptions(mode_from="task"))
