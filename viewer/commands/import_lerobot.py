@@ -1,4 +1,4 @@
-"""`multinet-view import lerobot DATASET... --out WORKSPACE`: LeRobot datasets -> runs (per episode).
+"""`multinet-view import lerobot DATASET... --out WORKSPACE`: LeRobot episodes -> runs.
 
 A sub-source of `import` (viewer/commands/import_.py adds it with `add_parser`); the reading and
 the translation are in multinet/importers/lerobot.py, the mapping table in docs/IMPORT.md.
