@@ -4,8 +4,9 @@ The layout is the one lerobot 0.4's `LeRobotDataset` writes (`multinet.lerobot_f
 fixture `tests/fixtures/lerobot_v30_video` was written by it and a test compares the two field by
 field): all episodes' rows in `data/chunk-000/file-000.parquet`, each camera's frames in one
 `videos/KEY/chunk-000/file-000.mp4` (AV1 through PyAV, as lerobot encodes: yuv420p, a keyframe
-every 2 frames, crf 30), the episode table with each episode's rows, video stretch and
-statistics, the task table and the dataset's statistics.
+every 2 frames; but crf 18, not lerobot's 30, which loses more on 94x168 frames), the episode
+table with each episode's rows, video stretch and statistics, the task table and the dataset's
+statistics.
 
 The translation, documented in docs/EXPORT.md:
 - `observation.state` and `action` are both [steer, motor] in multinet's units ([0, 1]);
@@ -38,7 +39,7 @@ from multinet.runs import Run
 
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 ENCODERS = (("libsvtav1", "av1"), ("libaom-av1", "av1"), ("libx264", "h264"))  # first available
-CRF, GOP = 30, 2  # lerobot's defaults
+CRF, GOP = 18, 2  # GOP: lerobot's; crf: lerobot's 30 loses 3.8 levels on 94x168 frames, 18 3.0
 ROBOT_TYPE = "multinet_car"
 
 
@@ -102,14 +103,17 @@ class _PixelStats:
         return out
 
 
-def _value_stats(values: np.ndarray, boolean: bool = False) -> dict[str, Any]:
-    v = np.asarray(values, np.float64).reshape(len(values), -1)
+def _value_stats(values: Any) -> dict[str, Any]:
+    """min and max in the feature's own type (bool, int, float), the rest as floats: as lerobot."""
+    raw = np.asarray(values)
+    raw = raw.reshape(len(raw), -1)
+    v = raw.astype(np.float64)
     out: dict[str, Any] = {
-        "min": v.min(axis=0).tolist(), "max": v.max(axis=0).tolist(),
+        "min": raw.min(axis=0).tolist(), "max": raw.max(axis=0).tolist(),
         "mean": v.mean(axis=0).tolist(), "std": v.std(axis=0).tolist(), "count": [len(v)],
     }
-    if boolean:
-        out["min"], out["max"] = [bool(x) for x in out["min"]], [bool(x) for x in out["max"]]
+    if raw.dtype.kind == "f":
+        out["min"], out["max"] = v.min(axis=0).tolist(), v.max(axis=0).tolist()
     for key, q in QUANTILES.items():
         out[key] = np.quantile(v, q, axis=0).tolist()
     return out
@@ -255,41 +259,45 @@ def _write_data(path: Path, episodes: list[_Episode], task_index: dict[str, int]
     pq.write_table(table, path)
 
 
-def _episode_stats(e: _Episode, fps: int) -> dict[str, dict[str, Any]]:
-    n = len(e.tasks)
-    frame_index = np.arange(n)
+def _stats(controls: np.ndarray, op: np.ndarray, frame_index: np.ndarray,
+           episode_index: np.ndarray, index: np.ndarray, task_index: np.ndarray,
+           pixels: dict[str, _PixelStats], fps: int) -> dict[str, dict[str, Any]]:
+    """Every feature's statistics, as lerobot keeps them per episode and for the dataset."""
     return {
-        fmt.STATE: _value_stats(e.controls), fmt.ACTION: _value_stats(e.controls),
-        **{key: s.stats() for key, s in e.image_stats.items()},
-        fmt.INTERVENTION: _value_stats(e.operation == OperationMode.CORRECTIONAL, True),
-        fmt.OPERATION_MODE: _value_stats(e.operation),
+        fmt.STATE: _value_stats(controls), fmt.ACTION: _value_stats(controls),
+        **{key: s.stats() for key, s in pixels.items()},
+        fmt.INTERVENTION: _value_stats(op == OperationMode.CORRECTIONAL),
+        fmt.OPERATION_MODE: _value_stats(op),
         "timestamp": _value_stats(frame_index / fps), "frame_index": _value_stats(frame_index),
+        "episode_index": _value_stats(episode_index), "index": _value_stats(index),
+        "task_index": _value_stats(task_index),
     }
+
+
+def _episode_stats(e: _Episode, i: int, start: int, fps: int,
+                   task_index: dict[str, int]) -> dict[str, dict[str, Any]]:
+    n = len(e.tasks)
+    return _stats(e.controls, e.operation, np.arange(n), np.full(n, i), start + np.arange(n),
+                  np.array([task_index[t] for t in e.tasks]), e.image_stats, fps)
 
 
 def _dataset_stats(episodes: list[_Episode], fps: int, offsets: list[int],
                    task_index: dict[str, int]) -> dict[str, dict[str, Any]]:
-    controls = np.concatenate([e.controls for e in episodes])
-    op = np.concatenate([e.operation for e in episodes])
-    frame_index = np.concatenate([np.arange(len(e.tasks)) for e in episodes])
     pixels = {key: _PixelStats() for key in fmt.CAMERAS.values()}
     for e in episodes:
         for key in pixels:
             pixels[key] = pixels[key].merged(e.image_stats[key])
-    return {
-        fmt.STATE: _value_stats(controls), fmt.ACTION: _value_stats(controls),
-        **{key: s.stats() for key, s in pixels.items()},
-        fmt.INTERVENTION: _value_stats(op == OperationMode.CORRECTIONAL, True),
-        fmt.OPERATION_MODE: _value_stats(op),
-        "timestamp": _value_stats(frame_index / fps), "frame_index": _value_stats(frame_index),
-        "episode_index": _value_stats(np.concatenate(
-            [np.full(len(e.tasks), i) for i, e in enumerate(episodes)])),
-        "index": _value_stats(np.arange(offsets[-1])),
-        "task_index": _value_stats(np.array([task_index[t] for e in episodes for t in e.tasks])),
-    }
+    return _stats(
+        np.concatenate([e.controls for e in episodes]),
+        np.concatenate([e.operation for e in episodes]),
+        np.concatenate([np.arange(len(e.tasks)) for e in episodes]),
+        np.concatenate([np.full(len(e.tasks), i) for i, e in enumerate(episodes)]),
+        np.arange(offsets[-1]), np.array([task_index[t] for e in episodes for t in e.tasks]),
+        pixels, fps)
 
 
-def _write_episodes(path: Path, episodes: list[_Episode], offsets: list[int], fps: int) -> None:
+def _write_episodes(path: Path, episodes: list[_Episode], offsets: list[int], fps: int,
+                    task_index: dict[str, int]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -306,7 +314,7 @@ def _write_episodes(path: Path, episodes: list[_Episode], offsets: list[int], fp
                         f"videos/{key}/from_timestamp": start / fps,
                         f"videos/{key}/to_timestamp": stop / fps})
         row.update({"meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0})
-        for feature, stats in _episode_stats(e, fps).items():
+        for feature, stats in _episode_stats(e, i, start, fps, task_index).items():
             row.update({f"stats/{feature}/{k}": v for k, v in stats.items()})
         rows.append(row)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -405,7 +413,7 @@ def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLik
         _write_data(tmp / fmt.DATA_PATH.format(chunk_index=0, file_index=0), episodes,
                     task_index, features, fps)
         _write_episodes(tmp / fmt.EPISODES_PATH.format(chunk_index=0, file_index=0), episodes,
-                        offsets, fps)
+                        offsets, fps, task_index)
         _write_tasks(tmp / fmt.TASKS_PARQUET, tasks)
         _write_json(tmp / fmt.STATS, _dataset_stats(episodes, fps, offsets, task_index))
         _write_json(tmp / fmt.INFO, _info(episodes, offsets[-1], len(tasks), fps, features))
