@@ -148,3 +148,33 @@ def test_foreign_tasks_default_unless_mapped(tmp_path: Path) -> None:
         assert run.behavioral.tolist() == [2] * 8 + [1] * 2
     with pytest.raises(Exception, match="'Keep left' is not a behavioral mode"):
         plan_lerobot(ds, tmp_path / "c", options=LeRobotOptions(mode_from="task"))
+
+
+def _image_cells(ds: Path, cell) -> None:
+    """Rewrite the image column of the images fixture's data file, cell(i, old) -> new cell."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = ds / V3_DATA
+    table = pq.read_table(path)
+    key = "observation.images.front"
+    cells = [cell(i, c) for i, c in enumerate(table[key].to_pylist())]
+    i = table.schema.get_field_index(key)
+    table = table.set_column(i, key, pa.array(cells, table.schema.field(key).type))
+    pq.write_table(table, path)
+
+
+def test_image_path_escaping_the_dataset(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_images")
+    secret = tmp_path / "secret.png"
+    secret.write_bytes((FIXTURES / "tub_v2/images/0_cam_image_array_.jpg").read_bytes())
+    _image_cells(ds, lambda i, c: {"bytes": None, "path": "../../../secret.png"} if i == 3 else c)
+    _fails(tmp_path, ds, capsys, "frame 3 of observation.images.front",
+           "absolute or climbs out")
+
+
+def test_image_that_is_no_image(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_images")
+    _image_cells(ds, lambda i, c: {"bytes": b"not a png", "path": None} if i == 2 else c)
+    _fails(tmp_path, ds, capsys, "frame 2 of observation.images.front",
+           "cannot be read as an image")
