@@ -236,13 +236,13 @@ def _behavioral(ds: Dataset, table: Any, roles: Roles, opts: LeRobotOptions,
 
 
 def _plan_episode(ds: Dataset, ep: Episode, roles: Roles, path: Path,
-                  opts: LeRobotOptions) -> PlannedRun:
+                  opts: LeRobotOptions, files: dict[Path, Any]) -> PlannedRun:
     where = f"{ds.path}: episode {ep.index}"
     cams = [roles.left] + ([roles.right] if roles.right else [])
     columns = [roles.steer.feature, roles.motor.feature] + \
         [c for c in cams if ds.features[c].dtype == "image"] + \
         ([roles.operation] if roles.operation else [])
-    table = episode_rows(ds, ep, columns)
+    table = episode_rows(ds, ep, columns, files)
     times = column(table, "timestamp", 1, where)[:, 0]
     notes: list[str] = []
     controls = {}
@@ -302,10 +302,10 @@ def plan_lerobot(dataset: str | Path, runs_dir: str | Path, *, name: str | None 
     ds = read_dataset(dataset)
     roles = resolve(ds, features or FeatureMap(), opts.mode_from, opts.behavioral_map)
     base = run_name(name or ds.path.resolve().name)
-    plans = []
+    plans, files = [], {}  # data files read, shared by the episodes they hold
     for ep in ds.episodes:
         stem = base if len(ds.episodes) == 1 else f"{base}_episode{ep.index}"
-        plans.append(_plan_episode(ds, ep, roles, run_path(Path(runs_dir), stem), opts))
+        plans.append(_plan_episode(ds, ep, roles, run_path(Path(runs_dir), stem), opts, files))
     if roles.behavioral == "none" and opts.mode_from == "auto" and ds.tasks:
         plans[0].notes.append("tasks do not name behavioral modes; every frame is the default "
                               "(map them with --mode-from task --behavioral-map TASK=MODE)")

@@ -321,12 +321,20 @@ def column(table: Any, name: str, size: int, where: str) -> np.ndarray:
     return values
 
 
-def episode_rows(ds: Dataset, ep: Episode, columns: list[str]) -> Any:
-    """The episode's rows of its data file, in frame order, checked against its length."""
+def episode_rows(ds: Dataset, ep: Episode, columns: list[str],
+                 files: dict[Path, Any] | None = None) -> Any:
+    """The episode's rows of its data file, in frame order, checked against its length.
+
+    `files` keeps the data files already read (v3.0 packs many episodes into one), so each is
+    read once per import rather than once per episode.
+    """
     import pyarrow.compute as pc
 
-    inside_source(ds.path, ep.data, str(ds.path))
-    table = _parquet(ep.data, list(dict.fromkeys([*fmt.INDEX_COLUMNS, *columns])))
+    files = {} if files is None else files
+    if ep.data not in files:
+        inside_source(ds.path, ep.data, str(ds.path))
+        files[ep.data] = _parquet(ep.data, list(dict.fromkeys([*fmt.INDEX_COLUMNS, *columns])))
+    table = files[ep.data]
     table = table.filter(pc.equal(table["episode_index"], ep.index))
     if table.num_rows != ep.length:
         raise SourceError(f"{ep.data}: {table.num_rows} rows of episode {ep.index}, but the "
