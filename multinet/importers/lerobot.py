@@ -298,14 +298,25 @@ def plan_lerobot(dataset: str | Path, runs_dir: str | Path, *, name: str | None 
     Raises SourceError for a damaged dataset and RunExistsError when a run name is taken;
     nothing is written until a plan's `write` is called.
     """
+    import pyarrow as pa
+
     opts = options or LeRobotOptions()
-    ds = read_dataset(dataset)
-    roles = resolve(ds, features or FeatureMap(), opts.mode_from, opts.behavioral_map)
-    base = run_name(name or ds.path.resolve().name)
-    plans, files = [], {}  # data files read, shared by the episodes they hold
-    for ep in ds.episodes:
-        stem = base if len(ds.episodes) == 1 else f"{base}_episode{ep.index}"
-        plans.append(_plan_episode(ds, ep, roles, run_path(Path(runs_dir), stem), opts, files))
+    try:
+        ds = read_dataset(dataset)
+        roles = resolve(ds, features or FeatureMap(), opts.mode_from, opts.behavioral_map)
+        base = run_name(name or ds.path.resolve().name)
+        plans, files = [], {}  # data files read, shared by the episodes they hold
+        for ep in ds.episodes:
+            stem = base if len(ds.episodes) == 1 else f"{base}_episode{ep.index}"
+            plans.append(_plan_episode(ds, ep, roles, run_path(Path(runs_dir), stem), opts,
+                                       files))
+    except SourceError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError, RecursionError,
+            pa.ArrowException) as e:
+        # each known hostile form has its own message; this says the same for any other
+        raise SourceError(f"{dataset}: not a LeRobot dataset this importer can read "
+                          f"({type(e).__name__}: {str(e)[:200]})") from None
     if roles.behavioral == "none" and opts.mode_from == "auto" and ds.tasks:
         plans[0].notes.append("tasks do not name behavioral modes; every frame is the default "
                               "(map them with --mode-from task --behavioral-map TASK=MODE)")

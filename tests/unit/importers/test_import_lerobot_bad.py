@@ -178,3 +178,16 @@ def test_image_that_is_no_image(tmp_path: Path, capsys) -> None:
     _image_cells(ds, lambda i, c: {"bytes": b"not a png", "path": None} if i == 2 else c)
     _fails(tmp_path, ds, capsys, "frame 2 of observation.images.front",
            "cannot be read as an image")
+
+
+def test_a_column_of_the_wrong_type(tmp_path: Path, capsys) -> None:
+    """info.json says float32 [2], the parquet holds text: one line, not a traceback."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    table = pq.read_table(ds / V3_DATA)
+    i = table.schema.get_field_index("action")
+    table = table.set_column(i, "action", pa.array([["left", "fast"]] * table.num_rows))
+    pq.write_table(table, ds / V3_DATA)
+    _fails(tmp_path, ds, capsys, "lerobot_v30_video")
