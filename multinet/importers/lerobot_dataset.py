@@ -9,6 +9,8 @@ multinet/importers/lerobot.py; the layout is multinet/lerobot_format.py.
 
 from __future__ import annotations
 
+import re
+import string
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +33,8 @@ from multinet.importers.sources import (
 from multinet.ingest import FrameStream
 
 MAX_EPISODES = 100_000
+_SPEC = re.compile(r"0?\d{0,2}d?")  # the format specs LeRobot's templates use, e.g. 03d, 06d
+
 
 def _pyarrow() -> Any:
     try:
@@ -110,6 +114,13 @@ def _template(root: Path, info: Mapping[str, Any], key: str, default: str, where
     text = info.get(key) or default
     expect(text, str, f"{where}: {key}")
     try:
+        for _, field, spec, conversion in string.Formatter().parse(text):
+            # only the plain fields LeRobot fills in: no attribute or index lookups, no
+            # conversions, no width that would allocate a string of a billion characters
+            if field is not None and (field not in values or conversion or
+                                      not _SPEC.fullmatch(spec or "")):
+                raise ValueError(f"{{{field}{':' + spec if spec else ''}}} is not one of "
+                                 f"{', '.join('{' + v + '}' for v in values)}")
         name = text.format(**values)
     except (KeyError, IndexError, ValueError, AttributeError) as e:
         raise SourceError(f"{where}: {key} {text[:80]!r} cannot be filled in ({e})") from None

@@ -191,3 +191,12 @@ def test_a_column_of_the_wrong_type(tmp_path: Path, capsys) -> None:
     table = table.set_column(i, "action", pa.array([["left", "fast"]] * table.num_rows))
     pq.write_table(table, ds / V3_DATA)
     _fails(tmp_path, ds, capsys, "lerobot_v30_video")
+
+
+@pytest.mark.parametrize("template", ["data/{chunk_index.__class__}.parquet",
+                                      "data/{chunk_index:999999999d}.parquet",
+                                      "data/{secret}.parquet", "data/{chunk_index!r}.parquet"])
+def test_path_template_with_other_fields(tmp_path: Path, capsys, template: str) -> None:
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    _edit_info(ds, data_path=template)
+    _fails(tmp_path, ds, capsys, "meta/info.json: data_path", "cannot be filled in")
