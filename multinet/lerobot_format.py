@@ -31,6 +31,8 @@ VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.m
 EPISODES_JSONL = "meta/episodes.jsonl"
 TASKS_JSONL = "meta/tasks.jsonl"
 EPISODES_STATS_JSONL = "meta/episodes_stats.jsonl"
+DATA_PATH_V21 = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+VIDEO_PATH_V21 = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
 
 CHUNKS_SIZE = 1000  # LeRobot's default: files per chunk folder
 DATA_FILES_SIZE_MB = 100
@@ -52,6 +54,7 @@ INTERVENTION_NAMES = (INTERVENTION, "is_intervention", "complementary_info.is_in
 
 __all__ = [
     "ACTION", "CAMERAS", "CHUNKS_SIZE", "CONTROL_NAMES", "DATA_FILES_SIZE_MB", "DATA_PATH",
+    "DATA_PATH_V21", "VIDEO_PATH_V21",
     "EPISODES_GLOB", "EPISODES_JSONL", "EPISODES_PATH", "EPISODES_STATS_JSONL", "INDEX_COLUMNS",
     "INFO", "INTERVENTION", "INTERVENTION_NAMES", "MOTOR_WORDS", "OPERATION_MODE", "STATE",
     "STATS", "STEER_WORDS", "SUPPORTED_VERSIONS", "TASKS_JSONL", "TASKS_PARQUET",

@@ -218,9 +218,9 @@ def _episodes_v2(root: Path, info: Mapping[str, Any], cameras: list[str],
         index = _int(row.get("episode_index"), f"{at}: episode_index")
         length = _int(row.get("length"), f"{at}: length")
         chunk = index // chunks
-        data = _template(root, info, "data_path", "", where, episode_chunk=chunk,
-                         episode_index=index)
-        videos = {key: VideoPart(_template(root, info, "video_path", "", where,
+        data = _template(root, info, "data_path", fmt.DATA_PATH_V21, where,
+                         episode_chunk=chunk, episode_index=index)
+        videos = {key: VideoPart(_template(root, info, "video_path", fmt.VIDEO_PATH_V21, where,
                                            episode_chunk=chunk, video_key=key,
                                            episode_index=index), 0.0, length / fps)
                   for key in cameras if features[key].dtype == "video"}
@@ -442,7 +442,8 @@ def _image_frames(ds: Dataset, table: Any, key: str,
 
 
 def frames(ds: Dataset, ep: Episode, table: Any, key: str, times: np.ndarray,
-            where: str) -> tuple[FrameStream, VideoFrames | None]:
+           where: str) -> tuple[FrameStream, VideoFrames | None]:
+    """A camera's frames of an episode; the VideoFrames to close after, for a video feature."""
     if ds.features[key].dtype == "image":
         return FrameStream(times, _image_frames(ds, table, key, where)), None
     part = ep.videos[key]

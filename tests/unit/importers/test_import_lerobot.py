@@ -3,6 +3,7 @@ import with the values and frames of tests/fixtures/make_fixtures/lerobot_spec.p
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import av
 import numpy as np
 import pytest
 
+from multinet import lerobot_format as fmt
 from multinet.importers.lerobot import FeatureMap, LeRobotOptions, plan_lerobot, read_dataset
 from multinet.ingest import fit_frame
 from multinet.modes import BEHAVIORAL_NAMES, OperationMode
@@ -112,8 +114,10 @@ def test_metadata_of_both_versions(imported) -> None:
     parts = [e.videos["observation.images.left"] for e in v3.episodes]
     assert parts[0].path == parts[1].path
     assert parts[1].from_s == pytest.approx(spec.V30_EPISODES[0] / spec.FPS)
-    # v2.1: one file per episode
+    # v2.1: one file per episode, named by the templates lerobot 0.3 wrote
     assert len({e.videos["observation.images.left"].path for e in v2.episodes}) == 2
+    info = json.loads((FIXTURES / "lerobot_v21/meta/info.json").read_text())
+    assert (info["data_path"], info["video_path"]) == (fmt.DATA_PATH_V21, fmt.VIDEO_PATH_V21)
     with Run(imported["lerobot_v30_images"][0]) as run:
         assert run.attrs["stereo"] == False  # noqa: E712 - an HDF5 bool
         assert run.attrs["car"] == "donkeycar"
