@@ -178,12 +178,16 @@ def _check_runs(runs: Sequence[Path]) -> tuple[int, tuple[int, int], list[str]]:
     if len(set(sizes.values())) != 1:
         listed = ", ".join(f"{n} {h}x{w}" for n, (h, w) in sizes.items())
         raise ExportError(f"a LeRobot camera has one frame size; these runs differ ({listed})")
+    height, width = next(iter(sizes.values()))
+    if height % 2 or width % 2:
+        raise ExportError(f"{height}x{width} frames: yuv420p video (what LeRobot decodes) needs "
+                          "an even width and height")
     rate = next(iter(fps))
     for name, r in rates.items():
         if abs(r - rate) > 0.01 * rate:
             notes.append(f"{name}: {r:g} fps written as {rate} fps (LeRobot's fps is a whole "
                          "number)")
-    return rate, next(iter(sizes.values())), notes
+    return rate, (height, width), notes
 
 
 def _read_episode(path: Path, videos: dict[str, _Video],
@@ -358,6 +362,11 @@ def _info(episodes: list[_Episode], frames: int, tasks: int, fps: int,
 
 
 def _publish(tmp: Path, out: Path) -> None:
+    """Every file flushed to disk, then the folder renamed into place (multinet/atomic.py)."""
+    for path in sorted(tmp.rglob("*")):
+        if path.is_file():
+            with open(path, "rb+") as f:
+                os.fsync(f.fileno())
     if out.exists():
         if not out.is_dir() or any(out.iterdir()):
             raise ExportError(f"{out} exists and is not an empty folder; a dataset is never "
