@@ -30,8 +30,10 @@ def test_imported_tubs_and_bags_open_in_the_server(tmp_path: Path) -> None:
     _import("donkeycar", str(FIXTURES / "tub_v2"), str(FIXTURES / "tub_v1"), "--out", str(ws))
     _import("rosbag", str(FIXTURES / "car_ros1.bag"), str(FIXTURES / "car_ros2_mcap"),
             str(FIXTURES / "car_ros2_sqlite"), "--out", str(ws))
+    _import("lerobot", str(FIXTURES / "lerobot_v30_video"), str(FIXTURES / "lerobot_v21"),
+            str(FIXTURES / "lerobot_v30_images"), "--out", str(ws))
     files = list_runs(ws / "runs")
-    assert len(files) >= 5  # the v2 tub holds two sessions: one run each
+    assert len(files) >= 10  # the v2 tub holds two sessions, a LeRobot dataset its episodes
     server = start_server(ws)
     try:
         with server.client() as api:
