@@ -1,4 +1,4 @@
-"""`multinet-view import donkeycar|rosbag|lerobot SOURCE... --out WORKSPACE`: peers' recordings -> runs.
+"""`multinet-view import donkeycar|rosbag|lerobot SOURCE... --out WORKSPACE`: sources -> runs.
 
 Every source is read and checked before any run is written, so a damaged third tub stops the
 import before the first two are written; each run is then written atomically (see
