@@ -39,7 +39,7 @@ from multinet.runs import Run
 
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 ENCODERS = (("libsvtav1", "av1"), ("libaom-av1", "av1"), ("libx264", "h264"))  # first available
-CRF, GOP = 18, 2  # GOP: lerobot's; crf: lerobot's 30 loses 3.8 levels on 94x168 frames, 18 3.0
+CRF, GOP = 18, 2  # GOP as lerobot; crf 18 loses 0.78x what its 30 does (benchmarks/lerobot_video_loss)
 ROBOT_TYPE = "multinet_car"
 
 
@@ -131,13 +131,14 @@ def _encoder() -> tuple[str, str]:
 class _Video:
     """One camera's mp4, all episodes one after another; frame k shows at k / fps."""
 
-    def __init__(self, path: Path, encoder: str, fps: int, height: int, width: int) -> None:
+    def __init__(self, path: Path, encoder: str, fps: int, height: int, width: int,
+                 crf: int) -> None:
         import av
 
         path.parent.mkdir(parents=True, exist_ok=True)
         self.container = av.open(str(path), mode="w", format="mp4",
                                  options={"movflags": "faststart"})
-        options = {"g": str(GOP), "crf": str(CRF)}
+        options = {"g": str(GOP), "crf": str(crf)}
         if encoder == "libsvtav1":
             options["preset"] = "12"
         self.stream = self.container.add_stream(encoder, rate=fps, options=options)
@@ -377,10 +378,12 @@ def _publish(tmp: Path, out: Path) -> None:
 
 
 def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *,
-                   progress: Callable[[int, int], None] | None = None) -> ExportReport:
+                   progress: Callable[[int, int], None] | None = None,
+                   crf: int = CRF) -> ExportReport:
     """Write `runs` as one LeRobot v3.0 dataset at `out` (a new or empty folder).
 
-    `progress(done, total)` counts frames. On any error nothing appears at `out`.
+    `progress(done, total)` counts frames; `crf` is the videos' quality (lower: better, larger;
+    benchmarks/lerobot_video_loss.py measures it). On any error nothing appears at `out`.
     """
     import av
 
@@ -409,7 +412,7 @@ def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLik
     try:
         videos = {key: _Video(tmp / fmt.VIDEO_PATH.format(video_key=key, chunk_index=0,
                                                            file_index=0),
-                              encoder, fps, height, width) for key in fmt.CAMERAS.values()}
+                              encoder, fps, height, width, crf) for key in fmt.CAMERAS.values()}
         try:
             episodes = [_read_episode(p, videos, step) for p in paths]
         finally:
