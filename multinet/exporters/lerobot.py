@@ -39,7 +39,7 @@ from multinet.runs import Run
 
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 ENCODERS = (("libsvtav1", "av1"), ("libaom-av1", "av1"), ("libx264", "h264"))  # first available
-CRF, GOP = 18, 2  # GOP as lerobot; crf 18 loses 0.78x what its 30 does (benchmarks/lerobot_video_loss)
+CRF, GOP = 18, 2  # GOP as lerobot; crf 18: 0.78x the loss of its 30 (benchmarks/lerobot_video_loss)
 ROBOT_TYPE = "multinet_car"
 
 

@@ -23,7 +23,8 @@ LEROBOT = FIXTURES / "lerobot_v30_video"  # written by lerobot 0.4.4
 DATA = "data/chunk-000/file-000.parquet"
 EPISODES = "meta/episodes/chunk-000/file-000.parquet"
 # Measured on the simulator's 94x168 frames (AV1 crf 18, yuv420p, then the run's JPEG q90 on
-# import): per-frame mean absolute error 3.0-3.1 levels, the worst frame 3.7-3.9 (benchmarks/lerobot_video_loss.py).
+# import): per-frame mean absolute error 3.0-3.1 levels, the worst frame 3.7-3.9
+# (benchmarks/lerobot_video_loss.py).
 VIDEO_MEAN = 5.0
 OURS_ONLY = "operation_mode"  # the one feature lerobot's fixture has no counterpart of
 
