@@ -385,8 +385,12 @@ def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLik
     `progress(done, total)` counts frames; `crf` is the videos' quality (lower: better, larger;
     benchmarks/lerobot_video_loss.py measures it). On any error nothing appears at `out`.
     """
-    import av
-
+    try:
+        import av
+        import pyarrow  # noqa: F401 - checked here, before any frame is encoded
+    except ImportError as e:
+        raise ExportError(f"exporting LeRobot datasets needs {e.name}: pip install "
+                          "'multinet-view[import]'") from None
     av.logging.set_level(av.logging.ERROR)
     os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole configuration otherwise
     paths, out = [Path(r) for r in runs], Path(out)

@@ -298,8 +298,12 @@ def plan_lerobot(dataset: str | Path, runs_dir: str | Path, *, name: str | None 
     Raises SourceError for a damaged dataset and RunExistsError when a run name is taken;
     nothing is written until a plan's `write` is called.
     """
-    import pyarrow as pa
-
+    try:
+        import av  # noqa: F401 - checked here, so a missing extra is one line, not a frame error
+        import pyarrow as pa
+    except ImportError as e:
+        raise SourceError(f"importing LeRobot datasets needs {e.name}: pip install "
+                          "'multinet-view[import]'") from None
     opts = options or LeRobotOptions()
     try:
         ds = read_dataset(dataset)
