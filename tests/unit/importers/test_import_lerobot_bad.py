@@ -200,3 +200,14 @@ def test_path_template_with_other_fields(tmp_path: Path, capsys, template: str) 
     ds = _copy(tmp_path, "lerobot_v30_video")
     _edit_info(ds, data_path=template)
     _fails(tmp_path, ds, capsys, "meta/info.json: data_path", "cannot be filled in")
+
+
+def test_list_says_what_the_map_lacks(tmp_path: Path, capsys) -> None:
+    ds = _copy(tmp_path, "lerobot_v21")
+    info = json.loads((ds / "meta/info.json").read_text())
+    for name in ("action", "observation.state"):
+        info["features"][name]["names"] = ["yaw", "pitch"]
+    (ds / "meta/info.json").write_text(json.dumps(info))
+    assert main(["import", "lerobot", "--list", str(ds)]) == 0
+    out = capsys.readouterr().out
+    assert "map: incomplete" in out and "--steer FEATURE:NAME" in out and "[yaw, pitch]" in out
