@@ -19,7 +19,8 @@ from viewer.commands import CommandError
 from viewer.commands.run_choice import run_file as _run_file
 from viewer.commands.run_choice import workspace_of as _workspace_of
 
-HELP = "export a run as a Rerun .rrd (with models' predictions), an .mcap or a DonkeyCar tub"
+HELP = ("export a run as a Rerun .rrd (with models' predictions), an .mcap or a DonkeyCar tub; "
+        "runs as a LeRobot dataset")
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,7 @@ FORMATS: dict[str, Format] = {
     "rrd": Format("viewer.rerun_view", "FILE.rrd", ".rrd", models=True),
     "mcap": Format("multinet.exporters.mcap", "FILE.mcap", ".mcap", models=True),
     "donkeycar": Format("multinet.exporters.donkeycar", "TUB", ""),
+    "lerobot": Format("multinet.exporters.lerobot", "DIR", "", many=True),
 }
 DEFAULT_FORMAT = "rrd"
 
@@ -145,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     if args.models and not fmt.models:
         raise CommandError(f"export {fmt_name} carries no predictions; leave out --models")
     run_files = [_run_file(name, args.workspace) for name in names]
+    if len({f.resolve() for f in run_files}) != len(run_files):
+        raise CommandError(f"a run is named twice; export {fmt_name} takes each run once")
     for f in run_files:  # a damaged run is one line before any bar starts
         try:
             with Run(f):
@@ -211,6 +215,20 @@ def _report(path: Path, fmt_name: str, run_files: list[Path], predictions: dict)
     runs = ", ".join(f.name for f in run_files)
     how = {"rrd": f"open with `rerun {path}`", "mcap": "open with Foxglove or `mcap info`",
            "donkeycar": "a DonkeyCar tub v2"}.get(fmt_name, fmt_name)
+    if fmt_name == "lerobot":
+        how = _lerobot_summary(path)
     print(f"{path}: {runs} with {models} ({size / 1e6:.1f} MB); {how}")
     extra = {"recording": str(path)} if fmt_name == "rrd" else {"output": str(path)}
     report(1.0, "exported", **extra, format=fmt_name, size=size, models=list(predictions))
+
+
+def _lerobot_summary(path: Path) -> str:
+    """What the dataset just written holds, from its own meta/info.json."""
+    import json
+
+    info = json.loads((path / "meta" / "info.json").read_text())
+    codecs = {f.get("info", {}).get("video.codec") for f in info["features"].values()
+              if f.get("dtype") == "video"} - {None}
+    video = f", {'/'.join(sorted(codecs))} video" if codecs else ""
+    return (f"a LeRobot {info['codebase_version']} dataset, {info['total_episodes']} episode(s), "
+            f"{info['total_frames']} frames{video}")
