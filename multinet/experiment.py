@@ -28,7 +28,7 @@ from pathlib import Path
 from multinet.checkpoints import write_atomic
 from multinet.evaluate import curve_ci, delta_loss_percent, intervals_overlap, mean_ci
 from multinet.nets import parameter_counts
-from multinet.train import TrainConfig, train
+from multinet.train import TrainConfig, check_validation, train
 
 OVERALL = "overall"
 
@@ -49,6 +49,8 @@ class ExperimentConfig:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
         if self.jobs < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+        if self.train.moments.val_fraction == 0:
+            raise ValueError("an experiment compares validation losses: --val-fraction must be > 0")
         if "multinet" not in self.kinds or len(self.kinds) < 2:
             raise ValueError(
                 f"kinds {self.kinds} must hold multinet and a baseline (mtl, branched)")
@@ -100,6 +102,7 @@ def run_experiment(config: ExperimentConfig,
                    on_event: Callable[[dict], None] | None = None) -> dict:
     """Run (or finish) every trial, then write and return the summary."""
     emit = on_event or (lambda e: None)
+    check_validation(config.train)
     jobs = [(t, k) for t in range(config.trials) for k in config.kinds]
     results: dict[tuple[int, int | str], dict] = {}
     todo = []

@@ -503,6 +503,42 @@ def train(config: TrainConfig, on_event: OnEvent | None = None) -> TrainResult:
         teardown_distributed(dist)
 
 
+def check_validation(config: TrainConfig) -> None:
+    """Refuse a split that leaves a mode it trains on without validation moments.
+
+    An experiment calls this before its first trial: that mode's loss would be NaN, printed as
+    `-`, and the experiment would exit 0 having compared nothing. A plain `train` still runs
+    (its validation loss is then `-`), so a small workspace can train at all. A mode with no
+    moments at all is not trained and needs none.
+    """
+    if not config.runs:
+        raise TrainError("no run files to train on; record or simulate runs first")
+    runs = [Path(r) for r in config.runs]
+    try:
+        mode_map = ModeMap(config.mode_names, config.run_name)
+    except ModeMapError as e:
+        raise TrainError(str(e)) from None
+    train_modes, val_modes = (
+        mode_map(torch.as_tensor(MomentDataset(runs, config.moments, split=split).behavioral))
+        for split in ("train", "val"))
+    n = len(config.mode_names)
+    trained = torch.bincount(train_modes[train_modes >= 0].long(), minlength=n).tolist()
+    held = torch.bincount(val_modes[val_modes >= 0].long(), minlength=n).tolist()
+    missing = [m for m, t, v in zip(config.mode_names, trained, held, strict=True) if t and not v]
+    if not missing:
+        return
+    if not any(held):
+        what, more = "any mode", "longer runs"
+    else:
+        what = "mode " + ", ".join(missing)
+        more = f"longer runs of {'those modes' if len(missing) > 1 else 'that mode'}"
+    raise TrainError(
+        f"no validation moments for {what}: the split holds out "
+        f"{config.moments.val_fraction:.0%} of each run in contiguous "
+        f"{config.moments.segment_frames}-frame segments; add {more}, lower --segment-frames "
+        f"or raise --val-fraction")
+
+
 def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> TrainResult:
     device = dist.device if dist.world > 1 else choose_device(config.device)
     configure_threads(device, config.threads, dist.local_world)
