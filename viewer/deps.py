@@ -14,6 +14,7 @@ from multinet.runs import RunFormatError
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_sessions import LiveSessions
+from viewer.saliency_cache import SaliencyCache
 from viewer.services import Services
 from viewer.settings import Settings
 from viewer.store import OpenRun, RunNotFound, RunStore
@@ -75,6 +76,12 @@ def get_drives(services: ServicesDep) -> LiveSessions:
 
 
 DrivesDep = Annotated[LiveSessions, Depends(get_drives)]
+
+def get_saliency(services: ServicesDep) -> SaliencyCache:
+    return services.saliency
+
+
+SaliencyDep = Annotated[SaliencyCache, Depends(get_saliency)]
 
 RunName = Annotated[str, Path(description="a run name from GET /api/v1/runs", max_length=128)]
 

@@ -8,6 +8,7 @@ from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_drive import LiveConfig
 from viewer.live_sessions import LiveSessions
+from viewer.saliency_cache import SaliencyCache
 from viewer.settings import Settings
 from viewer.store import RunStore
 from viewer.viewers import ViewServices
@@ -24,9 +25,11 @@ class Services:
     views: ViewServices
     drives: LiveSessions = field(init=False)  # the live drive, its views and who steers it
     drive_autostart: LiveConfig | None = None  # `multinet-view drive`: starts with the server
+    saliency: SaliencyCache = field(init=False)  # moments' saliency maps, made on request
 
     def __post_init__(self) -> None:
         self.drives = LiveSessions(self)
+        self.saliency = SaliencyCache(self.live)
 
     @staticmethod
     def create(settings: Settings) -> Services:

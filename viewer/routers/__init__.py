@@ -10,6 +10,7 @@ from viewer.routers import (
     recordings,
     results,
     runs,
+    saliency,
     views,
 )
 
@@ -25,6 +26,7 @@ ROUTERS = (
     results.router,
     views.router,
     drive.router,
+    saliency.router,
 )
 
 __all__ = ["ROUTERS"]
