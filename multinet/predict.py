@@ -297,18 +297,37 @@ def spread_top(score: np.ndarray, frames: np.ndarray, k: int = WORST,
 
     Greedy, highest first: the peak of a bad stretch is listed, not its ten neighbours.
     """
+    return spread_rank(score, frames, apart, k)
+
+
+def spread_rank(score: np.ndarray, frames: np.ndarray, apart: int = APART,
+                k: int | None = None) -> list[tuple[int, float]]:
+    """Every peak of `score` among `frames`, highest first, each at least `apart` from the
+    higher ones (NaN scores skipped); the first k when k is given. O(N log N): a frame is
+    taken unless a higher one taken before lies within `apart - 1` frames of it."""
     frames = np.asarray(frames, dtype=np.int64)
     values = np.asarray(score, dtype=np.float64)[frames]
     keep = ~np.isnan(values)
     frames, values = frames[keep], values[keep]
     chosen: list[tuple[int, float]] = []
+    if frames.size == 0:
+        return chosen
+    blocked = np.zeros(int(frames.max()) + apart + 1, dtype=bool)
     for i in np.argsort(-values, kind="stable"):
         f = int(frames[i])
-        if all(abs(f - c) >= apart for c, _ in chosen):
+        if not blocked[f]:
             chosen.append((f, float(values[i])))
-            if len(chosen) == k:
+            blocked[max(f - apart + 1, 0) : f + apart] = True
+            if k is not None and len(chosen) == k:
                 break
     return chosen
+
+
+def pair_disagreement(a: RunPrediction, b: RunPrediction,
+                      split: Split) -> tuple[np.ndarray, np.ndarray]:
+    """Where two models' predictions of a run can be compared (the frames of both splits'
+    moments) and their disagreement at every frame, (N,): what Compare and the queue rank."""
+    return np.intersect1d(a.moments[split], b.moments[split]), disagreement(a.values, b.values)
 
 
 def disagreement(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -390,9 +409,7 @@ def run_scores(predictions: Mapping[str, RunPrediction], kinds: Mapping[str, str
                            "disagreement": None}
     order = list(predictions)
     if len(order) >= 2:
-        a, b = predictions[order[0]], predictions[order[1]]
-        frames = np.intersect1d(a.moments[split], b.moments[split])
-        score = disagreement(a.values, b.values)
+        frames, score = pair_disagreement(predictions[order[0]], predictions[order[1]], split)
         out["disagreement"] = {"models": order[:2], "top": [
             {"frame": f, "score": v} for f, v in spread_top(score, frames)]}
     if all(m["losses"]["all"]["n"] == 0 for m in models.values()):
@@ -439,12 +456,14 @@ __all__ = [
     "frame_targets",
     "moment_config",
     "offsets",
+    "pair_disagreement",
     "predict_batches",
     "RunPrediction",
     "delta_loss_percent",
     "predict_run",
     "run_scores",
     "run_model_modes",
+    "spread_rank",
     "spread_top",
     "split_moments",
     "split_prediction",
