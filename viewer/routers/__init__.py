@@ -9,6 +9,7 @@ from viewer.routers import (
     predictions,
     recordings,
     results,
+    review_queue,
     runs,
     saliency,
     views,
@@ -27,6 +28,7 @@ ROUTERS = (
     views.router,
     drive.router,
     saliency.router,
+    review_queue.router,
 )
 
 __all__ = ["ROUTERS"]

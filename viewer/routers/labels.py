@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
-from multinet.labels import LabelFormatError, Labels, StaleLabelsError, apply_edit, undo_edit
+from multinet.labels import (
+    LabelEdit,
+    LabelFormatError,
+    Labels,
+    StaleLabelsError,
+    apply_edit,
+    undo_edit,
+)
 from viewer.deps import RunDep
 from viewer.routers.runs import NOT_FOUND, segments
 from viewer.schemas import ErrorPublic, LabelEditIn, LabelEditPublic, LabelsPublic, LabelUndoIn
@@ -31,6 +38,7 @@ def labels_public(entry: OpenRun, labels: Labels | None = None) -> LabelsPublic:
                 start=e.start, stop=e.stop, mode=_name(names, e.mode), made_on=e.made_on, at=e.at
             )
             for e in labels.edits
+            if isinstance(e, LabelEdit)  # frame marks (review, exclusion) are not mode edits
         ],
         segments=segments(effective, names),
         folded_edits=labels.folded,

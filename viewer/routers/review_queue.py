@@ -7,13 +7,14 @@ from typing import Annotated
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
+from multinet.labels import StaleLabelsError, review_frames
 from multinet.review_queue import QueueError, Rank, review_queue
 from viewer.deps import LiveDep, RunDep
 from viewer.live import Failed, Pending, Ready
 from viewer.routers.predictions import ERRORS, _json, _model_errors, _model_list
-from viewer.schemas import ScoresComputing
+from viewer.schemas import MAX_FRAME, ErrorPublic, ScoresComputing
 from viewer.store import OpenRun
 
 router = APIRouter(prefix="/runs/{name}", tags=["review queue"])
@@ -40,6 +41,19 @@ class ReviewQueuePublic(BaseModel):
     limit: int
     reviewed: int  # moments the queue would list but a person marked reviewed
     entries: list[QueueEntryPublic]
+
+
+class ReviewIn(BaseModel):
+    start: int = Field(ge=0, le=MAX_FRAME)
+    stop: int = Field(ge=0, le=MAX_FRAME)  # moments [start, stop)
+    reviewed: bool = True  # false takes the mark off
+    version: int = Field(ge=0, le=MAX_FRAME, description="the labels version it was made on")
+
+
+class ReviewedPublic(BaseModel):
+    run: str
+    version: int  # the labels version after the mark (undo with POST .../labels/undo)
+    reviewed: list[tuple[int, int]]  # every reviewed [start, stop) range of the run
 
 
 def reviewed_frames(entry: OpenRun) -> np.ndarray:
@@ -91,6 +105,26 @@ def read_review_queue(
                      "errors": e.errors, "mode": names_of[int(state.behavioral[e.frame])]}
                     for e in page],
     })
+
+
+@router.post(
+    "/review-queue/reviewed",
+    response_model=ReviewedPublic,
+    responses={409: {"model": ErrorPublic, "description": "the labels changed since"},
+               **ERRORS},
+)
+def mark_reviewed(entry: RunDep, mark: ReviewIn) -> ReviewedPublic:
+    """Mark moments [start, stop) reviewed in the run's labels sidecar (a versioned edit that
+    undo takes back like a label edit), so they leave the queue."""
+    try:
+        labels = review_frames(entry.run, mark.start, mark.stop, mark.reviewed,
+                               version=mark.version)
+    except StaleLabelsError as e:
+        raise HTTPException(409, str(e)) from None
+    except ValueError as e:  # a bad range, or an unreadable sidecar (LabelFormatError)
+        raise HTTPException(422, str(e)) from None
+    return ReviewedPublic(run=entry.name, version=labels.version,
+                          reviewed=labels.reviewed_ranges())
 
 
 __all__ = ["router"]
