@@ -18,6 +18,7 @@ MODELS = ("#d6336c", "#7048e8", "#f08c00", "#1c7ed6", "#862e9c", "#c92a2a")
 BEHAVIORAL = {"direct": "#3f7fe0", "follow": "#2fa36b", "furtive": "#e0932b"}
 OPERATION = {"expert": "#c9ced6", "autonomous": "#8fb3e8", "correctional": "#e5484d"}
 FALLBACK = "#888888"
+SALIENCY = "#ff2a00"  # saliency heat: this colour, as opaque as the pixel mattered
 # the 3D scenes' own things (viser; Rerun's live world), not series: the world and the cars
 SCENE = {"ground": "#78965f", "path": "#b9b4aa", "edge": "#5a5a5a", "shrub": "#327832",
          "cone": "#ff7800", "box": "#966e46", "car": "#c82828", "lead": "#3c3cc8",
@@ -60,6 +61,7 @@ def public() -> dict[str, object]:
         "behavioral": dict(BEHAVIORAL),
         "operation": dict(OPERATION),
         "fallback": FALLBACK,
+        "saliency": SALIENCY,
     }
 
 
@@ -69,6 +71,7 @@ __all__ = [
     "GROUND_TRUTH",
     "MODELS",
     "OPERATION",
+    "SALIENCY",
     "SCENE",
     "behavioral_color",
     "model_colors",

@@ -203,6 +203,7 @@ class PalettePublic(BaseModel):
     behavioral: dict[str, str]
     operation: dict[str, str]
     fallback: str
+    saliency: str  # saliency maps are drawn in this colour, alpha = how much a pixel mattered
 
 
 class PathPublic(BaseModel):

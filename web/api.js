@@ -200,3 +200,17 @@ export async function getResultText(name, file) {
 
 export const getViews = () => getJson('/views');
 export const selectView = (selection) => postJson('/views/select', selection);
+
+/** Saliency maps of one moment (gradient x input) for `modes` and `outputs` of one model. */
+export const getSaliency = (run, frame, model, { modes = [], outputs = [], signal } = {}) =>
+  getJson(`/runs/${enc(run)}/saliency/${frame}?model=${enc(model)}&modes=${enc(modes.join(','))}`
+    + `&outputs=${enc(outputs.join(','))}`, { signal });
+
+/** A page of the correct-next queue; 202 while predictions compute: `onProgress({model: p})`. */
+export function getReviewQueue(run, models, { by = 'disagreement', offset = 0, limit = 20, onProgress, signal } = {}) {
+  const path = `/runs/${enc(run)}/review-queue?models=${enc(models.join(','))}&by=${enc(by)}`
+    + `&offset=${offset}&limit=${limit}&split=all`;
+  return poll(path, { signal, onProgress: onProgress && ((d) => onProgress((d && d.progress) || {})) });
+}
+
+export const markReviewed = (run, mark) => postJson(`/runs/${enc(run)}/review-queue/reviewed`, mark);

@@ -12,6 +12,7 @@ import { paletteCss, setPalette } from './modes.js';
 import { initPlayback } from './playback.js';
 import { initPlots } from './plots.js';
 import { initPredictions, reloadPredictions } from './predictions.js';
+import { initReviewQueue } from './review-queue.js';
 import { initRuns, refreshRuns } from './runs.js';
 import { initTabs } from './tabs.js';
 import { initTimeline } from './timeline.js';
@@ -97,6 +98,7 @@ async function start() {
   initTrain($('#tab-train'));
   initEvaluate($('#tab-evaluate'));
   initExport($('#tab-export'));
+  initReviewQueue($('#tab-queue'));
   initViews($('#views'));
   initPlayback($('button[data-play]'));
   initTransport($('#timeline'));

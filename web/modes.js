@@ -10,6 +10,7 @@ const FALLBACK = {
   behavioral: { direct: '#3f7fe0', follow: '#2fa36b', furtive: '#e0932b' },
   operation: { expert: '#c9ced6', autonomous: '#8fb3e8', correctional: '#e5484d' },
   fallback: '#888888',
+  saliency: '#ff2a00',
 };
 
 const HEX = /^#[0-9a-fA-F]{6}$/;
@@ -48,6 +49,7 @@ export function setPalette(p) {
     behavioral: colourMap(p.behavioral, 'behavioral'),
     operation: colourMap(p.operation, 'operation'),
     fallback: colour(p.fallback, 'fallback'),
+    saliency: p.saliency === undefined ? FALLBACK.saliency : colour(p.saliency, 'saliency'),
   };
   palette = next;
   fromServer = true;
@@ -76,6 +78,7 @@ export function resetPalette() {
 export const paletteFromServer = () => fromServer;
 export const groundTruthColor = () => palette.ground_truth;
 export const fallbackColor = () => palette.fallback;
+export const saliencyColor = () => palette.saliency;
 export const modeColor = (name) => palette.behavioral[name] || palette.fallback;
 export const operationColor = (name) => palette.operation[name] || palette.fallback;
 

@@ -11,6 +11,7 @@ import { FrameCache } from './frames.js';
 import { groundTruthColor, modelColor } from './modes.js';
 import { forecastAt } from './predictions.js';
 import { addPainter, invalidate } from './render.js';
+import { drawSaliency, initSaliency, saliencyStamp } from './saliency.js';
 import { state, subscribe } from './state.js';
 
 const VIEWS = [
@@ -147,8 +148,9 @@ function paint() {
     const overlay = view.id === 'left-now' ? nearestPaths(state.frame) : null;
     const what = hit ? hit.bitmap : null;
     const last = shown.get(view.id);
-    if (last && last.what === what && last.overlay === overlay && last.size === c.width) continue;
-    shown.set(view.id, { what, overlay, size: c.width });
+    const sal = saliencyStamp();
+    if (last && last.what === what && last.overlay === overlay && last.size === c.width && last.sal === sal) continue;
+    shown.set(view.id, { what, overlay, size: c.width, sal });
     const g = c.getContext('2d');
     if (!hit) {
       g.fillStyle = '#2a2f36';
@@ -156,6 +158,7 @@ function paint() {
       continue;
     }
     g.drawImage(hit.bitmap, 0, 0, c.width, c.height);
+    drawSaliency(g, view.id, c.width, c.height);
     if (view.id === 'left-now') {
       const drawn = drawTrajectories(g, c.width, c.height);
       root.dataset.paths = drawn ? 'drawn' : 'none';
@@ -239,6 +242,7 @@ export function initMoment(el) {
   });
   addPainter(paint);
   buildLegend();
+  initSaliency(root.querySelector('[data-saliency]'));
 }
 
 /** A new run is open: forget its predecessor's frames and paths. */

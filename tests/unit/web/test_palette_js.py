@@ -19,6 +19,7 @@ def test_the_page_fallback_colours_are_the_one_palette() -> None:
           console.log(JSON.stringify({
             ground_truth: m.groundTruthColor(),
             fallback: m.fallbackColor(),
+            saliency: m.saliencyColor(),
             behavioral: of(['direct', 'follow', 'furtive'], m.modeColor),
             operation: of(['expert', 'autonomous', 'correctional'], m.operationColor),
             models: names.map((k) => m.modelColor(k, names)),
@@ -30,5 +31,5 @@ def test_the_page_fallback_colours_are_the_one_palette() -> None:
     assert proc.returncode == 0, proc.stderr
     page = json.loads(proc.stdout)
     server = palette.public()
-    assert page == {k: server[k] for k in ("ground_truth", "fallback", "behavioral", "operation",
-                                           "models")}
+    assert page == {k: server[k] for k in ("ground_truth", "fallback", "saliency", "behavioral",
+                                           "operation", "models")}
