@@ -32,7 +32,8 @@ import numpy as np
 from multinet.modes import BEHAVIORAL_NAMES, OperationMode, parse_behavioral
 from multinet.runs import RunWriter
 from multinet.sim import DT, FRAME_RATE, SteppedDrive, Tick
-from multinet.sim.drive import Policy, sim_attrs, store_world_and_trace
+from multinet.sim.drive import PERSON_TOOK_OVER, Policy, sim_attrs, store_world_and_trace
+from multinet.takeover_cue import WINDOW_S, SecondOpinion, TakeoverCue
 from multinet.trajectory import CameraParams, CarParams
 
 State = Literal["starting", "driving", "ended"]
@@ -64,6 +65,11 @@ class LiveConfig:
     # nobody steering or watching for this long ends the drive (viewer.live_sessions): a drive
     # started over REST with no WebSocket must not run its whole max_seconds unseen
     unattended_s: float = 30.0
+    # the disagreement gauge: a second model asked about every moment the first drives, and
+    # a cue while their disagreement is at least `cue_threshold` (multinet.takeover_cue)
+    second_model: str | None = None
+    cue_threshold: float | None = None
+    cue_window_s: float = WINDOW_S  # a takeover this soon after a cue was prompted by it
 
     def __post_init__(self) -> None:
         try:
@@ -79,6 +85,18 @@ class LiveConfig:
                                  f"{self.inference!r}")
         if not 0 < self.unattended_s <= 3600:
             raise LiveDriveError(f"unattended_s must be in (0, 3600], got {self.unattended_s}")
+        if self.second_model is not None and self.model is None:
+            raise LiveDriveError("a second model is compared with the model that drives; "
+                                 "choose a model to drive first")
+        if self.cue_threshold is not None and self.second_model is None:
+            raise LiveDriveError("the cue's threshold applies to the disagreement with a second "
+                                 "model; choose one")
+        if self.cue_threshold is not None and not (math.isfinite(self.cue_threshold)
+                                                   and self.cue_threshold > 0):
+            raise LiveDriveError(f"cue_threshold must be a positive number, got "
+                                 f"{self.cue_threshold}")
+        if not (math.isfinite(self.cue_window_s) and 0 < self.cue_window_s <= 60):
+            raise LiveDriveError(f"cue_window_s must be in (0, 60], got {self.cue_window_s}")
         if not self.takeover_timeout_s > 0:
             raise LiveDriveError(f"takeover_timeout_s must be positive, got "
                                  f"{self.takeover_timeout_s}")
@@ -108,6 +126,8 @@ class LiveFrame:
     jitter_ms: float
     wall: float  # time.monotonic() when the frame was actuated
     prediction_age: int = 0  # frames between the prediction's input and this frame
+    disagreement: float | None = None  # with the second model (multinet.takeover_cue)
+    cue: bool = False  # the take-over cue is on
 
 
 @dataclass
@@ -246,6 +266,9 @@ class LiveSession:
         self._frames = 0
         self._corrected = 0
         self._corrections = 0
+        self.opinion = policy if isinstance(policy, SecondOpinion) else None  # the gauge
+        self.cue = (TakeoverCue(config.cue_threshold, config.cue_window_s, FRAME_RATE)
+                    if self.opinion is not None and config.cue_threshold is not None else None)
 
     # ---- control, from any thread ------------------------------------------------------
 
@@ -294,7 +317,17 @@ class LiveSession:
             "rate_hz": round(rate, 2), "jitter_ms": round(jitter, 2),
             "overruns": self.stats.overruns, "reason": self.reason, "error": self.error,
             "run": self.run_path.name if self.run_path else None,
+            **self._gauge_status(f),
         }
+
+    def _gauge_status(self, f: LiveFrame | None) -> dict[str, Any]:
+        """The gauge's part of the status: the second model, the latest disagreement, the cue."""
+        if self.opinion is None:
+            return {"second_model": None}
+        return {"second_model": self.config.second_model,
+                "disagreement": None if f is None else _round_sig(f.disagreement),
+                "gauge_error": self.opinion.error,
+                "cue": None if self.cue is None else {**self.cue.summary(), "on": self.cue.on}}
 
     def wait(self, timeout: float | None = None) -> bool:
         return self.ended.wait(timeout)
@@ -402,8 +435,11 @@ class LiveSession:
         if tick.operation == OperationMode.AUTONOMOUS:
             self.stats.ages.append(age)
         rate, jitter = self.stats.live()
+        value = self.opinion.latest if self.opinion is not None else None
+        cue = self.cue is not None and self.cue.update(tick.frame, value,
+                                                       tick.takeover == PERSON_TOOK_OVER)
         self.latest = LiveFrame(tick, tick.frame * DT, self._autonomy(), self._corrections,
-                                inp.seq, rate, jitter, done, age)
+                                inp.seq, rate, jitter, done, age, value, cue)
         self.new_frame.set()
 
     def _count(self, tick: Tick) -> None:
@@ -431,7 +467,8 @@ class LiveSession:
                 writer.set_attrs(takeovers=drive.takeover_attrs(),
                                  policy=self.config.model or PERSON,
                                  live=({**self.stats.summary(),
-                                                  "reason": self.reason, "error": self.error}))
+                                                  "reason": self.reason, "error": self.error,
+                                        **self._gauge_status(None)}))
                 store_world_and_trace(writer, drive.episode.world, drive.episode)
             self.run_path = writer.close()
         except Exception as e:  # noqa: BLE001 - say why the run could not be written
@@ -441,6 +478,11 @@ class LiveSession:
 
 def _round(value: float | None) -> float | None:
     return None if value is None else round(value, 2)
+
+
+def _round_sig(value: float | None) -> float | None:
+    """A disagreement (often 1e-4 and less) to 4 significant digits."""
+    return None if value is None else float(f"{value:.4g}")
 
 
 __all__ = [

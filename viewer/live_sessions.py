@@ -135,10 +135,22 @@ class LiveSessions:
         if config.mode not in modes:
             raise LiveDriveError(f"model {config.model!r} was not trained on mode "
                                  f"{config.mode!r}; it knows {', '.join(modes)}")
+        device = _device(self.services.settings.device)
         try:
-            return model_policy(info, _device(self.services.settings.device)), modes
+            policy = model_policy(info, device)
         except (ValueError, KeyError, RuntimeError, OSError) as e:
             raise LiveDriveError(f"model {config.model!r} cannot be loaded: {e}") from None
+        if config.second_model is None:
+            return policy, modes
+        from multinet.takeover_cue import SecondOpinion
+
+        second = self.services.live.info(config.second_model)  # ModelNotFound: 404
+        if config.second_model == config.model:
+            raise LiveDriveError("the second model must be another model than the one driving")
+        try:
+            return SecondOpinion(policy, model_policy(second, device)), modes
+        except (ValueError, KeyError, RuntimeError, OSError) as e:
+            raise LiveDriveError(f"model {config.second_model!r} cannot be loaded: {e}") from None
 
     def _run_path(self, config: LiveConfig) -> Path:
         folder = self.services.workspace.runs / LIVE_FOLDER

@@ -74,6 +74,8 @@ def web_message(frame: LiveFrame, session: LiveSession, pixels: list | None) -> 
         "rate_hz": round(frame.rate_hz, 2), "jitter_ms": round(frame.jitter_ms, 2),
         "actuated_at": round(frame.wall, 6), "prediction_age": frame.prediction_age,
         "model": session.config.model, "width": session.camera.width,
+        "disagreement": None if frame.disagreement is None else float(f"{frame.disagreement:.4g}"),
+        "cue": frame.cue,
         "height": session.camera.height,
     }
 

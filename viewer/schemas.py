@@ -308,6 +308,13 @@ class DriveStartIn(BaseModel):
     unattended_s: float = Field(
         30.0, ge=0.5, le=3600,
         description="the drive ends after this long with no tab steering or watching it")
+    second_model: str | None = Field(
+        None, max_length=128, description="a model asked about every moment the driving model "
+        "sees; their disagreement is the gauge (null: no gauge)")
+    cue_threshold: float | None = Field(
+        None, gt=0, le=10, description="the cue is on while the disagreement is at least this")
+    cue_window_s: float = Field(
+        2.0, gt=0, le=60, description="a takeover this soon after a cue counts as prompted")
 
 
 class DriveModeIn(BaseModel):

@@ -70,7 +70,8 @@ async def create_drive(body: DriveStartIn, drives: DrivesDep) -> dict[str, Any]:
         config = LiveConfig(model=body.model, mode=body.mode, world_seed=body.world_seed,
                             condition=body.condition, seed=body.seed, start_s=body.start_s,
                             safety=body.safety, max_seconds=body.max_seconds,
-                            unattended_s=body.unattended_s)
+                            unattended_s=body.unattended_s, second_model=body.second_model,
+                            cue_threshold=body.cue_threshold, cue_window_s=body.cue_window_s)
         from multinet.sim import Condition
 
         Condition.parse(body.condition)
