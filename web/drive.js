@@ -17,6 +17,7 @@ import { refreshRuns } from './runs.js';
 import { subscribe } from './state.js';
 import { drawTrainingCurves, trainingHistory } from './train.js';
 import { drawCamera, drawLiveFrame, hideLiveView, showLiveView } from './live-view.js';
+import { addGaugeFields, drawGauge, fillGaugeModels, gaugeBody, gaugeResult, gaugeStatus, gaugeView } from './drive-gauge.js';
 
 const MODES = ['direct', 'follow', 'furtive'];
 const CONDITIONS = ['day', 'evening', 'night', 'day-wet', 'evening-wet', 'night-wet', 'day-mud'];
@@ -64,6 +65,7 @@ function buildPanel(panels) {
       el('input', { name: 'safety', type: 'checkbox', checked: true })),
     el('button', { type: 'submit', className: 'primary', 'data-drive-start': '', text: 'Start driving' }));
   form.querySelector('label.inline').prepend(form.querySelector('[name=safety]'));
+  addGaugeFields(form);
   const facts = el('div', { className: 'row drive-facts' },
     el('strong', { 'data-drive-operation': '', text: '—' }),
     el('span', { text: 'autonomy ' }, el('b', { 'data-drive-autonomy': '', text: '—' })),
@@ -76,7 +78,7 @@ function buildPanel(panels) {
   canvas.style.borderRadius = '4px';
   const modes = el('div', { className: 'mode-buttons', 'data-drive-modes': '' },
     ...MODES.map((m, i) => el('button', { type: 'button', 'data-drive-mode': m, text: `${i + 1} ${m}` })));
-  const live = el('div', { 'data-drive-live': '', hidden: true }, facts, canvas, modes,
+  const live = el('div', { 'data-drive-live': '', hidden: true }, facts, gaugeView(), canvas, modes,
     el('div', { className: 'row' },
       el('button', { type: 'button', 'data-drive-stop': '', text: 'Stop and save the run' }),
       el('span', { className: 'muted', 'data-drive-role': '' })),
@@ -131,6 +133,7 @@ async function fillModels() {
   const wanted = retrainSelect.value || drive.retrainModel;
   retrainSelect.replaceChildren(...models.filter((m) => !m.error).map((m) => el('option', { value: m.name, text: `${m.name} (${m.kind})` })));
   if (wanted && [...retrainSelect.options].some((o) => o.value === wanted)) retrainSelect.value = wanted;
+  fillGaugeModels($('[data-drive-form]'), models);
 }
 
 /** What a retraining would merge, read from the server (so a fresh page knows it too). */
@@ -166,7 +169,7 @@ async function startDrive(e) {
   const f = new FormData(e.target);
   const body = {
     model: f.get('model') || null, mode: f.get('mode'), condition: f.get('condition'),
-    world_seed: Number(f.get('world_seed') || 0), safety: f.get('safety') === 'on',
+    world_seed: Number(f.get('world_seed') || 0), safety: f.get('safety') === 'on', ...gaugeBody(f),
   };
   const started = await guarded('starting the live drive', () => postJson('/drive', body));
   if (!started) return;
@@ -198,6 +201,7 @@ function show(s) {
     b.disabled = drive.role !== 'controller';
   }
   drive.root.dataset.driveMode = s.mode || '';
+  gaugeStatus(s);
   if (s.rerun_url || s.viser_url) drive.views = { rerun: s.rerun_url, viser: s.viser_url };
   if (s.name) showInForm(s);
   if (running && drive.ws) showLiveView(s); else if (!running) hideLiveView();
@@ -210,7 +214,7 @@ function ended(s) {
   result.replaceChildren();
   if (s.run_name) {
     const auto = s.autonomy === null ? 'you drove (expert)' : `autonomy ${s.autonomy.toFixed(1)} %`;
-    result.append(`${s.frames} frames (${s.seconds.toFixed(1)} s), ${s.corrections} corrections, ${auto}; ended: ${why}. `,
+    result.append(`${s.frames} frames (${s.seconds.toFixed(1)} s), ${s.corrections} corrections, ${auto}; ended: ${why}.${gaugeResult(s)} `,
       el('a', { href: `?run=${encodeURIComponent(s.run_name)}`, 'data-drive-run': s.run_name, text: `Open ${s.run_name}` }));
     if (s.model !== 'person') chooseRetrainModel(s.model);
   } else {
@@ -267,6 +271,7 @@ function onTick(m) {
   op.style.color = operationColor(m.operation);
   drive.root.dataset.operation = m.operation;
   drive.root.dataset.frame = String(m.frame);
+  drawGauge(m, $('[data-drive-camera]'));
   $('[data-drive-autonomy]').textContent = m.autonomy === null ? '—' : `${m.autonomy.toFixed(1)} %`;
   $('[data-drive-corrections]').textContent = String(m.corrections);
   $('[data-drive-rate]').textContent = `${m.rate_hz.toFixed(1)} Hz ±${m.jitter_ms.toFixed(1)} ms · ${m.speed.toFixed(1)} m/s`;
