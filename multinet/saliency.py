@@ -29,8 +29,9 @@ the API and the Rerun export both use.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -137,6 +138,36 @@ def heat_uint8(maps: np.ndarray) -> tuple[np.ndarray, float]:
     return heat, scale
 
 
+def run_saliency(predictor: Predictor, run_path: Path, model_modes: np.ndarray,
+                 frames: Sequence[int], output: str = "steer",
+                 progress: Callable[[float], None] | None = None) -> np.ndarray:
+    """8-bit maps (F, 4, 94, 168) of one output at `frames` of a run, each under the frame's
+    own mode (`model_modes`: (N,) the model's mode index per frame, `ModeMap.require`).
+
+    For a recording's saliency layer: one mode a moment, so each costs a batch of 2, not 2 x M.
+    """
+    from multinet.moment_images import MomentImages
+    from multinet.runs import Run
+
+    if output not in OUTPUTS:
+        raise SaliencyError(f"output {output!r}: choose {' or '.join(OUTPUTS)}")
+    o = OUTPUTS.index(output)
+    frames = [int(t) for t in frames]
+    out = np.zeros((len(frames), len(IMAGES), *INPUT_SHAPE[1:]), np.uint8)
+    x = torch.empty(INPUT_SHAPE)  # (12, 94, 168), reused
+    with Run(run_path) as run:
+        if len(model_modes) != len(run):
+            raise SaliencyError(f"{len(model_modes)} modes given for a run of {len(run)} frames")
+        images = MomentImages(run)
+        for i, t in enumerate(frames):
+            images.write(t, x)
+            maps = moment_saliency(predictor, x, modes=[int(model_modes[t])]).maps[0, o]
+            out[i] = heat_uint8(maps)[0]
+            if progress is not None:
+                progress((i + 1) / len(frames))
+    return out
+
+
 __all__ = [
     "DISPLAY_PERCENTILE",
     "IMAGES",
@@ -146,4 +177,5 @@ __all__ = [
     "SaliencyError",
     "heat_uint8",
     "moment_saliency",
+    "run_saliency",
 ]

@@ -22,7 +22,8 @@ WORKSPACE_DESTS = ("workspace", "data", "folder")  # how commands name their wor
 # options a kind gets unless the params say otherwise (sample writes into the workspace itself)
 KIND_DEFAULTS: dict[str, dict[str, Any]] = {"sample": {"out": "."}}
 # string options that may hold a path (a run or checkpoint file) besides a name
-PATHLIKE: dict[str, tuple[str, ...]] = {"export": ("run", "models"), "evaluate": ("models",)}
+PATHLIKE: dict[str, tuple[str, ...]] = {"export": ("run", "models", "saliency"),
+                                        "evaluate": ("models",)}
 Scalar = str | int | float | bool | None
 
 

@@ -17,7 +17,10 @@ Entities, on the timelines `frame` (frame index) and `time` (seconds since the f
   value; a model's series is its first predicted value placed by the one alignment rule
   (prediction k of the moment at t belongs to frame t + (k+1)*stride,
   `multinet.moments.target_frames`), so it lies over the truth it should match;
-- `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`).
+- `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`);
+- `camera/<side>/saliency/<model>`: when an export asks for it, the model's saliency map of the
+  image at t (`multinet.saliency`, the recorded mode, one output) as an RGBA layer over the
+  frame: the palette's saliency colour, alpha = how much the pixel mattered (`Image`).
 `<series>` is `ground_truth` or a model name (escaped as one path part). Colours come from
 `viewer.palette`.
 """
@@ -233,6 +236,16 @@ class RecordingWriter:
         self.rec.send_columns(path_entity(side, series), indexes=self._indexes(frames, seconds),
                               columns=cols.partition(lengths), strict=True)
 
+    def log_saliency(self, side: str, series: str, frames: np.ndarray, seconds: np.ndarray,
+                     heat: np.ndarray) -> None:
+        """Saliency maps (F, H, W) uint8 of the `side` image at t, one row per frame; the
+        layer lies over the camera frame and under the paths (draw order)."""
+        entity = saliency_entity(side, series)
+        for f, t, h in zip(np.asarray(frames), np.asarray(seconds), heat, strict=True):
+            self.rec.set_time(FRAME, sequence=int(f))
+            self.rec.set_time(TIME, duration=float(t))
+            self.rec.log(entity, rr.Image(heat_rgba(h), color_model="RGBA", draw_order=5.0))
+
     def log_states(self, lane: str, frames: np.ndarray, seconds: np.ndarray,
                    states: Sequence[str]) -> None:
         """Lane `lane` ("behavioral", "operation", "correction") changes to these states."""
@@ -241,6 +254,18 @@ class RecordingWriter:
             return
         self.rec.send_columns(f"modes/{lane}", indexes=self._indexes(frames, seconds),
                               columns=rr.StateChange.columns(state=list(states)), strict=True)
+
+
+def saliency_entity(side: str, series: str) -> str:
+    return f"camera/{side}/saliency/{entity_part(series)}"
+
+
+def heat_rgba(heat: np.ndarray, color: str = palette.SALIENCY) -> np.ndarray:
+    """(..., H, W) uint8 heat -> (..., H, W, 4) RGBA: the colour, alpha = heat."""
+    out = np.empty((*heat.shape, 4), np.uint8)
+    out[..., :3] = palette.rgb(color)
+    out[..., 3] = heat
+    return out
 
 
 def model_series_colors(models: Sequence[str],
@@ -263,7 +288,9 @@ __all__ = [
     "make_blueprint",
     "model_series_colors",
     "path_entity",
+    "heat_rgba",
     "release_closed_recordings",
+    "saliency_entity",
     "send_blueprint",
     "series_entity",
     "strip_column",

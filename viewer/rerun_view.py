@@ -61,6 +61,9 @@ IMAGE_BLOCK = 512
 RETIRE_S = 30.0
 
 Predictions = Mapping[str, np.ndarray]
+# model -> (frames (F,), 8-bit maps (F, 4, H, W) of the four images: `multinet.saliency`)
+SaliencyLayers = Mapping[str, tuple[np.ndarray, np.ndarray]]
+SALIENCY_IMAGES = {"left": 2, "right": 3}  # the images at t, the ones a recording shows
 
 
 class RerunViewError(RuntimeError):
@@ -176,7 +179,8 @@ def _check_inputs(run: Run, predictions: Predictions | None,
 def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions | None = None,
             behavioral: np.ndarray | None = None,
             progress: Callable[[float], None] | None = None, stride: int = STRIDE,
-            colors: Mapping[str, str] | None = None) -> None:
+            colors: Mapping[str, str] | None = None,
+            saliency: SaliencyLayers | None = None) -> None:
     """Log a whole run, and (N, 20) predictions per model (NaN rows: no moment), to `rec`.
 
     `behavioral` is the effective per-frame behavioral modes (labels applied); None reads the
@@ -184,7 +188,8 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
     stride). `colors`: model -> palette colour (the workspace's `model_colors`); models not in
     it get `palette.model_colors` of the given names. Sends the blueprint too, so whatever sink
     `rec` has shows the intended layout. `progress` gets the fraction done, as the images (most
-    of the work) are sent.
+    of the work) are sent. `saliency`: model -> (frames, maps) logged as image layers over
+    the frames at t (`_log_saliency`).
     """
     with Run(run_path) as run:
         preds, behavioral = _check_inputs(run, predictions, behavioral)
@@ -205,7 +210,20 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
             moments = np.flatnonzero(np.isfinite(pred).all(axis=1))
             p_steer, p_motor = split_prediction(pred[moments])  # (F, 10) each
             _log_paths(w, run, name, moments, p_steer, p_motor, stride)
+        for name, (frames, heat) in (saliency or {}).items():
+            _log_saliency(w, run, name, frames, heat)
         _log_images(w, run, progress)
+
+
+def _log_saliency(w: RecordingWriter, run: Run, name: str, frames: np.ndarray,
+                  heat: np.ndarray) -> None:
+    """A model's saliency maps of the images at t, over the left and right frames."""
+    frames = np.asarray(frames, dtype=np.int64)
+    if heat.shape[:2] != (len(frames), 4) or (len(frames) and frames.max() >= len(run)):
+        raise ValueError(f"saliency of {name!r}: maps {heat.shape} do not fit frames "
+                         f"{len(frames)} of a run of {len(run)}")
+    for side, image in SALIENCY_IMAGES.items():
+        w.log_saliency(side, name, frames, _seconds(run, frames), heat[:, image])
 
 
 # ----------------------------------------------------------------------------------- export
@@ -214,7 +232,8 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
 def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | None = None,
                behavioral: np.ndarray | None = None,
                progress: Callable[[float], None] | None = None, overwrite: bool = False,
-               stride: int = STRIDE, colors: Mapping[str, str] | None = None) -> Path:
+               stride: int = STRIDE, colors: Mapping[str, str] | None = None,
+               saliency: SaliencyLayers | None = None) -> Path:
     """Write a run (and predictions) to an .rrd file; returns its path.
 
     The file is written under a hidden temporary name in the same folder, flushed, closed (which
@@ -231,7 +250,7 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
     try:
         rec.set_sinks(rr.FileSink(tmp))
         log_run(run_path, rec, predictions=predictions, behavioral=behavioral, progress=progress,
-                stride=stride, colors=colors)
+                stride=stride, colors=colors, saliency=saliency)
         rec.flush()
         rec.disconnect()
         with open(tmp, "rb+") as fh:

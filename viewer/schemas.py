@@ -252,6 +252,8 @@ class RecordingPublic(BaseModel):
 class RecordingIn(BaseModel):
     run: str = Field(min_length=1, max_length=128)
     models: list[str] = Field(default_factory=list, max_length=8)
+    saliency: str | None = Field(None, min_length=1, max_length=128,
+                                 description="add this model's saliency maps as an image layer")
 
 
 class ResultFilePublic(BaseModel):

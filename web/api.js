@@ -187,7 +187,7 @@ export const jobLog = async (id) => {
 export const jobEventsUrl = (id) => `${API}/jobs/${enc(id)}/events`;
 
 export const listRecordings = () => getJson('/recordings');
-export const startExport = (run, models) => postJson('/recordings', { run, models });
+export const startExport = (run, models, saliency = null) => postJson('/recordings', { run, models, saliency });
 export const recordingUrl = (file) => `${API}/recordings/${enc(file)}`;
 
 export const listResults = () => getJson('/results');

@@ -39,9 +39,10 @@ async function exportRun() {
   const button = root.querySelector('button[data-export]');
   button.disabled = true;
   try {
-    const job = await guarded('starting the export', () => startExport(run, models));
+    const saliency = root.querySelector('[data-export-saliency]').checked && models.length ? models[0] : null;
+    const job = await guarded('starting the export', () => startExport(run, models, saliency));
     if (!job) return;
-    const card = jobCard(root.querySelector('[data-export-jobs]'), job, `export ${run}${models.length ? ` with ${models.join(', ')}` : ''}`);
+    const card = jobCard(root.querySelector('[data-export-jobs]'), job, `export ${run}${models.length ? ` with ${models.join(', ')}` : ''}${saliency ? ` and ${saliency}'s saliency` : ''}`);
     const final = await followJob(job.id, card.update);
     if (!announce(final, `exporting ${run}`)) return;
     const recs = await guarded('listing the recordings', refreshRecordings);

@@ -31,6 +31,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames between a moment's 10 values, as the models were trained (1)")
     p.add_argument("--batch-size", type=int, default=64,
                    help="moments per forward pass when predicting (64)")
+    p.add_argument("--saliency", default=None, metavar="NAME",
+                   help="add this model's saliency maps (gradient x input, each frame's own "
+                        "mode) as an image layer over the frames at t")
+    p.add_argument("--saliency-every", type=int, default=5, metavar="K",
+                   help="maps at every K-th frame (5); each costs a backward pass, about 0.1 "
+                        "to 0.3 s on a CPU")
+    p.add_argument("--saliency-output", choices=("steer", "motor"), default="steer",
+                   help="which output the maps explain: the 10th steer or motor (steer)")
 
 
 def _workspace_of(run_file: Path, given: Path | None) -> Path | None:
@@ -113,14 +121,45 @@ def _predictions(run_file: Path, models: list[str], models_dir: Path | None,
     return out
 
 
+def _saliency(run_file: Path, name: str, models_dir: Path | None, every: int,
+              output: str) -> dict:
+    """{model: (frames, maps)} for the recording's saliency layer, with a progress bar."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from multinet.checkpoints import CheckpointError, load_predictor
+    from multinet.labels import effective_behavioral
+    from multinet.predict import PredictionError, run_model_modes
+    from multinet.runs import Run
+    from multinet.saliency import SaliencyError, run_saliency
+
+    info = _find_model(name, models_dir)
+    with Run(run_file) as run:
+        behavioral, n, names = effective_behavioral(run), len(run), run.behavioral_names
+    try:
+        predictor = load_predictor(info)
+        modes = run_model_modes(info.modes, names, behavioral, model=f"model {name!r}",
+                                where=run_file.name)
+    except (CheckpointError, OSError, ValueError, PredictionError) as e:
+        raise CommandError(f"saliency of model {name!r}: {e}") from None
+    frames = np.arange(0, n, every)
+    with tqdm(total=len(frames), desc=f"saliency {info.name}", unit="moment") as bar:
+        try:
+            heat = run_saliency(predictor, run_file, modes, frames, output,
+                                lambda f: bar.update(round(f * len(frames)) - bar.n))
+        except SaliencyError as e:
+            raise CommandError(str(e)) from None
+    return {info.name: (frames, heat)}
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from multinet.runs import RunFormatError
     from viewer.rerun_view import export_rrd
 
-    if args.stride < 1 or args.batch_size < 1:
-        raise CommandError("--stride and --batch-size must be at least 1")
+    if args.stride < 1 or args.batch_size < 1 or args.saliency_every < 1:
+        raise CommandError("--stride, --batch-size and --saliency-every must be at least 1")
     if args.workspace is not None and not args.workspace.is_dir():
         raise CommandError(f"no such workspace folder: {args.workspace}")
     run_file = _run_file(args.run, args.workspace)
@@ -136,9 +175,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         predictions = _predictions(run_file, list(args.models), workspace and workspace / "models",
                                    args.batch_size) if args.models else {}
+        saliency = _saliency(run_file, args.saliency, workspace and workspace / "models",
+                             args.saliency_every, args.saliency_output) if args.saliency else None
         with tqdm(total=100, desc="export", unit="%") as bar:
             path = export_rrd(run_file, out, predictions=predictions, overwrite=True,
                               stride=args.stride, colors=_workspace_colors(workspace),
+                              saliency=saliency,
                               progress=lambda f: bar.update(round(f * 100) - bar.n))
     except RunFormatError as e:
         raise CommandError(str(e)) from None

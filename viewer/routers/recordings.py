@@ -44,7 +44,7 @@ def create_recording(
 ) -> JobPublic:
     """Export a run (with these models' predictions) to recordings/<run>.rrd as a job."""
     open_run(store, body.run)  # 404 for an unknown run before a job starts
-    for model in body.models:
+    for model in [*body.models, *([body.saliency] if body.saliency else [])]:
         try:
             live.info(model)
         except ModelNotFound as e:
@@ -52,6 +52,8 @@ def create_recording(
     params: dict = {"run": body.run}  # export finds runs by name, and writes recordings/<run>.rrd
     if body.models:
         params["models"] = list(body.models)
+    if body.saliency:
+        params["saliency"] = body.saliency
     return job_public(submit(jobs, "export", params))
 
 

@@ -81,3 +81,37 @@ def test_user_errors_are_one_line(workspace, tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
     assert not list((workspace / "recordings").iterdir())
+
+
+def test_export_with_a_saliency_layer(workspace):
+    rc = main(["export", "drive", "--workspace", str(workspace), "--models", "multinet_s0",
+               "--saliency", "multinet_s0", "--saliency-every", "4", "--saliency-output", "motor"])
+    assert rc == 0
+    out = workspace / "recordings" / "drive.rrd"
+    verify = subprocess.run([str(rerun_executable()), "rrd", "verify", str(out)],
+                            capture_output=True, text=True, timeout=60)
+    assert verify.returncode == 0, verify.stderr
+    rows = entities(out)
+    for side in ("left", "right"):
+        assert rows[f"/camera/{side}/saliency/multinet_s0"] == 4  # frames 0, 4, 8, 12
+    assert "/camera/left/saliency/mtl_s0" not in rows  # only the model asked for
+
+
+def test_export_saliency_refusals_are_one_line(workspace, capsys):
+    argv = ["export", "drive", "--workspace", str(workspace), "--saliency"]
+    assert main([*argv, "multinet_s0", "--saliency-every", "0"]) == 2
+    assert "--saliency-every must be at least 1" in capsys.readouterr().err
+    assert main([*argv, "nope"]) == 2
+    assert "no model 'nope'" in capsys.readouterr().err
+    assert not (workspace / "recordings" / "drive.rrd").exists()
+
+
+def test_the_export_job_takes_the_saliency_option(workspace):
+    from viewer.job_args import JobParamsError, build_argv
+    from viewer.workspace import Workspace
+
+    ws = Workspace.open(workspace, create=False)
+    argv = build_argv("export", {"run": "drive", "saliency": "multinet_s0"}, ws)
+    assert argv[argv.index("--saliency") + 1] == "multinet_s0"
+    with pytest.raises(JobParamsError, match="saliency"):
+        build_argv("export", {"run": "drive", "saliency": "/etc/passwd.safetensors"}, ws)
