@@ -76,31 +76,32 @@ def main() -> None:
     torch.set_num_threads(1)
     opinion = _policies(args.first, args.second)
     window = round(args.window * 30)
-    pre_empted, takeovers, leads, on_frames, frames = 0, 0, [], 0, 0
+    takeovers, pre_empted, leads, cues, cues_followed, on_frames, frames = 0, 0, [], 0, 0, 0, 0
     all_values, before_takeover = [], []
     t0 = time.perf_counter()
     print(f"{args.first} drives, {args.second} is the second opinion; cue at >= {args.threshold},"
           f" window {args.window} s; {args.routes} routes x {args.seconds} s, direct mode")
-    print("route  safety's first takeover  first cue before it  cue ahead by")
+    print("route  safety takeovers (frames)   cue onsets  takeovers with a cue <= window before,"
+          " lead")
     for seed in range(args.routes):
         d = drive(opinion, args, seed)
         cue, safety, values = d["cue"], d["safety"], d["values"]
         all_values.append(values)
         on = np.nan_to_num(values, nan=0.0) >= args.threshold
         on_frames, frames = on_frames + int(on.sum()), frames + len(on)
+        cues += len(cue.onsets)
+        cues_followed += sum(any(0 <= s - c <= window for s in safety) for c in cue.onsets)
+        hits = []
         for s in safety:
             takeovers += 1
-            if on[max(0, s - window) : s + 1].any():
-                pre_empted += 1
             before_takeover.append(np.nanmax(values[max(0, s - window) : s + 1]))
-        first = safety[0] if safety else None
-        before = [f for f in cue.onsets if first is None or f <= first]
-        c = before[0] if before else None
-        ahead = None if first is None or c is None else (first - c) / 30
-        if ahead is not None:
-            leads.append(ahead)
-        print(f"{seed:5d}  {str(first):>23}  {str(c):>19}  "
-              f"{'-' if ahead is None else f'{ahead:.2f} s':>12}")
+            recent = [c for c in np.flatnonzero(on[: s + 1]) if s - c <= window]
+            if recent:  # the person following the cue would have taken over at its first frame
+                lead = (s - int(recent[0])) / 30
+                pre_empted += 1
+                leads.append(lead)
+                hits.append(f"{s}: {lead:.2f} s")
+        print(f"{seed:5d}  {str(safety):26}  {len(cue.onsets):10d}  {', '.join(hits) or '-'}")
     v = np.concatenate(all_values)
     v = v[np.isfinite(v)]
     print(f"disagreement over {len(v)} frames: median {np.median(v):.2e}, p90 "
@@ -108,12 +109,11 @@ def main() -> None:
     if before_takeover:
         print(f"largest disagreement in the {args.window} s before each safety takeover: median "
               f"{np.median(before_takeover):.2e} (the threshold is {args.threshold:.2e})")
-    print(f"cue on {on_frames / max(frames, 1) * 100:.1f} % of frames; safety takeovers "
-          f"{takeovers}, with a cue in the {args.window} s before: {pre_empted}")
-    if leads:
-        print(f"first cue ahead of the safety driver's first takeover: median "
-              f"{np.median(leads):.2f} s over {len(leads)} routes (min {min(leads):.2f}, "
-              f"max {max(leads):.2f})")
+    print(f"cue on {on_frames / max(frames, 1) * 100:.1f} % of frames; {cues} cue onsets, "
+          f"{cues_followed} followed by a safety takeover within {args.window} s")
+    print(f"safety takeovers {takeovers}; with the cue on in the {args.window} s before: "
+          f"{pre_empted}" + (f", the cue ahead by median {np.median(leads):.2f} s (min "
+                             f"{min(leads):.2f}, max {max(leads):.2f})" if leads else ""))
     d = drive(opinion, args, 0, person_on_cue=True)
     s = d["cue"].summary()
     print(f"route 0 with the cue's takeover rule applied: {s['cues']} cues, prompted takeovers "
