@@ -2,9 +2,12 @@
 // the drive form) disagree about the moment now, and a cue above a threshold, so the person knows
 // when to take over. The server computes the disagreement and the cue (multinet/takeover_cue.py)
 // and sends both in every tick; this module only draws them: a bar on a log scale with the
-// threshold marked, a red frame around the camera while the cue is on (optional), and a short
+// threshold marked, a red outline around the cameras while the cue is on (optional), and a short
 // WebAudio beep when it comes on (optional). The drive's result says how many takeovers the cue
 // prompted (a takeover within the window after a cue), as the server counted them.
+
+import { el } from './live-view.js';
+import { operationColor } from './modes.js';
 
 const LOG_MIN = -7; // the bar's left end: a disagreement of 1e-7
 const LOG_MAX = -1; // its right end: 1e-1 (outputs are in [0, 1]; their MSE rarely passes it)
@@ -14,17 +17,6 @@ const BEEP_S = 0.12;
 let audio = null; // an AudioContext, made on the click that starts a drive (browsers require it)
 let wasOn = false;
 let root = null;
-
-function el(tag, attrs = {}, ...children) {
-  const node = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === 'text') node.textContent = v;
-    else if (k.startsWith('data-') || k === 'title') node.setAttribute(k, v);
-    else node[k] = v;
-  }
-  node.append(...children);
-  return node;
-}
 
 /** The drive form's gauge fields, put before its submit button. */
 export function addGaugeFields(form) {
@@ -99,7 +91,7 @@ function beep() {
   osc.stop(audio.currentTime + BEEP_S);
 }
 
-/** Draw a tick's disagreement and cue; `camera` is the drive's camera canvas (its frame). */
+/** Draw a tick's disagreement and cue; `camera` is the Drive tab's camera canvas. */
 export function drawGauge(tick, camera) {
   if (!root || tick.disagreement === undefined) return;
   const v = tick.disagreement;
@@ -110,7 +102,11 @@ export function drawGauge(tick, camera) {
   const fill = root.querySelector('[data-gauge-fill]');
   fill.style.width = v === null || v <= 0 ? '0%' : `${(position(v) * 100).toFixed(1)}%`;
   const on = Boolean(tick.cue);
-  if (camera) camera.style.borderColor = on && cues.visual ? '#e5484d' : '#888';
+  // an outline, outside the border that shows the operation mode: on both cameras, the Drive
+  // tab's and the large live view's (where the person looks)
+  for (const c of [camera, document.querySelector('[data-live-camera]')]) {
+    if (c) c.style.outline = on && cues.visual ? `4px solid ${operationColor('correctional')}` : '';
+  }
   if (on && !wasOn) {
     root.dataset.cues = String(Number(root.dataset.cues || 0) + 1);
     if (cues.audible) beep();

@@ -11,7 +11,8 @@ const SCALE = 4; // the large canvas draws the 168 x 94 camera four times as lar
 
 let root = null;
 
-function el(tag, attrs = {}, ...children) {
+/** A DOM element: `text` its text, `data-*` and `aria-label` attributes, the rest properties. */
+export function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) {
     if (k === 'text') node.textContent = v;

@@ -98,10 +98,11 @@ function describe() {
   root.dataset.saliency = !choice.on ? 'off' : m && !m.error ? 'shown' : m ? 'error' : 'loading';
   if (!choice.on) { el.textContent = ''; return; }
   if (!m) { el.textContent = inFlight ? 'computing saliency…' : ''; return; }
-  if (m.error) { el.textContent = m.error; return; }
+  if (m.error) { el.textContent = m.error; el.title = m.error; return; }
   const pct = m.shares.map((s) => `${Math.round(s * 100)} %`);
   el.textContent = `${choice.output} ${m.value.toFixed(3)} under ${m.mode}${m.mode === m.recorded ? ' (recorded)' : ''}`
     + ` · share: left t−1 ${pct[0]}, right t−1 ${pct[1]}, left t ${pct[2]}, right t ${pct[3]}`;
+  el.title = el.textContent; // the whole line, when the bar is too narrow for it
 }
 
 /** What moment.js adds to its redraw check: the overlay changed when this does. */
@@ -140,8 +141,15 @@ function changed() {
 
 export function initSaliency(el) {
   root = el;
+  // the switch sits in the moment's heading; the controls take a row under the images only
+  // while the overlay is on (the images then give up that row's height)
+  const toggle = document.createElement('label');
+  toggle.className = 'inline saliency-toggle';
+  toggle.innerHTML = '<input type="checkbox" data-saliency-on> saliency';
+  const head = root.closest('#moment').querySelector('.moment-head');
+  head.insertBefore(toggle, head.querySelector('[data-legend]'));
+  root.hidden = true;
   root.innerHTML = `
-    <label class="inline"><input type="checkbox" data-saliency-on> saliency</label>
     <select data-saliency-model aria-label="saliency model"></select>
     <select data-saliency-mode aria-label="saliency mode"></select>
     <select data-saliency-output aria-label="saliency output">
@@ -149,8 +157,14 @@ export function initSaliency(el) {
     </select>
     <label class="inline">opacity <input type="range" min="0" max="100" value="70" data-saliency-opacity aria-label="saliency opacity"></label>
     <span class="muted" data-saliency-status></span>`;
-  const on = root.querySelector('[data-saliency-on]');
-  on.addEventListener('change', () => { choice.on = on.checked; fillModels(); changed(); });
+  const on = toggle.querySelector('[data-saliency-on]');
+  on.addEventListener('change', () => {
+    choice.on = on.checked;
+    root.hidden = !on.checked;
+    root.closest('#moment').dataset.saliencyOpen = String(on.checked);
+    fillModels();
+    changed();
+  });
   root.querySelector('select[data-saliency-model]').addEventListener('change', (e) => { choice.model = e.target.value; fillModels(); changed(); });
   root.querySelector('select[data-saliency-mode]').addEventListener('change', (e) => { choice.mode = e.target.value; changed(); });
   root.querySelector('select[data-saliency-output]').addEventListener('change', (e) => { choice.output = e.target.value; changed(); });

@@ -110,4 +110,37 @@ def test_the_saliency_overlay_is_drawn_on_the_frames(queue_page, queue_server: S
     page.wait_for_selector("#moment [data-saliency][data-saliency='shown']")
     expect(page.locator("[data-saliency-status]")).to_contain_text("under furtive")
     page.fill("[data-saliency-opacity]", "100")
+    boxes = page.evaluate("""() => Object.fromEntries(['#moment', '[data-saliency]', '.images']
+      .map((s) => [s, document.querySelector(s).getBoundingClientRect().toJSON()]))""")
+    assert boxes["[data-saliency]"]["bottom"] <= boxes["#moment"]["bottom"] + 1, boxes  # in view
     screenshot(page, "31-saliency")
+
+
+def test_the_drive_gauge_draws_the_servers_disagreement_and_counts_a_prompted_takeover(
+        queue_page, queue_server: Server) -> None:
+    page = queue_page
+    drive = "#tab-drive"
+    page.goto(queue_server.url)
+    page.wait_for_selector("body[data-ready='true']")
+    page.click("[role=tab][data-tab=drive]")
+    page.wait_for_selector(f"[data-drive-model] option[value='{MODELS[0]}']", state="attached")
+    page.select_option("[data-drive-model]", MODELS[0])
+    page.select_option("[data-gauge-model]", MODELS[1])
+    page.fill("[data-drive-form] [name=cue_threshold]", "1e-12")  # the cue is on at once
+    page.click("[data-drive-start]")
+    page.wait_for_selector(f"{drive}[data-drive-state='driving'][data-drive-role='controller']",
+                           timeout=90_000)
+    page.wait_for_selector("[data-gauge][data-cue='true']")
+    value = float(page.get_attribute("[data-gauge]", "data-value"))
+    assert value > 0
+    expect(page.locator("[data-gauge-value]")).not_to_have_text("—")
+    for camera in ("[data-drive-camera]", "[data-live-camera]"):  # the visual cue, on both
+        outline = page.eval_on_selector(camera, "c => c.style.outline")
+        assert "solid" in outline and ("229, 72, 77" in outline or "e5484d" in outline), outline
+    screenshot(page, "32-drive-gauge")
+    page.keyboard.down(" ")
+    page.wait_for_selector(f"{drive}[data-operation='correctional']")
+    page.keyboard.up(" ")
+    page.click("[data-drive-stop]")
+    page.wait_for_selector("[data-drive-run]")
+    expect(page.locator("[data-drive-result]")).to_contain_text("prompted takeovers 1 (of 1)")

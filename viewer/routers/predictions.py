@@ -144,6 +144,21 @@ def read_scores(
     moments, ΔLoss% (one MultiNet and one MTL model) and where the first two disagree most.
     """
     names = _model_list(models)
+    results = all_ready(live, entry, names)
+    if isinstance(results, Response):
+        return results
+    kinds = {m: _model_errors(live.info, m).kind for m in names}
+    colors = model_colors(info.name for info in live.models())
+    body = run_scores(results, kinds, entry.run.behavioral_names, split)
+    for name, score in body["models"].items():
+        score["color"] = colors.get(name, FALLBACK)
+    return _json({"status": "ready", "run": entry.name, "split": split,
+                  "labels_version": entry.label_state().labels.version, **body})
+
+
+def all_ready(live: LiveModels, entry: OpenRun, names: list[str]) -> dict[str, Ready] | Response:
+    """Every named model's predictions of the run, or the 202 with each one's progress while
+    some still compute; a model that failed is its status with its reason."""
     if not names:
         raise HTTPException(422, "models: name at least one model")
     results = {m: _model_errors(live.run_predictions, m, entry) for m in names}
@@ -154,13 +169,7 @@ def read_scores(
         progress = {m: 1.0 if isinstance(r, Ready) else r.progress for m, r in results.items()}
         body = ScoresComputing(status="computing", progress=progress, run=entry.name)
         return Response(body.model_dump_json(), status_code=202, media_type="application/json")
-    kinds = {m: _model_errors(live.info, m).kind for m in names}
-    colors = model_colors(info.name for info in live.models())
-    body = run_scores(results, kinds, entry.run.behavioral_names, split)
-    for name, score in body["models"].items():
-        score["color"] = colors.get(name, FALLBACK)
-    return _json({"status": "ready", "run": entry.name, "split": split,
-                  "labels_version": entry.label_state().labels.version, **body})
+    return results
 
 
 def _path(steer: np.ndarray, motor: np.ndarray, geometry) -> PathPublic:

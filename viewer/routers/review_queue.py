@@ -12,8 +12,7 @@ from pydantic import BaseModel, Field
 from multinet.labels import StaleLabelsError, review_frames
 from multinet.review_queue import QueueError, Rank, review_queue
 from viewer.deps import LiveDep, RunDep
-from viewer.live import Failed, Pending, Ready
-from viewer.routers.predictions import ERRORS, _json, _model_errors, _model_list
+from viewer.routers.predictions import ERRORS, _json, _model_list, all_ready
 from viewer.schemas import MAX_FRAME, ErrorPublic, ScoresComputing
 from viewer.store import OpenRun
 
@@ -80,16 +79,9 @@ def read_review_queue(
     """The queue's page [offset, offset + limit): 202 with progress until every model's
     predictions of the run are ready (as /scores), then the ranked moments."""
     names = _model_list(models)
-    if not names:
-        raise HTTPException(422, "models: name at least one model")
-    results = {m: _model_errors(live.run_predictions, m, entry) for m in names}
-    for m, r in results.items():
-        if isinstance(r, Failed):
-            raise HTTPException(r.status, f"{m}: {r.reason}")
-    if any(isinstance(r, Pending) for r in results.values()):
-        progress = {m: 1.0 if isinstance(r, Ready) else r.progress for m, r in results.items()}
-        body = ScoresComputing(status="computing", progress=progress, run=entry.name)
-        return Response(body.model_dump_json(), status_code=202, media_type="application/json")
+    results = all_ready(live, entry, names)
+    if isinstance(results, Response):
+        return results
     state = entry.label_state()
     try:
         queue = review_queue(results, by, split, reviewed_frames(entry))  # type: ignore[arg-type]
