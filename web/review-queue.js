@@ -115,6 +115,13 @@ async function review(frame) {
 async function undo() {
   if (undoable === null || !state.labels) return;
   const run = state.run;
+  if (state.labels.version !== undoable) { // another edit came after the mark: undo would take that
+    const why = `the labels changed since the mark (version ${state.labels.version}, not ${undoable}): undo in the Labels tab`;
+    undoable = null;
+    await refreshQueue();
+    setStatus(why, 'error');
+    return;
+  }
   try {
     await undoLabels(run, state.labels.version);
     undoable = null;
