@@ -13,8 +13,10 @@ Why this method and not occlusion or SmoothGrad:
   is summed into one scalar, and since in eval mode every row of a batch is independent
   (BatchNorm uses its running statistics), the gradient of the sum on copy i is the gradient
   of copy i's own output. Occlusion needs a forward pass per patch (hundreds a moment) and
-  SmoothGrad one per noise sample (tens); on the project's 2-core machine this costs about a
-  third of a second a moment for all three modes (benchmarks/saliency_bench.py).
+  SmoothGrad one per noise sample (tens). Measured on the project's loaded 2-core machine
+  (benchmarks/saliency_bench.py, one torch thread): 210 ms a moment for all three modes and
+  both outputs of the sample MultiNet, 5x predicting the moment under the three modes; an
+  8 x 8 occlusion grid over the four images took 3.8 s for ONE mode.
 - exactness: an image the network does not read (its conv1 weights are zero) gets a gradient of
   exactly 0, so its map is exactly 0, not "small". Occlusion of such an image also changes
   nothing, but only up to float rounding of a second forward pass.
