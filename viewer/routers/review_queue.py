@@ -3,7 +3,7 @@ with the moments a person marked reviewed left out (`multinet.review_queue`)."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response
@@ -72,7 +72,7 @@ def read_review_queue(
                                  "the first two are compared")],
     by: Annotated[Rank, Query(description="rank by the first two models' disagreement, or by "
                               "the first model's error")] = "disagreement",
-    split: Annotated[str, Query(pattern="^(train|val|all)$", description="moments ranked")] = "all",
+    split: Annotated[Literal["train", "val", "all"], Query(description="moments ranked")] = "all",
     offset: Annotated[int, Query(ge=0, le=1_000_000)] = 0,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 20,
 ) -> Response:
@@ -84,7 +84,7 @@ def read_review_queue(
         return results
     state = entry.label_state()
     try:
-        queue = review_queue(results, by, split, reviewed_frames(entry))  # type: ignore[arg-type]
+        queue = review_queue(results, by, split, reviewed_frames(entry))
     except QueueError as e:
         raise HTTPException(422, str(e)) from None
     names_of = entry.run.behavioral_names
