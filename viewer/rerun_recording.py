@@ -22,6 +22,12 @@ else a duration on the run's clock, e.g. seconds since a simulated drive began):
 - `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`); the
   behavioral lane holds the effective labels, and `modes/recorded` (only where a person
   relabelled frames) the behavioral modes as recorded.
+
+
+- `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`);
+- `camera/<side>/saliency/<model>`: when an export asks for it, the model's saliency map of the
+  image at t (`multinet.saliency`, the recorded mode, one output) as an RGBA layer over the
+  frame: the palette's saliency colour, alpha = how much the pixel mattered (`Image`).
 `<series>` is `ground_truth` or a model name (escaped as one path part). Colours come from
 `viewer.palette`.
 """
@@ -251,6 +257,16 @@ class RecordingWriter:
         self.rec.send_columns(path_entity(side, series), indexes=self._indexes(frames, seconds),
                               columns=cols.partition(lengths), strict=True)
 
+    def log_saliency(self, side: str, series: str, frames: np.ndarray, seconds: np.ndarray,
+                     heat: np.ndarray) -> None:
+        """Saliency maps (F, H, W) uint8 of the `side` image at t, one row per frame; the
+        layer lies over the camera frame and under the paths (draw order)."""
+        entity = saliency_entity(side, series)
+        for f, t, h in zip(np.asarray(frames), np.asarray(seconds), heat, strict=True):
+            self.rec.set_time(FRAME, sequence=int(f))
+            self.rec.set_time(TIME, duration=float(t))
+            self.rec.log(entity, rr.Image(heat_rgba(h), color_model="RGBA", draw_order=5.0))
+
     def log_states(self, lane: str, frames: np.ndarray, seconds: np.ndarray,
                    states: Sequence[str]) -> None:
         """Lane `lane` ("behavioral", "operation", "correction", "recorded") changes to these."""
@@ -265,6 +281,18 @@ def clock_is_epoch(timestamps: np.ndarray) -> bool:
     """Whether a run's capture times are seconds since the Unix epoch (shown as dates)."""
     t = np.asarray(timestamps, dtype=np.float64)
     return bool(t.size) and float(t[0]) >= EPOCH_S
+
+
+def saliency_entity(side: str, series: str) -> str:
+    return f"camera/{side}/saliency/{entity_part(series)}"
+
+
+def heat_rgba(heat: np.ndarray, color: str = palette.SALIENCY) -> np.ndarray:
+    """(..., H, W) uint8 heat -> (..., H, W, 4) RGBA: the colour, alpha = heat."""
+    out = np.empty((*heat.shape, 4), np.uint8)
+    out[..., :3] = palette.rgb(color)
+    out[..., 3] = heat
+    return out
 
 
 def model_series_colors(models: Sequence[str],
@@ -288,7 +316,9 @@ __all__ = [
     "make_blueprint",
     "model_series_colors",
     "path_entity",
+    "heat_rgba",
     "release_closed_recordings",
+    "saliency_entity",
     "send_blueprint",
     "series_entity",
     "strip_column",

@@ -250,6 +250,7 @@ class PalettePublic(BaseModel):
     operation: dict[str, str]
     fallback: str
     excluded: str = Field(description="the hatch over excluded frames on the timeline")
+    saliency: str  # saliency maps are drawn in this colour, alpha = how much a pixel mattered
 
 
 class PathPublic(BaseModel):
@@ -298,6 +299,8 @@ class RecordingPublic(BaseModel):
 class RecordingIn(BaseModel):
     run: str = Field(min_length=1, max_length=128)
     models: list[str] = Field(default_factory=list, max_length=8)
+    saliency: str | None = Field(None, min_length=1, max_length=128,
+                                 description="add this model's saliency maps as an image layer")
 
 
 class ResultFilePublic(BaseModel):
@@ -354,6 +357,13 @@ class DriveStartIn(BaseModel):
     unattended_s: float = Field(
         30.0, ge=0.5, le=3600,
         description="the drive ends after this long with no tab steering or watching it")
+    second_model: str | None = Field(
+        None, max_length=128, description="a model asked about every moment the driving model "
+        "sees; their disagreement is the gauge (null: no gauge)")
+    cue_threshold: float | None = Field(
+        None, gt=0, le=10, description="the cue is on while the disagreement is at least this")
+    cue_window_s: float = Field(
+        2.0, gt=0, le=60, description="a takeover this soon after a cue counts as prompted")
 
 
 class DriveModeIn(BaseModel):

@@ -31,7 +31,8 @@ class ExportRequest:
 
     `predictions` (model name -> (N, 20) values of runs[0], NaN rows where there is no moment)
     and `stride` are for formats that carry predictions; `colors` (model -> palette colour)
-    for views. `progress(fraction)` is called as the work goes.
+    and `saliency` (model -> frames and their uint8 heat maps, multinet.saliency) for views.
+    `progress(fraction)` is called as the work goes.
     """
 
     runs: tuple[Path, ...]
@@ -39,6 +40,7 @@ class ExportRequest:
     predictions: Mapping[str, np.ndarray] = field(default_factory=dict)
     stride: int = 1
     colors: Mapping[str, str] | None = None
+    saliency: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None  # rrd only
     progress: Callable[[float], None] | None = None
     overwrite: bool = True
 

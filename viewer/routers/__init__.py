@@ -9,7 +9,9 @@ from viewer.routers import (
     predictions,
     recordings,
     results,
+    review_queue,
     runs,
+    saliency,
     views,
 )
 
@@ -25,6 +27,8 @@ ROUTERS = (
     results.router,
     views.router,
     drive.router,
+    saliency.router,
+    review_queue.router,
 )
 
 __all__ = ["ROUTERS"]
