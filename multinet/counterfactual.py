@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from multinet.moments import N_STEPS
-from multinet.predict import OUTPUTS, Predict, predict_batches, split_prediction
+from multinet.predict import OUTPUTS, Predict, finite_or_none, predict_batches, split_prediction
 from multinet.trajectory import RunGeometry, predict_paths
 
 # Two modes whose 10th-step positions are closer than this "change nothing". 2.5 cm is a tenth
@@ -181,7 +181,7 @@ def summary(sens: ModeSensitivity, frames: np.ndarray | None = None,
 
 
 def _median(values: np.ndarray) -> float | None:
-    return float(np.median(values)) if len(values) else None
+    return finite_or_none(float(np.median(values))) if len(values) else None
 
 
 __all__ = [

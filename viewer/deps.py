@@ -11,6 +11,7 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Path, Request
 
 from multinet.runs import RunFormatError
+from viewer.counterfactuals import LiveCounterfactuals
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_sessions import LiveSessions
@@ -54,6 +55,13 @@ def get_live(services: ServicesDep) -> LiveModels:
 
 
 LiveDep = Annotated[LiveModels, Depends(get_live)]
+
+
+def get_counterfactuals(services: ServicesDep) -> LiveCounterfactuals:
+    return services.counterfactuals
+
+
+CounterfactualsDep = Annotated[LiveCounterfactuals, Depends(get_counterfactuals)]
 
 
 def get_jobs(services: ServicesDep) -> JobManager:

@@ -249,13 +249,13 @@ class LiveModels:
 
         try:
             path = self._cache_file(key)
-            values = _load_npy(path, len(entry.run))
+            values = load_npy(path, (len(entry.run), 20))
             if values is None:
                 values = predict_run(
                     predictor, entry.path, modes, self.batch,
                     progress=lambda f: setattr(pending, "progress", f),
                 )
-                _save_npy(path, values)
+                save_npy(path, values)
             ready = RunPrediction.of(values, entry.path, behavioral, config)
         except (PredictionError, MomentError, ValueError) as e:  # the model cannot do this run
             self._fail(key, Failed(f"predicting {entry.name} with {key[0]}: {e}", 422))
@@ -306,15 +306,16 @@ def _device(name: str) -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
-def _load_npy(path: Path, n: int) -> np.ndarray | None:
+def load_npy(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
+    """A cached array of this shape, or None (absent, unreadable, or of another shape)."""
     try:
         values = np.load(path, allow_pickle=False)
     except (OSError, ValueError):
         return None
-    return values if values.shape == (n, 20) else None
+    return values if values.shape == shape else None
 
 
-def _save_npy(path: Path, values: np.ndarray) -> None:
+def save_npy(path: Path, values: np.ndarray) -> None:
     """Atomic: temp file, fsync, rename. A failed write only costs a recompute."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

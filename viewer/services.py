@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from viewer.counterfactuals import LiveCounterfactuals
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_drive import LiveConfig
@@ -23,10 +24,13 @@ class Services:
     jobs: JobManager
     views: ViewServices
     drives: LiveSessions = field(init=False)  # the live drive, its views and who steers it
+    counterfactuals: LiveCounterfactuals = field(init=False)  # every mode's predictions of runs
     drive_autostart: LiveConfig | None = None  # `multinet-view drive`: starts with the server
 
     def __post_init__(self) -> None:
         self.drives = LiveSessions(self)
+        self.counterfactuals = LiveCounterfactuals(self.live)
+        self.views.counterfactuals = self.counterfactuals  # the viewers draw them too
 
     @staticmethod
     def create(settings: Settings) -> Services:
@@ -54,4 +58,5 @@ class Services:
         self.views.stop()
         self.jobs.stop()
         self.live.stop()
+        self.counterfactuals.stop()
         self.store.close()

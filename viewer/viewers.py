@@ -56,6 +56,7 @@ class ViewServices:
     live: LiveModels
     rerun: Viewer = field(default_factory=Viewer)
     viser: Viewer = field(default_factory=Viewer)
+    counterfactuals: Any = None  # viewer.counterfactuals.LiveCounterfactuals, set by Services
     selection: Selection | None = None
     _wanted: Selection | None = None
     _shown_run: tuple[Any, ...] | None = None

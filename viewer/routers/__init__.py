@@ -1,6 +1,7 @@
 """One router per resource of the API; `viewer.app` mounts them all under /api/v1."""
 
 from viewer.routers import (
+    counterfactual,
     drive,
     health,
     jobs,
@@ -20,6 +21,7 @@ ROUTERS = (
     models.router,
     models.palette_router,
     predictions.router,
+    counterfactual.router,
     jobs.router,
     recordings.router,
     results.router,
