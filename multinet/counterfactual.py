@@ -180,6 +180,23 @@ def summary(sens: ModeSensitivity, frames: np.ndarray | None = None,
     }
 
 
+def model_summary(parts: Sequence[ModeSensitivity],
+                  threshold: float = NO_DIFFERENCE_M) -> dict:
+    """One model's numbers over several runs: `summary` of every run's counted moments pooled
+    (a run of 9,000 frames weighs ten times one of 900)."""
+    if not parts:
+        raise CounterfactualError("no runs to summarize")
+    if len({p.modes for p in parts}) != 1:
+        raise CounterfactualError("the runs' sensitivities are of different modes")
+    counted = [scored_frames(p.frames) for p in parts]
+    pooled = ModeSensitivity(parts[0].modes, parts[0].pairs,
+                             np.concatenate([p.pair_m[f] for p, f in zip(parts, counted,
+                                                                         strict=True)]),
+                             np.concatenate([p.max_m[f] for p, f in zip(parts, counted,
+                                                                        strict=True)]))
+    return summary(pooled, np.arange(pooled.frames), threshold)
+
+
 def _median(values: np.ndarray) -> float | None:
     return finite_or_none(float(np.median(values))) if len(values) else None
 
@@ -191,6 +208,7 @@ __all__ = [
     "ModeSensitivity",
     "all_modes",
     "mode_pairs",
+    "model_summary",
     "mode_paths",
     "pair_name",
     "predict_modes",

@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "dagger": "viewer.commands.dagger",
     "export-model": "viewer.commands.export_model",
     "drive": "viewer.commands.drive",
+    "sensitivity": "viewer.commands.sensitivity",
 }
 # commands a server job may run: never one that serves (serve, drive) or reads sources from
 # outside the workspace (import)
