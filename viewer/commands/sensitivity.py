@@ -25,7 +25,8 @@ ALL = "all"  # the row of every run pooled
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("workspace", type=Path, metavar="WORKSPACE", help="folder with runs/, models/")
-    p.add_argument("--model", type=FileName, required=True, metavar="NAME", help="a model name as in models/")
+    p.add_argument("--model", type=FileName, required=True, metavar="NAME",
+                   help="a model name as in models/")
     p.add_argument("--runs", nargs="+", default=None, metavar="NAME",
                    help="these runs only (names as in the API; default: every run)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE.csv",
