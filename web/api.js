@@ -163,6 +163,16 @@ export const getPalette = () => getJson('/palette');
 export const getTrajectories = (run, frame, models, signal) =>
   getJson(`/runs/${enc(run)}/trajectories/${frame}?models=${enc(models.join(','))}`, { signal });
 
+/** A model's paths under every behavioral mode at one frame (web/counterfactual.js). */
+export const getCounterfactual = (run, frame, model, signal) =>
+  getJson(`/runs/${enc(run)}/counterfactuals/${frame}?model=${enc(model)}`, { signal });
+
+/** A run's mode-sensitivity lane for a model: 202 with progress while it computes, then 200. */
+export function getSensitivity(run, model, { onProgress, signal, everyMs = 400 } = {}) {
+  const path = `/runs/${enc(run)}/sensitivity?model=${enc(model)}`;
+  return poll(path, { signal, everyMs, onProgress: onProgress && ((d) => onProgress(Number(d && d.progress) || 0)) });
+}
+
 export const listJobs = () => getJson('/jobs');
 export const getJob = (id) => getJson(`/jobs/${enc(id)}`);
 export const startJob = (kind, params) => postJson('/jobs', { kind, params });

@@ -4,6 +4,7 @@
 import { getHealth, getLabels, getPalette, getRun, getSignals, onReconnect } from './api.js';
 import { guarded, installGlobalHandlers, showError, toast } from './errors.js';
 import { defaultChoice, initCompare, refreshModels } from './compare.js';
+import { initCounterfactual } from './counterfactual.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
 import { initLabels } from './labels.js';
@@ -90,6 +91,7 @@ async function start() {
   initRuns($('#runs'), (name) => openRun(name, 0));
   initTimeline($('#timeline'));
   initMoment($('#moment'));
+  initCounterfactual($('#moment'));
   initPlots($('#plots'));
   initPredictions();
   initLabels($('#tab-labels'));

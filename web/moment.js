@@ -96,7 +96,8 @@ function nearestPaths(frame) {
   return null;
 }
 
-function drawPath(g, pixels, sx, sy, color, width) {
+/** One path of pixels [u, v] (null: behind the camera) in image pixels scaled by sx, sy. */
+export function drawPath(g, pixels, sx, sy, color, width) {
   g.strokeStyle = color;
   g.lineWidth = width;
   g.beginPath();
@@ -135,6 +136,14 @@ function drawTrajectories(g, w, h) {
 }
 
 const shown = new Map(); // view id -> what its canvas shows now (skip redrawing the same)
+let extraOverlay = null; // {current(frame) -> data | null, draw(g, data, sx, sy)}: counterfactual.js
+
+/** Another layer on the left camera image at t (one at a time): drawn after the paths. */
+export function setOverlay(overlay) {
+  extraOverlay = overlay;
+  shown.clear();
+  invalidate();
+}
 
 function paint() {
   if (!state.run || !state.frames) return;
@@ -145,10 +154,12 @@ function paint() {
     const hit = frames.nearest(index, view.camera);
     if (!hit || hit.index !== index) exact = false;
     const overlay = view.id === 'left-now' ? nearestPaths(state.frame) : null;
+    const extra = view.id === 'left-now' && extraOverlay ? extraOverlay.current(state.frame) : null;
     const what = hit ? hit.bitmap : null;
     const last = shown.get(view.id);
-    if (last && last.what === what && last.overlay === overlay && last.size === c.width) continue;
-    shown.set(view.id, { what, overlay, size: c.width });
+    if (last && last.what === what && last.overlay === overlay && last.extra === extra
+        && last.size === c.width) continue;
+    shown.set(view.id, { what, overlay, extra, size: c.width });
     const g = c.getContext('2d');
     if (!hit) {
       g.fillStyle = '#2a2f36';
@@ -159,6 +170,9 @@ function paint() {
     if (view.id === 'left-now') {
       const drawn = drawTrajectories(g, c.width, c.height);
       root.dataset.paths = drawn ? 'drawn' : 'none';
+      if (extra && state.detail) {
+        extraOverlay.draw(g, extra, c.width / state.detail.width, c.height / state.detail.height);
+      }
     }
   }
   root.dataset.shownFrame = String(state.frame);

@@ -18,6 +18,7 @@ export const state = {
   selection: null, // {start, stop} frames [start, stop) picked on the timeline
   playing: false,
   speed: 1, // playback speed, a multiple of the run's frame rate (0.25 to 4)
+  counterfactual: false, // draw every mode's path and the mode-sensitivity lane (counterfactual.js)
 };
 
 /** Change some keys and tell their subscribers (once per key, after all are set). */

@@ -7,6 +7,7 @@
 import { addPainter, framesDrawn, invalidate } from './render.js';
 import { modeNames, seek, state, subscribe, update } from './state.js';
 import { modeColor, operationColor, toSegments } from './modes.js';
+import { initSensitivityLane } from './sensitivity-lane.js';
 
 const ROWS = { operation: [4, 14], behavioral: [20, 30], range: [54, 14], ticks: [70, 14] };
 const HEIGHT = 86;
@@ -162,6 +163,7 @@ export function initTimeline(root) {
   subscribe(['frame', 'selection'], invalidate);
   addPainter(paint);
   resize();
+  initSensitivityLane(root); // the mode-sensitivity lane under the bands (every-mode toggle)
 }
 
 /** The behavioral bands changed (a label edit): redraw them. */

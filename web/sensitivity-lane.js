@@ -1,0 +1,123 @@
+// The mode-sensitivity lane under the timeline: for the first ticked model, how far apart its
+// behavioral modes take the car at the 10th step at every frame (the server's metres,
+// multinet/counterfactual.py), darker where the modes differ more, pale grey where the mode
+// changes nothing (under the server's threshold). Shown with the "every mode" toggle; a click
+// moves the playhead. A model whose modes never differ is named: "this model ignores the mode".
+
+import { getSensitivity } from './api.js';
+import { counterfactualModel } from './counterfactual.js';
+import { addPainter, invalidate } from './render.js';
+import { seek, state, subscribe } from './state.js';
+
+const HEIGHT = 14;
+const QUIET = '#e4e7eb'; // the mode changes nothing here
+const INK = [27, 31, 36]; // the page's text colour: darker = the modes further apart
+
+let canvas;
+let label;
+let lane = null; // the server's answer for `laneFor`
+let laneFor = '';
+let band = null; // offscreen drawing of the lane
+let controller = null;
+
+const keyNow = () => `${state.run}|${counterfactualModel()}`;
+
+function resize() {
+  const dpr = window.devicePixelRatio || 1;
+  canvas.width = Math.round(canvas.clientWidth * dpr);
+  canvas.height = Math.round(HEIGHT * dpr);
+  band = null;
+  invalidate();
+}
+
+function drawBand() {
+  const off = document.createElement('canvas');
+  off.width = canvas.width;
+  off.height = canvas.height;
+  if (!lane) return off;
+  const g = off.getContext('2d');
+  const n = lane.frames;
+  const values = lane.max_m.map((v) => v || 0);
+  const top = Math.max(...values, 1e-9);
+  for (let i = 0; i < n; i += 1) {
+    const x0 = Math.floor((i / n) * off.width);
+    const x1 = Math.max(Math.floor(((i + 1) / n) * off.width), x0 + 1);
+    if (lane.changes_nothing[i]) g.fillStyle = QUIET;
+    else g.fillStyle = `rgba(${INK.join(',')},${(0.2 + 0.8 * (values[i] / top)).toFixed(3)})`;
+    g.fillRect(x0, 0, x1 - x0, off.height);
+  }
+  return off;
+}
+
+function paint() {
+  if (!canvas || canvas.hidden) return;
+  const g = canvas.getContext('2d');
+  if (!band) band = drawBand();
+  g.clearRect(0, 0, canvas.width, canvas.height);
+  g.drawImage(band, 0, 0);
+  if (!state.frames) return;
+  const x = ((state.frame + 0.5) / state.frames) * canvas.width;
+  g.fillStyle = '#111';
+  g.fillRect(Math.round(x) - 1, 0, 2 * (window.devicePixelRatio || 1), canvas.height);
+}
+
+function describe(s) {
+  const pct = (100 * s.changes_nothing).toFixed(0);
+  if (s.ignores_mode) return 'this model ignores the mode: every mode gives the same path at every moment';
+  return `median ${s.median_max_m.toFixed(3)} m apart at step 10; the mode changes nothing `
+    + `(under ${s.threshold_m} m) at ${pct} % of moments`;
+}
+
+function setLabel(text, laneState) {
+  label.textContent = text;
+  canvas.dataset.laneState = laneState;
+}
+
+async function load() {
+  const on = state.counterfactual && state.run && counterfactualModel();
+  canvas.hidden = !on;
+  label.hidden = !on;
+  if (!on) { if (controller) controller.abort(); controller = null; laneFor = ''; return; }
+  const key = keyNow();
+  if (key === laneFor) return;
+  if (controller) controller.abort();
+  controller = new AbortController();
+  laneFor = key;
+  lane = null;
+  band = null;
+  delete canvas.dataset.ignoresMode;
+  resize();
+  const model = counterfactualModel();
+  setLabel(`mode sensitivity of ${model}: computing…`, 'computing');
+  try {
+    const data = await getSensitivity(state.run, model, {
+      signal: controller.signal,
+      onProgress: (p) => setLabel(`mode sensitivity of ${model}: computing ${(100 * p).toFixed(0)} %`, 'computing'),
+    });
+    if (key !== laneFor) return;
+    lane = data;
+    band = null;
+    canvas.dataset.frames = String(data.frames);
+    canvas.dataset.ignoresMode = String(data.summary.ignores_mode);
+    canvas.dataset.changesNothing = String(data.summary.changes_nothing);
+    setLabel(`mode sensitivity of ${model}: ${describe(data.summary)}`, 'ready');
+    invalidate();
+  } catch (err) {
+    if (err.name === 'AbortError' || key !== laneFor) return;
+    setLabel(`mode sensitivity of ${model}: ${err.message}`, 'error');
+  }
+}
+
+export function initSensitivityLane(timeline) {
+  canvas = timeline.querySelector('[data-sensitivity-lane]');
+  label = timeline.querySelector('[data-sensitivity-label]');
+  canvas.addEventListener('pointerdown', (e) => {
+    if (!state.frames) return;
+    const rect = canvas.getBoundingClientRect();
+    seek(Math.floor(((e.clientX - rect.left) / Math.max(rect.width, 1)) * state.frames));
+  });
+  new ResizeObserver(resize).observe(canvas);
+  subscribe(['run', 'chosen', 'counterfactual'], load);
+  subscribe('frame', invalidate);
+  addPainter(paint);
+}
