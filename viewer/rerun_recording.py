@@ -17,6 +17,10 @@ Entities, on the timelines `frame` (frame index) and `time` (seconds since the f
   value; a model's series is its first predicted value placed by the one alignment rule
   (prediction k of the moment at t belongs to frame t + (k+1)*stride,
   `multinet.moments.target_frames`), so it lies over the truth it should match;
+- `camera/<side>/counterfactual/<model>/<mode>`: the path the model's 10 values drive from the
+  moment at that frame had it been told `mode` (`multinet.counterfactual`: every mode the model
+  knows), in the mode's colour; the recorded (effective) mode's path is drawn wider
+  (`RECORDED_RADIUS`) than the others (`COUNTERFACTUAL_RADIUS`);
 - `modes/behavioral`, `modes/operation`, `modes/correction`: state lanes (`StateChange`).
 `<series>` is `ground_truth` or a model name (escaped as one path part). Colours come from
 `viewer.palette`.
@@ -43,6 +47,8 @@ CORRECTION = "correction"
 LANES = ("behavioral", "operation")
 SIGNALS = ("steer", "motor")
 PATH_RADIUS = rr.Radius.ui_points(1.5)
+COUNTERFACTUAL_RADIUS = rr.Radius.ui_points(0.75)  # a mode the car was not in: thin
+RECORDED_RADIUS = rr.Radius.ui_points(2.5)  # the recorded (effective) mode's path: wide
 BLOB_TYPE = pa.list_(pa.field("item", pa.uint8(), nullable=False))  # rerun.components.Blob
 VEC2_TYPE = pa.list_(pa.field("item", pa.float32(), nullable=False), 2)
 STRIP_TYPE = pa.list_(pa.field("item", VEC2_TYPE, nullable=False))  # components.LineStrip2D
@@ -59,6 +65,10 @@ def series_entity(signal: str, series: str) -> str:
 
 def path_entity(side: str, series: str) -> str:
     return f"camera/{side}/path/{entity_part(series)}"
+
+
+def counterfactual_entity(side: str, model: str, mode: str) -> str:
+    return f"camera/{side}/counterfactual/{entity_part(model)}/{entity_part(mode)}"
 
 
 def first_prediction_frames(moments: np.ndarray, stride: int) -> np.ndarray:
@@ -185,6 +195,14 @@ class RecordingWriter:
             self.rec.log(path_entity(side, series),
                          rr.LineStrips2D.from_fields(colors=[rgb], radii=PATH_RADIUS), static=True)
 
+    def log_counterfactual_style(self, model: str, modes: Sequence[str]) -> None:
+        """Each mode's colour on the model's counterfactual paths in both camera images."""
+        for side in CAMERAS:
+            for mode in modes:
+                rgb = palette.rgb(palette.behavioral_color(mode))
+                self.rec.log(counterfactual_entity(side, model, mode),
+                             rr.LineStrips2D.from_fields(colors=[rgb]), static=True)
+
     def log_lanes(self, behavioral_names: Sequence[str], operation_names: Sequence[str]) -> None:
         """The lanes' states and their palette colours."""
         for lane, names, color in (("behavioral", behavioral_names, palette.behavioral_color),
@@ -233,6 +251,24 @@ class RecordingWriter:
         self.rec.send_columns(path_entity(side, series), indexes=self._indexes(frames, seconds),
                               columns=cols.partition(lengths), strict=True)
 
+    def log_counterfactual_paths(self, side: str, model: str, mode: str, frames: np.ndarray,
+                                 seconds: np.ndarray, uv: np.ndarray, ok: np.ndarray,
+                                 recorded: np.ndarray) -> None:
+        """One mode's pixel paths (F, P, 2) with visibility (F, P); `recorded` (F,) bool: the
+        frames whose effective mode this is, drawn wide."""
+        entity = counterfactual_entity(side, model, mode)
+        radii = np.where(np.asarray(recorded, bool), float(RECORDED_RADIUS),
+                         float(COUNTERFACTUAL_RADIUS)).astype(np.float32)  # (F,) negative: ui
+        if self._one_row(frames, seconds):
+            visible = np.asarray(uv)[0][np.asarray(ok)[0]].astype(np.float32)  # (K, 2)
+            self.rec.log(entity, rr.LineStrips2D([visible] if len(visible) >= 2 else [],
+                                                 radii=[float(radii[0])]))
+            return
+        strips, lengths = strip_column(uv, ok)
+        cols = rr.LineStrips2D.columns(strips=strips, radii=radii[lengths.astype(bool)])
+        self.rec.send_columns(entity, indexes=self._indexes(frames, seconds),
+                              columns=cols.partition(lengths), strict=True)
+
     def log_states(self, lane: str, frames: np.ndarray, seconds: np.ndarray,
                    states: Sequence[str]) -> None:
         """Lane `lane` ("behavioral", "operation", "correction") changes to these states."""
@@ -258,6 +294,7 @@ __all__ = [
     "N_STEPS",
     "TIME",
     "RecordingWriter",
+    "counterfactual_entity",
     "entity_part",
     "first_prediction_frames",
     "make_blueprint",

@@ -22,7 +22,7 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
@@ -61,6 +61,8 @@ IMAGE_BLOCK = 512
 RETIRE_S = 30.0
 
 Predictions = Mapping[str, np.ndarray]
+# model -> ((N, M, 20) predictions under each of its modes, the model's mode names)
+Counterfactuals = Mapping[str, tuple[np.ndarray, Sequence[str]]]
 
 
 class RerunViewError(RuntimeError):
@@ -140,6 +142,28 @@ def _log_paths(w: RecordingWriter, run: Run, name: str, frames: np.ndarray,
         w.log_paths(side, name, frames, _seconds(run, frames), uv, ok)
 
 
+def _log_counterfactuals(w: RecordingWriter, run: Run, model: str, values: np.ndarray,
+                         modes: Sequence[str], behavioral: np.ndarray, stride: int) -> None:
+    """A model's path under every mode it knows at every frame, into both camera images; each
+    mode's path is wide where it is the frame's recorded (effective) mode."""
+    from multinet.counterfactual import mode_paths
+
+    n = len(run)
+    if np.asarray(values).shape != (n, len(modes), 2 * N_STEPS):
+        raise ValueError(f"counterfactuals of {model!r} must be ({n}, {len(modes)}, "
+                         f"{2 * N_STEPS}) for {run.path.name}, got {np.asarray(values).shape}")
+    geo = run_geometry(run, stride)
+    paths = mode_paths(values, geo)  # (N, M, 11, 2) metres
+    recorded = np.asarray(run.behavioral_names)[np.asarray(behavioral)]  # (N,) mode names
+    frames = np.arange(n)
+    w.log_counterfactual_style(model, modes)
+    for side in CAMERAS:
+        for k, mode in enumerate(modes):
+            uv, ok = image_strips(paths[:, k], geo.camera, side)  # (N, 11, 2), (N, 11)
+            w.log_counterfactual_paths(side, model, mode, frames, _seconds(run, frames), uv, ok,
+                                       recorded == mode)
+
+
 def _log_modes(w: RecordingWriter, run: Run, behavioral: np.ndarray) -> None:
     """Behavioral and operation modes, and corrections, as lanes that change at segment starts."""
     w.log_lanes(run.behavioral_names, run.operation_names)
@@ -176,8 +200,12 @@ def _check_inputs(run: Run, predictions: Predictions | None,
 def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions | None = None,
             behavioral: np.ndarray | None = None,
             progress: Callable[[float], None] | None = None, stride: int = STRIDE,
-            colors: Mapping[str, str] | None = None) -> None:
+            colors: Mapping[str, str] | None = None,
+            counterfactuals: Counterfactuals | None = None) -> None:
     """Log a whole run, and (N, 20) predictions per model (NaN rows: no moment), to `rec`.
+
+    `counterfactuals`: model -> ((N, M, 20) predictions under each of its M modes, the mode
+    names), drawn as every mode's path (`camera/<side>/counterfactual/<model>/<mode>`).
 
     `behavioral` is the effective per-frame behavioral modes (labels applied); None reads the
     run's labels. `stride` is the frames between a moment's values (the models' training
@@ -205,6 +233,8 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
             moments = np.flatnonzero(np.isfinite(pred).all(axis=1))
             p_steer, p_motor = split_prediction(pred[moments])  # (F, 10) each
             _log_paths(w, run, name, moments, p_steer, p_motor, stride)
+        for name, (values, modes) in (counterfactuals or {}).items():
+            _log_counterfactuals(w, run, name, values, modes, behavioral, stride)
         _log_images(w, run, progress)
 
 
@@ -214,7 +244,8 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
 def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | None = None,
                behavioral: np.ndarray | None = None,
                progress: Callable[[float], None] | None = None, overwrite: bool = False,
-               stride: int = STRIDE, colors: Mapping[str, str] | None = None) -> Path:
+               stride: int = STRIDE, colors: Mapping[str, str] | None = None,
+               counterfactuals: Counterfactuals | None = None) -> Path:
     """Write a run (and predictions) to an .rrd file; returns its path.
 
     The file is written under a hidden temporary name in the same folder, flushed, closed (which
@@ -231,7 +262,7 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
     try:
         rec.set_sinks(rr.FileSink(tmp))
         log_run(run_path, rec, predictions=predictions, behavioral=behavioral, progress=progress,
-                stride=stride, colors=colors)
+                stride=stride, colors=colors, counterfactuals=counterfactuals)
         rec.flush()
         rec.disconnect()
         with open(tmp, "rb+") as fh:
@@ -339,15 +370,16 @@ class RerunService:
 
     def show_run(self, run_path: Path, *, predictions: Predictions | None = None,
                  behavioral: np.ndarray | None = None, stride: int = STRIDE,
-                 colors: Mapping[str, str] | None = None) -> None:
-        """Replace what the viewer shows with this run (and predictions)."""
+                 colors: Mapping[str, str] | None = None,
+                 counterfactuals: Counterfactuals | None = None) -> None:
+        """Replace what the viewer shows with this run (and predictions, counterfactuals)."""
         folder = self._need_folder()
         with self._lock:
             generation = self.generation + 1
         out = folder / f"{generation}.rrd"
         # exported first: the previous run stays on show meanwhile
         export_rrd(run_path, out, predictions=predictions, behavioral=behavioral,
-                   stride=stride, colors=colors, overwrite=True)
+                   stride=stride, colors=colors, overwrite=True, counterfactuals=counterfactuals)
         now = time.monotonic()
         with self._lock:
             if self._files:
