@@ -3,9 +3,11 @@
 `show_run` draws what does not change over a run: the ground, the path surface and its edges,
 shrubs and obstacles (from the `world/*` datasets a simulated run stores; flat ground when a run
 has none) and the whole driven trajectory. `show_moment` puts the car where it was at a frame and
-draws, from there, the ground-truth future path and each model's predicted path, all through the
-one kinematic bicycle of `multinet.trajectory` (batched in `viewer.paths`), so the 3D paths are
-the same as those Rerun projects into the camera images.
+draws, from there, the ground-truth future path and each model's predicted path (and, when asked,
+one model's path under every behavioral mode, `/moment/counterfactual/<mode>`, in each mode's
+colour, the recorded mode's path thicker), all through the one kinematic bicycle of
+`multinet.trajectory` (batched in `viewer.paths`), so the 3D paths are the same as those Rerun
+projects into the camera images.
 
 A live drive draws through the same functions and node names (`hold`, `show_live_world`,
 `show_live_moment`; `viewer.live_views.LiveViser`): live and replay are one view. Colours come
@@ -40,7 +42,7 @@ from multinet.trajectory import (
     run_geometry,
     to_world,
 )
-from viewer.palette import GROUND_TRUTH, SCENE, model_colors, rgb
+from viewer.palette import GROUND_TRUTH, SCENE, behavioral_color, model_colors, rgb
 from viewer.paths import STRIDE
 from viewer.rerun_view import PortInUseError, pick_port
 from viewer.viser_guard import GuardError, PortGuard, guarding
@@ -51,6 +53,7 @@ OBSTACLE_COLORS = {0: rgb(SCENE["cone"]), 1: rgb(SCENE["box"])}  # kinds of mult
 CAR_COLOR, LEAD_COLOR, TRACE_COLOR = rgb(SCENE["car"]), rgb(SCENE["lead"]), rgb(SCENE["trace"])
 LINE_Z = 0.03  # paths float this far above the ground, so the path surface does not hide them
 PATH_THICKNESS = 0.04  # metres
+RECORDED_SCALE, COUNTERFACTUAL_SCALE = 1.75, 0.6  # counterfactual paths: the recorded mode's wide
 CAR_HEIGHT = 0.15  # metres; length and width come from the run's car parameters
 LABEL_Z, LABEL_STEP = 0.15, 0.45  # metres: model labels stack upwards, one step per model
 # The chase camera: this far behind the car and this high, looking at a point this far ahead
@@ -58,6 +61,15 @@ LABEL_Z, LABEL_STEP = 0.15, 0.45  # metres: model labels stack upwards, one step
 # notifications at the top left): looking ahead and to the right puts the car low and left
 # of the centre, clear of both, with its predicted paths in the middle of the view.
 CHASE_BACK, CHASE_UP, CHASE_AHEAD, CHASE_RIGHT = 3.5, 2.6, 1.8, 0.7
+
+
+@dataclass(frozen=True)
+class Counterfactual:
+    """One model's predictions of a run under each of its modes, for every moment's paths."""
+
+    values: np.ndarray  # (N, M, 20)
+    modes: tuple[str, ...]  # the model's mode order
+    recorded: np.ndarray  # (N,) each frame's recorded (effective) mode name
 
 
 class ViserViewError(RuntimeError):
@@ -73,6 +85,7 @@ class _RunState:
     motor: np.ndarray  # (N, 10)
     geometry: RunGeometry
     predictions: dict[str, np.ndarray]
+    counterfactual: Counterfactual | None = None
 
 
 def _segments(xy: np.ndarray, z: float = LINE_Z, closed: bool = False) -> np.ndarray:
@@ -163,6 +176,8 @@ class MomentPaths:
     ground_truth: np.ndarray | None = None
     predicted: Mapping[str, np.ndarray] = field(default_factory=dict)
     lead: np.ndarray | None = None
+    counterfactual: Mapping[str, np.ndarray] = field(default_factory=dict)  # mode -> (11, 2)
+    recorded: str | None = None  # the mode of `counterfactual` the car was in
 
 
 class ViserScene:
@@ -190,6 +205,7 @@ class ViserScene:
         self._car = CarParams()
         self._colors: dict[str, str] = {}
         self._predicted: set[str] = set()  # models with a path drawn
+        self._counterfactual: set[str] = set()  # modes with a counterfactual path drawn
         self._pose: np.ndarray | None = None  # where the car was last drawn
         self._placed: set[int] = set()  # clients whose camera follows the car already
         self._lock = threading.RLock()
@@ -275,11 +291,12 @@ class ViserScene:
     # ------------------------------------------------------------------------------ the run
 
     def show_run(self, run_path: Path, *, predictions: Mapping[str, np.ndarray] | None = None,
-                 colors: Mapping[str, str] | None = None, stride: int = STRIDE) -> None:
+                 colors: Mapping[str, str] | None = None, stride: int = STRIDE,
+                 counterfactual: Counterfactual | None = None) -> None:
         """Draw a run's world and trajectory; `predictions` (N, 20) per model are kept for
         `show_moment` calls that give none. `colors`: model name -> '#rrggbb' (the page's,
         `viewer.palette.model_colors` over the workspace's models); others get theirs from
-        the names shown."""
+        the names shown. `counterfactual`: one model under every mode, drawn at each moment."""
         with Run(run_path) as run:
             geometry = run_geometry(run, stride)
             steer, motor = future_controls(run.steer, run.motor, stride)  # (N, 10) each
@@ -290,7 +307,10 @@ class ViserScene:
             world = {k: run.dataset(f"world/{k}") for k in WORLD_KEYS}
             state = _RunState(Path(run_path), poses, lead, steer, motor, geometry,
                               {k: np.asarray(v, dtype=np.float64)
-                               for k, v in (predictions or {}).items()})
+                               for k, v in (predictions or {}).items()}, counterfactual)
+            if counterfactual is not None and len(counterfactual.values) != len(poses):
+                raise ValueError(f"counterfactual values of {len(counterfactual.values)} frames "
+                                 f"for a run of {len(poses)}")
         with self._lock:
             self._check_owner(None)
             self._new_scene(world, poses[:, :2], geometry.car, colors)
@@ -304,6 +324,7 @@ class ViserScene:
         scene.reset()
         scene.set_up_direction("+z")
         self._predicted, self._pose, self.frame = set(), None, None
+        self._counterfactual = set()
         self._car, self._colors = car, dict(colors or {})
         self._draw_world(world, points)
 
@@ -386,7 +407,9 @@ class ViserScene:
                     steer, motor = split_prediction(row[None])  # (1, 10) each
                     predicted[name] = predict_paths(steer, motor, car=car, dt=dt)[0]
             lead = run.lead[frame] if run.lead is not None and frame < len(run.lead) else None
-            self._draw_moment(MomentPaths(run.poses[frame], gt, predicted, lead))
+            modes, recorded = _counterfactual_paths(run, frame)
+            self._draw_moment(MomentPaths(run.poses[frame], gt, predicted, lead, modes,
+                                          recorded))
             self.frame = frame
 
     def _moment_rows(self, run: _RunState, frame: int,
@@ -419,8 +442,22 @@ class ViserScene:
         for stale in self._predicted - set(m.predicted):
             scene.remove_by_name(f"/moment/predicted/{stale}")
         self._predicted = set(m.predicted)
+        self._draw_counterfactual(m, pose)
         self._follow(pose, self._pose, chase)
         self._pose = pose
+
+    def _draw_counterfactual(self, m: MomentPaths, pose: np.ndarray) -> None:
+        """Every mode's path in its colour, the recorded mode's thicker; stale ones removed."""
+        scene = self._scene()
+        for mode, path in m.counterfactual.items():
+            wide = mode == m.recorded
+            scene.add_line_segments(
+                f"/moment/counterfactual/{mode}", _segments(to_world(path, pose), z=LINE_Z + 0.01),
+                rgb(behavioral_color(mode)),
+                thickness=PATH_THICKNESS * (RECORDED_SCALE if wide else COUNTERFACTUAL_SCALE))
+        for stale in self._counterfactual - set(m.counterfactual):
+            scene.remove_by_name(f"/moment/counterfactual/{stale}")
+        self._counterfactual = set(m.counterfactual)
 
     def _draw_car(self, pose: np.ndarray, lead: np.ndarray | None) -> None:
         scene, car = self._scene(), self._car
@@ -481,6 +518,20 @@ class ViserScene:
             self._draw_moment(moment, chase=True)
 
 
+def _counterfactual_paths(run: _RunState, frame: int) -> tuple[dict[str, np.ndarray], str | None]:
+    """The frame's path under each mode (the one trajectory model), and its recorded mode."""
+    cf = run.counterfactual
+    if cf is None:
+        return {}, None
+    from multinet.counterfactual import mode_paths
+
+    row = np.asarray(cf.values[frame : frame + 1])  # (1, M, 20)
+    if not np.isfinite(row).all():
+        return {}, None
+    paths = mode_paths(row, run.geometry)[0]  # (M, 11, 2)
+    return dict(zip(cf.modes, paths, strict=True)), str(cf.recorded[frame])
+
+
 def chase_camera(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The default camera (position, look-at) for the car at `pose` (x, y, yaw): behind and
     above it, looking ahead and to its right, so the car shows low and left of the centre,
@@ -511,6 +562,7 @@ WORLD_KEYS = ("centerline", "half_width", "shrubs", "shrub_height", "obstacles")
 
 __all__ = [
     "WORLD_KEYS",
+    "Counterfactual",
     "MomentPaths",
     "PortInUseError",
     "SceneHeld",
