@@ -275,6 +275,7 @@ class SelectionPublic(BaseModel):
     run: str
     frame: int
     models: list[str]
+    counterfactual: bool = False
 
 
 class ViewsPublic(BaseModel):
@@ -287,6 +288,7 @@ class ViewSelectIn(BaseModel):
     run: str = Field(min_length=1, max_length=128)
     frame: int = Field(ge=0, le=MAX_FRAME)
     models: list[str] = Field(default_factory=list, max_length=8)
+    counterfactual: bool = Field(False, description="also the first model under every mode")
 
 
 # ---------------------------------------------------------------------------- live drives

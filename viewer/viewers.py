@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from viewer.live import LiveModels, Ready
 from viewer.settings import Settings
 from viewer.store import RunStore
@@ -29,6 +31,7 @@ class Selection:
     run: str
     frame: int
     models: tuple[str, ...] = ()
+    counterfactual: bool = False  # also the first model under every mode (the page's toggle)
 
 
 @dataclass
@@ -113,7 +116,8 @@ class ViewServices:
             "viser": viser,
             "selection": None
             if sel is None
-            else {"run": sel.run, "frame": sel.frame, "models": list(sel.models)},
+            else {"run": sel.run, "frame": sel.frame, "models": list(sel.models),
+                  "counterfactual": sel.counterfactual},
         }
 
     def select(self, selection: Selection) -> None:
@@ -136,28 +140,53 @@ class ViewServices:
     def _apply(self, sel: Selection) -> None:
         entry = self.store.get(sel.run)
         predictions = self._ready_predictions(sel)
-        key = (sel.run, entry.stamp, tuple(sorted(predictions)))
+        cf = self._ready_counterfactual(sel, entry)  # (model, RunCounterfactuals) or None
+        key = (sel.run, entry.stamp, tuple(sorted(predictions)), cf and cf[0])
         if key != self._shown_run:
             if self.rerun.service is not None and hasattr(self.rerun.service, "show_run"):
-                # each model in its palette colour, as on the page
-                self.rerun.service.show_run(entry.path, predictions=predictions,
-                                            colors=self.model_colors())
+                # each model in its palette colour, as on the page; every mode in its own
+                self.rerun.service.show_run(
+                    entry.path, predictions=predictions, colors=self.model_colors(),
+                    counterfactuals={cf[0]: (cf[1].values, cf[1].modes)} if cf else None)
             self._shown_run = key
-        self._apply_viser(sel, entry.path, predictions, key)
+        self._apply_viser(sel, entry, predictions, key, cf)
 
-    def _apply_viser(self, sel: Selection, path: Any, predictions: dict[str, Any],
-                     key: tuple[Any, ...]) -> None:
+    def _ready_counterfactual(self, sel: Selection, entry: Any) -> tuple[str, Any] | None:
+        """The first model's counterfactuals when the page asks for them and they are ready;
+        they start computing otherwise (and the selection is shown again when done)."""
+        from viewer.counterfactuals import RunCounterfactuals
+
+        if not sel.counterfactual or not sel.models or self.counterfactuals is None:
+            return None
+        try:
+            result = self.counterfactuals.run(sel.models[0], entry)
+        except (KeyError, ValueError):
+            return None
+        if isinstance(result, RunCounterfactuals):
+            return sel.models[0], result
+        if not hasattr(result, "reason"):  # pending: look again when done
+            threading.Timer(1.0, self._retry, args=(sel,)).start()
+        return None
+
+    def _apply_viser(self, sel: Selection, entry: Any, predictions: dict[str, Any],
+                     key: tuple[Any, ...], cf: tuple[str, Any] | None = None) -> None:
         """The moment in viser, unless a live drive holds the scene: then the selection
         waits, and `refresh` (called when the drive lets go) shows it."""
-        from viewer.viser_view import SceneHeld
+        from viewer.viser_view import Counterfactual, SceneHeld
 
         scene = self.viser.service
         if scene is None or not hasattr(scene, "show_moment"):
             return
+        counterfactual = None
+        if cf is not None:
+            names = np.asarray(entry.run.behavioral_names)
+            counterfactual = Counterfactual(cf[1].values, cf[1].modes,
+                                            names[entry.label_state().behavioral])
         try:
             if key != self._viser_shown:
                 self._viser_shown = None
-                scene.show_run(path, predictions=predictions, colors=self.model_colors())
+                scene.show_run(entry.path, predictions=predictions, colors=self.model_colors(),
+                               counterfactual=counterfactual)
                 self._viser_shown = key
             scene.show_moment(sel.frame, {m: v[sel.frame] for m, v in predictions.items()})
         except SceneHeld:

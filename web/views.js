@@ -143,7 +143,7 @@ function scheduleSelect() {
 async function sendSelect() {
   timer = null;
   if (inFlight) { again = true; return; }
-  const selection = { run: state.run, frame: state.frame, models: state.chosen };
+  const selection = { run: state.run, frame: state.frame, models: state.chosen, counterfactual: state.counterfactual };
   const key = JSON.stringify(selection);
   if (key === lastSent) return;
   inFlight = true;
@@ -170,6 +170,6 @@ export function initViews(el) {
     if (!opened) open();
   });
   if (details.open) open();
-  subscribe(['run', 'frame', 'chosen'], scheduleSelect);
+  subscribe(['run', 'frame', 'chosen', 'counterfactual'], scheduleSelect);
   subscribe('frame', followPlayhead);
 }

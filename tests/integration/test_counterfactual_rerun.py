@@ -44,3 +44,41 @@ def test_a_recording_holds_every_modes_path_with_the_recorded_one_wide(make_run,
             uv, ok = image_strips(paths[:, k], geo.camera, side)
             strip = np.array(entity["LineStrips2D:strips"][5][0])  # frame 5's visible points
             np.testing.assert_allclose(strip, uv[5][ok[5]], atol=1e-3)
+
+
+def test_the_page_toggle_puts_every_mode_in_the_shown_recording(tmp_path):
+    """POST /views/select with counterfactual: the shown run's recording gains the first
+    model's counterfactual entities once they are computed."""
+    import time
+    from urllib.parse import parse_qs, urlparse
+
+    from tests.integration.conftest import start_server, stop_server, write_model, write_run
+    from tests.integration.test_rerun_view import read_back
+
+    root = tmp_path / "ws"
+    for sub in ("runs", "models"):
+        (root / sub).mkdir(parents=True)
+    write_run(root / "runs" / "short.h5", n=24)
+    write_model(root / "models", "mn")
+    server = start_server(root, "--no-viser")
+    try:
+        with server.client() as c:
+            body = {"run": "short", "frame": 5, "models": ["mn"], "counterfactual": True}
+            r = c.post("/api/v1/views/select", json=body)
+            assert r.status_code == 200 and r.json()["selection"] == body
+            deadline = time.monotonic() + 180
+            while True:
+                url = c.get("/api/v1/views").json()["rerun"]["url"] or ""
+                recording = parse_qs(urlparse(url).query).get("url", [None])[0]
+                if recording:
+                    rrd = tmp_path / "shown.rrd"
+                    rrd.write_bytes(c.get(recording).content)
+                    rows = read_back(rrd)
+                    if "/camera/left/counterfactual/mn/furtive" in rows:
+                        break
+                assert time.monotonic() < deadline, "the counterfactuals never reached Rerun"
+                time.sleep(0.5)
+            for mode in MODES:
+                assert rows[f"/camera/right/counterfactual/mn/{mode}"]["frame"] == list(range(24))
+    finally:
+        stop_server(server.proc)

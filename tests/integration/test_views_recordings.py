@@ -34,7 +34,7 @@ def test_select_moves_the_viewers(client):
     before = client.get("/api/v1/views").json()["rerun"]["generation"]
     body = {"run": "drive", "frame": 12, "models": ["multinet_test"]}
     r = client.post("/api/v1/views/select", json=body)
-    assert r.status_code == 200 and r.json()["selection"] == body
+    assert r.status_code == 200 and r.json()["selection"] == {**body, "counterfactual": False}
     deadline = time.monotonic() + 60
     while client.get("/api/v1/views").json()["rerun"]["generation"] == before:
         assert time.monotonic() < deadline, "Rerun never showed the selected run"

@@ -35,5 +35,6 @@ def select_view(body: ViewSelectIn, views: ViewsDep, store: StoreDep, live: Live
             live.info(model)
         except ModelNotFound as e:
             raise HTTPException(404, str(e)) from None
-    views.select(Selection(body.run, body.frame, tuple(dict.fromkeys(body.models))))
+    views.select(Selection(body.run, body.frame, tuple(dict.fromkeys(body.models)),
+                           body.counterfactual))
     return ViewsPublic(**views.public())
