@@ -164,8 +164,9 @@ def scored_frames(n: int) -> np.ndarray:
 def summary(sens: ModeSensitivity, frames: np.ndarray | None = None,
             threshold: float = NO_DIFFERENCE_M) -> dict:
     """A run's numbers: moments counted, median metres per pair and of the largest pair, the
-    fraction where the mode changes nothing, and whether the model ignores the mode (the
-    largest pair is exactly 0 at every counted moment)."""
+    fraction where the mode changes nothing (no pair `threshold` apart) and per pair (those two
+    modes end under `threshold` apart), and whether the model ignores the mode (the largest
+    pair is exactly 0 at every counted moment)."""
     frames = scored_frames(sens.frames) if frames is None else np.asarray(frames, np.int64)
     pair_m, max_m = sens.pair_m[frames], sens.max_m[frames]
     n = int(len(frames))
@@ -176,6 +177,8 @@ def summary(sens: ModeSensitivity, frames: np.ndarray | None = None,
         "median_m": {pair_name(p): _median(pair_m[:, i]) for i, p in enumerate(sens.pairs)},
         "median_max_m": _median(max_m),
         "changes_nothing": float(np.mean(max_m < threshold)) if n else None,
+        "changes_nothing_pair": {pair_name(p): float(np.mean(pair_m[:, i] < threshold))
+                                 if n else None for i, p in enumerate(sens.pairs)},
         "ignores_mode": bool(n and np.all(max_m == 0.0)),
     }
 

@@ -26,7 +26,16 @@ import numpy as np
 
 from multinet.counterfactual import ModeSensitivity, predict_modes, run_sensitivity
 from multinet.trajectory import ParamsError, RunGeometry, run_geometry
-from viewer.live import MEMORY_CACHE, Failed, LiveModels, ModelError, Pending, load_npy, save_npy
+from viewer.live import (
+    FAILURES,
+    MEMORY_CACHE,
+    Failed,
+    LiveModels,
+    ModelError,
+    Pending,
+    load_npy,
+    save_npy,
+)
 from viewer.store import OpenRun
 
 
@@ -70,7 +79,7 @@ class LiveCounterfactuals:
         self._lock = threading.Lock()
         self._ready: OrderedDict[tuple[str, ...], RunCounterfactuals] = OrderedDict()
         self._pending: dict[tuple[str, ...], Pending] = {}
-        self._failed: dict[tuple[str, ...], Failed] = {}
+        self._failed: OrderedDict[tuple[str, ...], Failed] = OrderedDict()
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="counterfactual")
 
     def run(self, model: str, entry: OpenRun) -> RunCounterfactuals | Pending | Failed:
@@ -98,6 +107,8 @@ class LiveCounterfactuals:
         with self._lock:
             self._pending.pop(key, None)
             self._failed[key] = failed
+            while len(self._failed) > FAILURES:
+                self._failed.popitem(last=False)
         return failed
 
     def _cache_file(self, key: tuple[str, ...]) -> Path:

@@ -4,9 +4,10 @@ For every run (or the `--runs` named), the model predicts each moment under ever
 (`multinet.counterfactual`: a MultiNet's one-hot, a branched net's heads, an MTL group's
 networks) and measures how far apart the modes take the car at the 10th step, in metres. The
 table has one row per run and one for all runs together: the median metres per mode pair and of
-the largest pair, the fraction of moments where the mode changes nothing (under
-`NO_DIFFERENCE_M`), and whether the model ignores the mode altogether. It is printed and
-written as CSV (atomically) to `--out`, by default WORKSPACE/results/sensitivity/MODEL.csv.
+the largest pair, the fraction of moments where the mode changes nothing (no two modes
+`NO_DIFFERENCE_M` apart) and where each pair's two modes do not differ, and whether the model
+ignores the mode altogether. It is printed and written as CSV (atomically) to `--out`, by
+default WORKSPACE/results/sensitivity/MODEL.csv.
 """
 
 from __future__ import annotations
@@ -111,12 +112,15 @@ def _run_name(workspace: Path, path: Path) -> str:
 def columns(rows: list[dict]) -> list[str]:
     pairs = list(rows[0]["median_m"])
     return ["run", "moments", *(f"median_m_{p}" for p in pairs), "median_max_m",
-            "changes_nothing", "ignores_mode", "threshold_m"]
+            "changes_nothing", *(f"changes_nothing_{p}" for p in pairs), "ignores_mode",
+            "threshold_m"]
 
 
 def _flat(row: dict) -> dict:
-    flat = {k: v for k, v in row.items() if k not in ("median_m", "modes")}
+    flat = {k: v for k, v in row.items()
+            if k not in ("median_m", "changes_nothing_pair", "modes")}
     flat.update({f"median_m_{p}": v for p, v in row["median_m"].items()})
+    flat.update({f"changes_nothing_{p}": v for p, v in row["changes_nothing_pair"].items()})
     return flat
 
 
@@ -133,9 +137,10 @@ def table(rows: list[dict]) -> str:
     names = columns(rows)
     cell = lambda v: "-" if v is None else f"{v:.4f}" if isinstance(v, float) else str(v)  # noqa: E731
     width = max(len(r["run"]) for r in rows)
-    lines = [f"{'run':{width}s} " + " ".join(f"{c:>20s}" for c in names[1:-1])]
+    shown = names[1:-1]  # run first; threshold_m is said below the table
+    lines = [f"{'run':{width}s} " + " ".join(shown)]
     for row in rows:
         flat = _flat(row)
         lines.append(f"{row['run']:{width}s} "
-                     + " ".join(f"{cell(flat[c]):>20s}" for c in names[1:-1]))
+                     + " ".join(f"{cell(flat[c]):>{len(c)}s}" for c in shown))
     return "\n".join(lines)

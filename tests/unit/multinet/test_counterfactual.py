@@ -123,6 +123,8 @@ def test_distances_are_metres_at_the_tenth_step() -> None:
     assert sens.changes_nothing().tolist() == [False, True]
     s = summary(sens, frames=np.array([0, 1]))
     assert s["changes_nothing"] == 0.5 and s["ignores_mode"] is False
+    assert s["changes_nothing_pair"] == {"direct-follow": 0.5, "direct-furtive": 1.0,
+                                         "follow-furtive": 0.5}
     assert s["median_m"]["direct-follow"] == pytest.approx(2.5)
     assert s["threshold_m"] == NO_DIFFERENCE_M
 

@@ -46,7 +46,10 @@ def test_mode_blind_model_table(workspace, capsys) -> None:
         assert float(r["changes_nothing"]) == 1.0 and r["ignores_mode"] == "True"
     assert list(rows[0]) == ["run", "moments", "median_m_direct-follow", "median_m_direct-furtive",
                              "median_m_follow-furtive", "median_max_m", "changes_nothing",
-                             "ignores_mode", "threshold_m"]
+                             "changes_nothing_direct-follow", "changes_nothing_direct-furtive",
+                             "changes_nothing_follow-furtive", "ignores_mode", "threshold_m"]
+    assert all(float(rows[-1][f"changes_nothing_{p}"]) == 1.0
+               for p in ("direct-follow", "direct-furtive", "follow-furtive"))
 
 
 def test_a_model_that_hears_the_mode_and_out(workspace, tmp_path, capsys) -> None:
