@@ -131,3 +131,16 @@ def test_bad_requests(api: httpx.Client) -> None:
         r = api.get("/runs/thirds/counterfactuals", params={"model": "mn", **params})
         assert r.status_code == 422, (params, r.text)
     assert api.get("/runs/thirds/sensitivity").status_code == 422  # no model named
+
+
+def test_one_model_over_the_runs(api: httpx.Client) -> None:
+    r = _ready(api, "/models/blind/sensitivity", {})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert list(body["runs"]) == ["thirds"] and body["skipped"] == {}
+    assert body["runs"]["thirds"]["ignores_mode"] is True and body["all"]["ignores_mode"] is True
+    assert body["all"]["moments"] == N - 1
+    mn = _ready(api, "/models/mn/sensitivity", {"runs": "thirds"}).json()
+    assert mn["all"]["median_max_m"] == mn["runs"]["thirds"]["median_max_m"] > 0
+    assert api.get("/models/mn/sensitivity", params={"runs": "nope"}).status_code == 404
+    assert api.get("/models/nope/sensitivity").status_code == 404

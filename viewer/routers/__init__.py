@@ -22,6 +22,7 @@ ROUTERS = (
     models.palette_router,
     predictions.router,
     counterfactual.router,
+    counterfactual.model_router,
     jobs.router,
     recordings.router,
     results.router,

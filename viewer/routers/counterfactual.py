@@ -14,10 +14,17 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response
 from fastapi import Path as PathParam
 
-from multinet.counterfactual import NO_DIFFERENCE_M, mode_paths, pair_name, sensitivity, summary
+from multinet.counterfactual import (
+    NO_DIFFERENCE_M,
+    mode_paths,
+    model_summary,
+    pair_name,
+    sensitivity,
+    summary,
+)
 from multinet.trajectory import image_strips
 from viewer.counterfactuals import RunCounterfactuals, effective_modes, geometry
-from viewer.deps import CounterfactualsDep, LiveDep, RunDep
+from viewer.deps import CounterfactualsDep, LiveDep, RunDep, StoreDep, open_run
 from viewer.live import Failed, ModelError, ModelNotFound, Pending
 from viewer.palette import behavioral_color
 from viewer.routers.predictions import _json, _numbers
@@ -26,6 +33,7 @@ from viewer.schemas import MAX_FRAME, ErrorPublic
 from viewer.store import OpenRun
 
 router = APIRouter(prefix="/runs/{name}", tags=["counterfactuals"])
+model_router = APIRouter(prefix="/models/{model}", tags=["counterfactuals"])
 ModelName = Annotated[str, Query(min_length=1, max_length=128, description="a model name")]
 Frame = Annotated[int, PathParam(ge=-MAX_FRAME, le=MAX_FRAME)]
 MAX_RANGE = 300  # frames of paths in one answer: 10 s at 30 Hz, about 300 kB of JSON
@@ -178,4 +186,40 @@ def read_sensitivity_summary(entry: RunDep, model: ModelName, cf: Counterfactual
                   **summary(result.sensitivity)})
 
 
-__all__ = ["router"]
+@model_router.get("/sensitivity", responses={**ERRORS, **COMPUTING})
+def read_model_sensitivity(
+    model: Annotated[str, PathParam(min_length=1, max_length=128)], store: StoreDep,
+    cf: CounterfactualsDep,
+    runs: Annotated[str, Query(max_length=4096, description="comma-separated run names "
+                                                           "(default: every run)")] = "",
+) -> Response:
+    """One model over several runs: each run's summary and all of them pooled (a long run
+    weighs more), as the `all` row of `multinet-view sensitivity`. 202 with each run's
+    progress until every run is computed; runs that cannot be read are listed in `skipped`."""
+    names = list(dict.fromkeys(r.strip() for r in runs.split(",") if r.strip()))
+    skipped: dict[str, str] = {}
+    entries = []
+    for name in names or store.names():
+        try:
+            entries.append(open_run(store, name))
+        except HTTPException as e:
+            if names:  # a run asked for by name: its 404 / 422
+                raise
+            skipped[name] = str(e.detail)
+    results = {e.name: _call(cf.run, model, e) for e in entries}
+    for name, r in results.items():
+        if isinstance(r, Failed):
+            raise HTTPException(r.status, f"{name}: {r.reason}")
+    if any(isinstance(r, Pending) for r in results.values()):
+        progress = {n: 1.0 if isinstance(r, RunCounterfactuals) else r.progress
+                    for n, r in results.items()}
+        return _json({"status": "computing", "progress": progress, "model": model}, 202)
+    if not results:
+        raise HTTPException(422, "no readable runs to summarize")
+    return _json({"status": "ready", "model": model, "threshold_m": NO_DIFFERENCE_M,
+                  "runs": {n: summary(r.sensitivity) for n, r in results.items()},
+                  "all": model_summary([r.sensitivity for r in results.values()]),
+                  "skipped": skipped})
+
+
+__all__ = ["model_router", "router"]
