@@ -133,3 +133,19 @@ def test_one_mode_model_has_no_pairs() -> None:
     sens = sensitivity(np.zeros((4, 1, 11, 2)), ["follow"])
     assert mode_pairs(["follow"]) == [] and sens.pair_m.shape == (4, 0)
     assert np.all(sens.max_m == 0)
+
+
+def test_model_summary_pools_the_runs_counted_moments() -> None:
+    from multinet.counterfactual import CounterfactualError, model_summary
+
+    a = np.zeros((3, 3, 11, 2))
+    a[:, 0, 10] = (1.0, 0.0)  # direct ends 1 m from the others at every frame
+    b = np.zeros((5, 3, 11, 2))  # a run where the modes agree
+    pooled = model_summary([sensitivity(a, MODES), sensitivity(b, MODES)])
+    assert pooled["moments"] == 2 + 4  # frame 0 of each run is not counted
+    assert pooled["changes_nothing"] == pytest.approx(4 / 6)
+    assert pooled["ignores_mode"] is False
+    with pytest.raises(CounterfactualError):
+        model_summary([])
+    with pytest.raises(CounterfactualError):
+        model_summary([sensitivity(a, MODES), sensitivity(np.zeros((2, 1, 11, 2)), ["follow"])])
