@@ -450,9 +450,10 @@ class ViserScene:
         """Every mode's path in its colour, the recorded mode's thicker; stale ones removed."""
         scene = self._scene()
         for mode, path in m.counterfactual.items():
-            wide = mode == m.recorded
+            wide = mode == m.recorded  # under the others, which stay in view on top of it
             scene.add_line_segments(
-                f"/moment/counterfactual/{mode}", _segments(to_world(path, pose), z=LINE_Z + 0.01),
+                f"/moment/counterfactual/{mode}",
+                _segments(to_world(path, pose), z=LINE_Z + (0.008 if wide else 0.012)),
                 rgb(behavioral_color(mode)),
                 thickness=PATH_THICKNESS * (RECORDED_SCALE if wide else COUNTERFACTUAL_SCALE))
         for stale in self._counterfactual - set(m.counterfactual):
