@@ -88,10 +88,12 @@ function draw(g, data, sx, sy) {
   el.dataset.sensitivity = String(data.sensitivity_m);
 }
 
-/** The line beside the toggle: which model, how far apart its modes end, or why nothing shows. */
+/** The line under the timeline: which model, how far apart its modes end here, or why nothing
+ * shows (the lane's summary of the whole run sits beside it). */
 function say() {
-  const text = root.querySelector('[data-counterfactual-text]');
+  const text = document.querySelector('[data-counterfactual-text]'); // under the timeline
   const model = counterfactualModel();
+  text.title = '';
   if (!state.counterfactual) { text.textContent = ''; delete root.dataset.state; return; }
   if (!model) { text.textContent = 'tick a model in Compare to see it under every mode'; root.dataset.state = 'no-model'; return; }
   const c = cache.get(state.frame);
@@ -99,8 +101,9 @@ function say() {
   if (c.error) { text.textContent = c.error; root.dataset.state = 'error'; return; }
   root.dataset.state = 'drawn';
   const apart = c.changes_nothing
-    ? `the modes end under ${c.threshold_m} m apart here (the mode changes nothing)`
-    : `the modes end up to ${c.sensitivity_m.toFixed(3)} m apart at step 10`;
+    ? `under ${c.threshold_m} m apart here: the mode changes nothing`
+    : `${c.sensitivity_m.toFixed(3)} m apart at step 10 here`;
+  text.title = `${model}: ${c.modes.map((m) => (m === c.recorded ? `${m} (recorded)` : m)).join(', ')}; ${apart}`;
   text.replaceChildren(`${model}: `, ...c.modes.flatMap((m) => {
     const sw = document.createElement('i');
     sw.className = 'swatch';

@@ -63,9 +63,9 @@ function paint() {
 
 function describe(s) {
   const pct = (100 * s.changes_nothing).toFixed(0);
-  if (s.ignores_mode) return 'this model ignores the mode: every mode gives the same path at every moment';
-  return `median ${s.median_max_m.toFixed(3)} m apart at step 10; the mode changes nothing `
-    + `(under ${s.threshold_m} m) at ${pct} % of moments`;
+  if (s.ignores_mode) return 'this model ignores the mode (the same path in every mode, everywhere)';
+  return `median ${s.median_max_m.toFixed(3)} m apart · the mode changes nothing at ${pct} % `
+    + `of moments (under ${s.threshold_m} m)`;
 }
 
 function setLabel(text, laneState) {
@@ -100,7 +100,8 @@ async function load() {
     canvas.dataset.frames = String(data.frames);
     canvas.dataset.ignoresMode = String(data.summary.ignores_mode);
     canvas.dataset.changesNothing = String(data.summary.changes_nothing);
-    setLabel(`mode sensitivity of ${model}: ${describe(data.summary)}`, 'ready');
+    setLabel(`whole run: ${describe(data.summary)}`, 'ready');
+    label.title = `mode sensitivity of ${model} over the run: ${describe(data.summary)}`;
     invalidate();
   } catch (err) {
     if (err.name === 'AbortError' || key !== laneFor) return;

@@ -107,7 +107,8 @@ def test_every_mode_of_the_shipped_multinet_on_the_image_and_the_lane(
     expect(lane).to_be_visible()
     expect(lane).to_have_attribute("data-frames", str(N))
     expect(lane).to_have_attribute("data-ignores-mode", "false")
-    expect(page.locator("[data-sensitivity-label]")).to_contain_text("m apart at step 10")
+    expect(page.locator("[data-sensitivity-label]")).to_contain_text("whole run: median")
+    expect(page.locator("[data-counterfactual-text]")).to_contain_text("m apart at step 10 here")
     screenshot(page, "40-counterfactual-modes")
 
     box = lane.bounding_box()  # a click on the lane moves the playhead there
