@@ -23,7 +23,7 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
@@ -67,6 +67,8 @@ Predictions = Mapping[str, np.ndarray]
 # model -> (frames (F,), 8-bit maps (F, 4, H, W) of the four images: `multinet.saliency`)
 SaliencyLayers = Mapping[str, tuple[np.ndarray, np.ndarray]]
 SALIENCY_IMAGES = {"left": 2, "right": 3}  # the images at t, the ones a recording shows
+# model -> ((N, M, 20) predictions under each of its modes, the model's mode names)
+Counterfactuals = Mapping[str, tuple[np.ndarray, Sequence[str]]]
 
 
 class RerunViewError(RuntimeError):
@@ -147,6 +149,28 @@ def _log_paths(w: RecordingWriter, run: Run, name: str, frames: np.ndarray,
         w.log_paths(side, name, frames, _seconds(run, frames), uv, ok)
 
 
+def _log_counterfactuals(w: RecordingWriter, run: Run, model: str, values: np.ndarray,
+                         modes: Sequence[str], behavioral: np.ndarray, stride: int) -> None:
+    """A model's path under every mode it knows at every frame, into both camera images; each
+    mode's path is wide where it is the frame's recorded (effective) mode."""
+    from multinet.counterfactual import mode_paths
+
+    n = len(run)
+    if np.asarray(values).shape != (n, len(modes), 2 * N_STEPS):
+        raise ValueError(f"counterfactuals of {model!r} must be ({n}, {len(modes)}, "
+                         f"{2 * N_STEPS}) for {run.path.name}, got {np.asarray(values).shape}")
+    geo = run_geometry(run, stride)
+    paths = mode_paths(values, geo)  # (N, M, 11, 2) metres
+    recorded = np.asarray(run.behavioral_names)[np.asarray(behavioral)]  # (N,) mode names
+    frames = np.arange(n)
+    w.log_counterfactual_style(model, modes)
+    for side in CAMERAS:
+        for k, mode in enumerate(modes):
+            uv, ok = image_strips(paths[:, k], geo.camera, side)  # (N, 11, 2), (N, 11)
+            w.log_counterfactual_paths(side, model, mode, frames, _seconds(run, frames), uv, ok,
+                                       recorded == mode)
+
+
 def _log_modes(w: RecordingWriter, run: Run, behavioral: np.ndarray) -> None:
     """Behavioral and operation modes, and corrections, as lanes that change at segment starts.
 
@@ -213,8 +237,12 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
             behavioral: np.ndarray | None = None,
             progress: Callable[[float], None] | None = None, stride: int = STRIDE,
             colors: Mapping[str, str] | None = None,
-            saliency: SaliencyLayers | None = None) -> None:
+            saliency: SaliencyLayers | None = None,
+            counterfactuals: Counterfactuals | None = None) -> None:
     """Log a whole run, and (N, 20) predictions per model (NaN rows: no moment), to `rec`.
+
+    `counterfactuals`: model -> ((N, M, 20) predictions under each of its M modes, the mode
+    names), drawn as every mode's path (`camera/<side>/counterfactual/<model>/<mode>`).
 
     `behavioral` is the effective per-frame behavioral modes (labels applied); None reads the
     run's labels. `stride` is the frames between a moment's values (the models' training
@@ -246,6 +274,8 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
             _log_paths(w, run, name, moments, p_steer, p_motor, stride)
         for name, (frames, heat) in (saliency or {}).items():
             _log_saliency(w, run, name, frames, heat)
+        for name, (values, modes) in (counterfactuals or {}).items():
+            _log_counterfactuals(w, run, name, values, modes, behavioral, stride)
         _log_images(w, run, progress)
 
 
@@ -267,7 +297,8 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
                behavioral: np.ndarray | None = None,
                progress: Callable[[float], None] | None = None, overwrite: bool = False,
                stride: int = STRIDE, colors: Mapping[str, str] | None = None,
-               saliency: SaliencyLayers | None = None) -> Path:
+               saliency: SaliencyLayers | None = None,
+               counterfactuals: Counterfactuals | None = None) -> Path:
     """Write a run (and predictions) to an .rrd file; returns its path.
 
     The file is written under a hidden temporary name in the same folder, flushed, closed (which
@@ -284,7 +315,8 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
     try:
         rec.set_sinks(rr.FileSink(tmp))
         log_run(run_path, rec, predictions=predictions, behavioral=behavioral, progress=progress,
-                stride=stride, colors=colors, saliency=saliency)
+                stride=stride, colors=colors, saliency=saliency,
+                counterfactuals=counterfactuals)
         rec.flush()
         rec.disconnect()
         with open(tmp, "rb+") as fh:
@@ -402,15 +434,16 @@ class RerunService:
 
     def show_run(self, run_path: Path, *, predictions: Predictions | None = None,
                  behavioral: np.ndarray | None = None, stride: int = STRIDE,
-                 colors: Mapping[str, str] | None = None) -> None:
-        """Replace what the viewer shows with this run (and predictions)."""
+                 colors: Mapping[str, str] | None = None,
+                 counterfactuals: Counterfactuals | None = None) -> None:
+        """Replace what the viewer shows with this run (and predictions, counterfactuals)."""
         folder = self._need_folder()
         with self._lock:
             generation = self.generation + 1
         out = folder / f"{generation}.rrd"
         # exported first: the previous run stays on show meanwhile
         export_rrd(run_path, out, predictions=predictions, behavioral=behavioral,
-                   stride=stride, colors=colors, overwrite=True)
+                   stride=stride, colors=colors, overwrite=True, counterfactuals=counterfactuals)
         now = time.monotonic()
         with self._lock:
             if self._files:

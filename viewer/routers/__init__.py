@@ -1,6 +1,7 @@
 """One router per resource of the API; `viewer.app` mounts them all under /api/v1."""
 
 from viewer.routers import (
+    counterfactual,
     drive,
     health,
     jobs,
@@ -22,6 +23,8 @@ ROUTERS = (
     models.router,
     models.palette_router,
     predictions.router,
+    counterfactual.router,
+    counterfactual.model_router,
     jobs.router,
     recordings.router,
     results.router,
