@@ -178,13 +178,26 @@ def predict_batches(
             raise PredictionError(f"{len(model_modes)} modes given for a run of {n} frames")
         images = MomentImages(run)
         x = torch.empty((batch, *INPUT_SHAPE))  # (B, 12, 94, 168), reused
-        modes = torch.as_tensor(np.asarray(model_modes, dtype=np.int64))  # (N,)
         for start in range(0, n, batch):
             stop = min(start + batch, n)
-            for j, t in enumerate(range(start, stop)):
-                images.write(t, x[j])
-            out = predict(x[: stop - start], modes[start:stop])  # (b, 20)
-            yield start, stop, out.detach().float().cpu().numpy()
+            yield start, stop, predict_span(predict, images, model_modes, start, stop, x)
+
+
+def predict_span(predict: Predict, images: MomentImages, model_modes: np.ndarray, start: int,
+                 stop: int, x: torch.Tensor | None = None) -> np.ndarray:
+    """(stop - start, 20) predictions of the moments at frames start..stop-1, one forward pass.
+
+    The step every whole-run prediction is made of, in frame order (`predict_batches`) or in
+    any order (the server's progressive chunks, nearest the playhead first). `x` is an optional
+    reusable (>= stop - start, 12, 94, 168) buffer.
+    """
+    if x is None or x.shape[0] < stop - start:
+        x = torch.empty((stop - start, *INPUT_SHAPE))  # (b, 12, 94, 168)
+    for j, t in enumerate(range(start, stop)):
+        images.write(t, x[j])
+    modes = torch.as_tensor(np.asarray(model_modes[start:stop], dtype=np.int64))  # (b,)
+    out = predict(x[: stop - start], modes)  # (b, 20)
+    return out.detach().float().cpu().numpy()
 
 
 def predict_run(
@@ -194,7 +207,11 @@ def predict_run(
     batch: int = 64,
     progress: Callable[[float], None] | None = None,
 ) -> np.ndarray:
-    """(N, 20) float32 predictions for every frame of a run, `batch` moments per forward pass."""
+    """(N, 20) float32 predictions for every frame of a run, `batch` moments per forward pass.
+
+    `predict` is the backend: a `Predictor` (PyTorch) or a `multinet.quantize.OnnxPredictor`
+    (onnxruntime, fp32 or int8); both take (images (B, 12, 94, 168), modes (B,)) -> (B, 20).
+    """
     n = len(model_modes)
     out = np.empty((n, OUTPUTS), np.float32)
     for start, stop, values in predict_batches(predict, run_path, model_modes, batch):
@@ -440,6 +457,7 @@ __all__ = [
     "moment_config",
     "offsets",
     "predict_batches",
+    "predict_span",
     "RunPrediction",
     "delta_loss_percent",
     "predict_run",

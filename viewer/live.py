@@ -12,6 +12,13 @@ mode map, prediction k of moment t belongs to frame t + (k+1) * stride, and the 
 errors and split are the ones `multinet-view evaluate` scores. A failed computation is kept
 (with its reason) under the same key, so polling does not redo the failing work; a new
 checkpoint file or a label edit makes a new key and a new try.
+
+Progressive: a run is predicted in chunks (`viewer.prediction_queue`), nearest the frame the
+page last asked about first, so the playhead's neighbourhood is drawn while the rest fills in;
+`Pending.window` hands out the frames done so far. The runs and models a person opens most are
+precomputed when the worker is idle. The engine is fp32 PyTorch or, once the model's int8 file
+passed its gate against fp32 (`viewer.int8_gate`), onnxruntime int8; either way the values are
+`multinet.predict`'s, and a (model files, run, labels) computed by one engine is kept.
 """
 
 from __future__ import annotations
@@ -21,7 +28,6 @@ import os
 import tempfile
 import threading
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,11 +35,15 @@ from typing import Any
 import numpy as np
 
 from multinet.predict import RunPrediction
+from viewer.int8_gate import Engine, Int8Gates
+from viewer.prediction_queue import PredictionQueue, RunJob
 from viewer.store import OpenRun, RunStore
 from viewer.workspace import Workspace
 
 MEMORY_CACHE = 16  # whole-run prediction arrays kept in memory (a 10,000-frame run: 800 kB)
 FAILURES = 256  # failed (model, run) keys remembered
+OPENS = 8  # runs and models whose opens are counted for precomputing (least recent dropped)
+PRECOMPUTE = (3, 2)  # the most-opened runs x models precomputed when the worker is idle
 
 
 class ModelNotFound(KeyError):
@@ -47,7 +57,19 @@ class ModelError(ValueError):
 
 @dataclass
 class Pending:
-    progress: float = 0.0
+    """Queued or running: the job's progress and, for `window`, the frames done so far."""
+
+    job: RunJob | None = None
+
+    @property
+    def progress(self) -> float:
+        return 0.0 if self.job is None else self.job.progress
+
+    def window(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """(values (k, 20), done (k,)) of frames start..stop-1 (clipped to the run)."""
+        if self.job is None:
+            return np.zeros((0, 20), np.float32), np.zeros(0, bool)
+        return self.job.values[start:stop].copy(), self.job.done[start:stop].copy()
 
 
 @dataclass(frozen=True)
@@ -74,7 +96,8 @@ class LiveModels:
     """Models of a workspace, their predictors, and a per-(model, run) prediction cache."""
 
     def __init__(
-        self, workspace: Workspace, store: RunStore, *, batch: int = 64, device: str = "auto"
+        self, workspace: Workspace, store: RunStore, *, batch: int = 64, device: str = "auto",
+        int8: bool = True, int8_tolerance: Any = None,
     ) -> None:
         self.workspace, self.store, self.batch = workspace, store, batch
         self.device = device
@@ -82,11 +105,15 @@ class LiveModels:
         self._predictors: dict[tuple[str, str], Any] = {}
         self._load_locks: dict[str, threading.Lock] = {}
         self._ready: OrderedDict[tuple[str, ...], Ready] = OrderedDict()
-        self._pending: dict[tuple[str, ...], Pending] = {}
         self._failed: OrderedDict[tuple[str, ...], Failed] = OrderedDict()
         self._listing: tuple[tuple, list[Any]] | None = None
         self._load_failures: dict[tuple[str, str], str] = {}  # (model, files' stamp) -> why
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="predict")
+        self._opens: dict[str, OrderedDict[str, int]] = {"run": OrderedDict(),
+                                                         "model": OrderedDict()}
+        # int8 only where the CPU predicts: a GPU runs fp32 (bf16 autocast in training) faster
+        self.gates = Int8Gates(workspace, enabled=int8 and _device(device) == "cpu",
+                               tolerance=int8_tolerance)
+        self.queue = PredictionQueue(idle=self._precompute)
 
     # ---- models ---------------------------------------------------------------------------
 
@@ -165,6 +192,26 @@ class LiveModels:
                     self._predictors[(name, stamp)] = cached
         return cached, stamp
 
+    def backend(self, name: str) -> tuple[Any, str, Engine]:
+        """What predicts for the model now: (the callable, the files' stamp, its Engine).
+
+        The fp32 Predictor, or the int8 OnnxPredictor once its gate passed; asking starts the
+        gate (in the background) the first time for these files.
+        """
+        predictor, stamp = self.predictor(name)
+        info = self.info(name)
+        engine, session = self.gates.engine(info, stamp, self._moment_config(info))
+        return (session if session is not None else predictor), stamp, engine
+
+    def engine(self, info: Any) -> Engine | None:
+        """The model card's engine: which path predicts and why (starts nothing)."""
+        if info.error is not None:
+            return None
+        try:
+            return self.gates.peek(info, _stamp(info.paths))
+        except OSError:
+            return None
+
     def model_modes(self, name: str, entry: OpenRun, behavioral: np.ndarray) -> np.ndarray:
         """(N,) the run's effective labels in the model's own mode order (`multinet.predict`)."""
         from multinet.predict import PredictionError, run_model_modes
@@ -178,36 +225,106 @@ class LiveModels:
 
     # ---- whole runs ---------------------------------------------------------------------
 
-    def run_predictions(self, model: str, entry: OpenRun) -> Ready | Pending | Failed:
-        """Ready predictions, Pending with progress (queued or running), or Failed (why).
+    def run_predictions(self, model: str, entry: OpenRun, focus: int | None = None, *,
+                        interactive: bool = True) -> Ready | Pending | Failed:
+        """Ready predictions, Pending (queued or running; its window so far), or Failed (why).
 
-        A failure stays the answer for this (model files, run, labels) until one changes.
+        `focus`: the frame the page looks at; its chunks are predicted first. A failure stays
+        the answer for this (model files, run, labels) until one changes. `interactive=False`
+        is the background's own ask: lowest priority, not counted as an open.
         """
-        predictor, stamp = self.predictor(model)
+        predict, stamp, _ = self.backend(model)
         state = entry.label_state()
         key = (model, stamp, entry.run.run_id, state.digest)
         with self._lock:
             ready = self._ready.get(key)
             if ready is not None:
                 self._ready.move_to_end(key)
-                return ready
-            known = self._pending.get(key) or self._failed.get(key)
-            if known is not None:
-                return known
+            known = ready or self._failed.get(key)
+        if known is not None:
+            if ready is not None and interactive:
+                self._opened(model, entry.name)
+            return known
+        job = self.queue.get(key)
+        if job is not None:
+            if interactive:
+                self.queue.focus(key, job.focus if focus is None else focus)
+            return Pending(job)
         try:
             modes = self.model_modes(model, entry, state.behavioral)
             config = self._moment_config(self.info(model))
         except ModelError as e:
             return self._fail(key, Failed(str(e), 422))
+        values = _load_npy(self._cache_file(key), len(entry.run))
+        if values is not None:  # computed before (this server or an earlier one)
+            return self._finish(key, entry, values, state.behavioral, config, save=False)
+        if interactive:
+            self._opened(model, entry.name)
+        job = RunJob(key, predict, entry.path, modes, interactive=interactive,
+                     focus=0 if focus is None else focus,
+                     on_done=lambda v: self._finish(key, entry, v, state.behavioral, config),
+                     on_fail=lambda e: self._failure(key, entry, e))
+        return Pending(self.queue.submit(job))
+
+    def _finish(self, key: tuple[str, ...], entry: OpenRun, values: np.ndarray,
+                behavioral: np.ndarray, config: Any, *, save: bool = True) -> Ready | Failed:
+        try:
+            ready = RunPrediction.of(values, entry.path, behavioral, config)
+        except Exception as e:  # noqa: BLE001 - kept as the key's failure
+            return self._failure(key, entry, e)
+        if save:
+            _save_npy(self._cache_file(key), values)
         with self._lock:
-            pending = self._pending.setdefault(key, Pending())
-        self._pool.submit(self._compute, key, predictor, entry, modes, state.behavioral, config,
-                          pending)
-        return pending
+            self._ready[key] = ready
+            while len(self._ready) > MEMORY_CACHE:
+                self._ready.popitem(last=False)
+        return ready
+
+    def _failure(self, key: tuple[str, ...], entry: OpenRun, e: BaseException) -> Failed:
+        from multinet.moments import MomentError
+        from multinet.predict import PredictionError
+
+        if isinstance(e, (PredictionError, MomentError, ValueError)):  # the model cannot do it
+            return self._fail(key, Failed(f"predicting {entry.name} with {key[0]}: {e}", 422))
+        reason = f"predicting {entry.name} with {key[0]} failed: {type(e).__name__}: {e}"
+        return self._fail(key, Failed(reason, 500))
+
+    # ---- precomputing what is opened most ---------------------------------------------
+
+    def _opened(self, model: str, run: str) -> None:
+        with self._lock:
+            for kind, name in (("run", run), ("model", model)):
+                counts = self._opens[kind]
+                counts[name] = counts.pop(name, 0) + 1
+                while len(counts) > OPENS:
+                    counts.popitem(last=False)
+
+    def most_opened(self) -> list[tuple[str, str]]:
+        """(model, run) pairs to precompute: the most-opened runs x the most-opened models."""
+        with self._lock:
+            runs = sorted(self._opens["run"].items(), key=lambda kv: -kv[1])[: PRECOMPUTE[0]]
+            models = sorted(self._opens["model"].items(), key=lambda kv: -kv[1])[: PRECOMPUTE[1]]
+        pairs = [(m, r, nr * nm) for r, nr in runs for m, nm in models]
+        return [(m, r) for m, r, _ in sorted(pairs, key=lambda p: -p[2])]
+
+    def _precompute(self) -> None:
+        """The worker is idle: queue the first most-opened (model, run) not computed yet."""
+        for model, run in self.most_opened():
+            try:
+                entry = self.store.get(run)
+                _, stamp, _ = self.backend(model)
+                key = (model, stamp, entry.run.run_id, entry.label_state().digest)
+                with self._lock:
+                    known = key in self._ready or key in self._failed
+                if known or self._cache_file(key).exists():
+                    continue
+                if isinstance(self.run_predictions(model, entry, interactive=False), Pending):
+                    return
+            except Exception:  # noqa: BLE001, S112 - a run or model gone since: skip it
+                continue
 
     def _fail(self, key: tuple[str, ...], failed: Failed) -> Failed:
         with self._lock:
-            self._pending.pop(key, None)
             self._failed[key] = failed
             while len(self._failed) > FAILURES:
                 self._failed.popitem(last=False)
@@ -234,47 +351,11 @@ class LiveModels:
         model, stamp, run_id, digest = key
         return self.workspace.cache / "predictions" / f"{model}-{stamp}" / f"{run_id}-{digest}.npy"
 
-    def _compute(
-        self,
-        key: tuple[str, ...],
-        predictor: Any,
-        entry: OpenRun,
-        modes: np.ndarray,
-        behavioral: np.ndarray,
-        config: Any,
-        pending: Pending,
-    ) -> None:
-        from multinet.moments import MomentError
-        from multinet.predict import PredictionError, predict_run
-
-        try:
-            path = self._cache_file(key)
-            values = _load_npy(path, len(entry.run))
-            if values is None:
-                values = predict_run(
-                    predictor, entry.path, modes, self.batch,
-                    progress=lambda f: setattr(pending, "progress", f),
-                )
-                _save_npy(path, values)
-            ready = RunPrediction.of(values, entry.path, behavioral, config)
-        except (PredictionError, MomentError, ValueError) as e:  # the model cannot do this run
-            self._fail(key, Failed(f"predicting {entry.name} with {key[0]}: {e}", 422))
-            return
-        except Exception as e:  # noqa: BLE001 - any failure is reported once, never a bare 500
-            reason = f"predicting {entry.name} with {key[0]} failed: {type(e).__name__}: {e}"
-            self._fail(key, Failed(reason, 500))
-            return
-        with self._lock:
-            self._ready[key] = ready
-            while len(self._ready) > MEMORY_CACHE:
-                self._ready.popitem(last=False)
-            self._pending.pop(key, None)
-
     # ---- one moment ---------------------------------------------------------------------
 
     def moment(self, model: str, entry: OpenRun, frame: int) -> np.ndarray:
         """(20,) prediction at one frame: from the cache when the run is done, else computed now."""
-        predictor, stamp = self.predictor(model)
+        predictor, stamp, _ = self.backend(model)
         state = entry.label_state()
         with self._lock:
             ready = self._ready.get((model, stamp, entry.run.run_id, state.digest))
@@ -294,7 +375,8 @@ class LiveModels:
             raise ModelError(f"model {model!r}: {e}") from None
 
     def stop(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        self.queue.stop()
+        self.gates.stop()
 
 
 def _device(name: str) -> str:

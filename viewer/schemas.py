@@ -108,6 +108,12 @@ class LabelUndoIn(BaseModel):
     version: int = Field(ge=0, le=MAX_FRAME)
 
 
+class EnginePublic(BaseModel):
+    path: Literal["int8", "fp32"]  # onnxruntime int8 (its gate passed) or fp32 PyTorch
+    reason: str
+    gate: dict[str, Any] | None = None  # the gate's figures against fp32, once it ran
+
+
 class ModelPublic(BaseModel):
     name: str
     kind: str
@@ -117,6 +123,15 @@ class ModelPublic(BaseModel):
     meta: dict[str, Any] = {}
     error: str | None = None
     color: str | None = None  # viewer.palette.model_colors over the workspace's model names
+    engine: EnginePublic | None = None  # which path predicts (int8 or fp32) and why
+
+
+class PredictionWindowPublic(BaseModel):
+    start: int  # the first frame of the window asked for (clipped to the run)
+    stop: int  # one past the last
+    values: list[list[float] | None]  # per frame of the window: its 20 values, None: not yet
+    stride: int
+    offsets: list[int]  # as in PredictionsPublic
 
 
 class PredictionsComputing(BaseModel):
@@ -124,6 +139,7 @@ class PredictionsComputing(BaseModel):
     progress: float
     model: str
     run: str
+    window: PredictionWindowPublic | None = None  # the frames asked for, as far as done
 
 
 class PredictionsPublic(BaseModel):

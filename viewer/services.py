@@ -14,6 +14,12 @@ from viewer.viewers import ViewServices
 from viewer.workspace import Workspace
 
 
+def _tolerance(settings: Settings):  # noqa: ANN202 - multinet.quantize is imported late
+    from multinet.quantize import GateTolerance
+
+    return GateTolerance(loss_rel=settings.int8_loss_rel, max_abs=settings.int8_max_abs)
+
+
 @dataclass
 class Services:
     settings: Settings
@@ -32,7 +38,8 @@ class Services:
     def create(settings: Settings) -> Services:
         workspace = Workspace.open(settings.workspace)
         store = RunStore(workspace)
-        live = LiveModels(workspace, store, batch=settings.predict_batch, device=settings.device)
+        live = LiveModels(workspace, store, batch=settings.predict_batch, device=settings.device,
+                          int8=settings.int8, int8_tolerance=_tolerance(settings))
         jobs = JobManager(
             workspace,
             max_training=settings.max_training_jobs,

@@ -33,6 +33,9 @@ class Settings:
     predict_batch: int = 64  # moments per forward pass when predicting a whole run
     device: str = "auto"  # where the live model runs: auto (cuda when present), cpu, cuda, cuda:1
     max_body_bytes: int = 1 << 20  # a request body; the largest the page sends is a few KB
+    int8: bool = True  # predict through onnxruntime int8 where a model's int8 file passes its gate
+    int8_loss_rel: float = 0.02  # the gate: each mode's validation loss within 2 % of fp32's
+    int8_max_abs: float = 0.01  # ... and the 10th steer/motor within 0.01 on 99 % of moments
 
     def __post_init__(self) -> None:
         for name in ("port", "viser_port"):
@@ -45,6 +48,9 @@ class Settings:
             raise ValueError(f"max_queued_jobs must be at least 1, not {self.max_queued_jobs}")
         if self.max_body_bytes < 1:
             raise ValueError(f"max_body_bytes must be at least 1, not {self.max_body_bytes}")
+        if not (self.int8_loss_rel >= 0 and self.int8_max_abs >= 0):
+            raise ValueError(f"int8_loss_rel and int8_max_abs must be >= 0, not "
+                             f"{self.int8_loss_rel} and {self.int8_max_abs}")
         if self.predict_batch < 1:
             raise ValueError(f"predict_batch must be at least 1, not {self.predict_batch}")
 

@@ -63,6 +63,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="where models predict: auto (cuda when present), cpu, cuda (default auto)",
     )
     p.add_argument(
+        "--no-int8",
+        action="store_true",
+        help="predict with fp32 PyTorch only (default: onnxruntime int8 where a model's int8 "
+        "file passes its accuracy gate against fp32)",
+    )
+    p.add_argument(
+        "--int8-max-abs",
+        type=float,
+        default=0.01,
+        help="the int8 gate: 10th steer/motor within this of fp32 on 99%% of validation "
+        "moments (default 0.01)",
+    )
+    p.add_argument(
+        "--int8-loss-rel",
+        type=float,
+        default=0.02,
+        help="the int8 gate: each mode's validation loss within this share of fp32's "
+        "(default 0.02)",
+    )
+    p.add_argument(
         "--log-level", default="warning", choices=("critical", "error", "warning", "info", "debug")
     )
 
@@ -105,6 +125,9 @@ def resolve_settings(args: argparse.Namespace, workspace: Path) -> tuple[Setting
             max_training_jobs=args.max_training_jobs,
             max_queued_jobs=args.max_queued_jobs,
             device=args.device,
+            int8=not args.no_int8,
+            int8_max_abs=args.int8_max_abs,
+            int8_loss_rel=args.int8_loss_rel,
         )
     except ValueError as e:
         raise CommandError(str(e)) from None

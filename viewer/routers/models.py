@@ -16,7 +16,7 @@ palette_router = APIRouter(prefix="/palette", tags=["palette"])
 MODEL_NOT_FOUND = {404: {"model": ErrorPublic, "description": "unknown model"}}
 
 
-def model_public(info: Any, color: str | None = None) -> ModelPublic:
+def model_public(info: Any, color: str | None = None, engine: Any = None) -> ModelPublic:
     """A model as the API shows it; an unreadable checkpoint keeps its name and its error."""
     meta = dict(info.meta)
     epoch = meta.get("epoch")
@@ -30,6 +30,7 @@ def model_public(info: Any, color: str | None = None) -> ModelPublic:
         meta={k: v for k, v in meta.items() if k not in ("metrics",)},
         error=info.error,
         color=color,
+        engine=None if engine is None else engine.public(),
     )
 
 
@@ -39,7 +40,7 @@ def read_models(live: LiveDep) -> list[ModelPublic]:
     colour; a checkpoint that cannot be read is listed with its `error`."""
     infos = live.models()
     colors = model_colors(info.name for info in infos)
-    return [model_public(info, colors[info.name]) for info in infos]
+    return [model_public(info, colors[info.name], live.engine(info)) for info in infos]
 
 
 @router.get("/{model}", response_model=ModelPublic, responses=MODEL_NOT_FOUND)
@@ -48,7 +49,7 @@ def read_model(model: Annotated[str, Path(max_length=128)], live: LiveDep) -> Mo
     infos = {info.name: info for info in live.models()}
     if model not in infos:
         raise HTTPException(404, str(ModelNotFound(model)))
-    return model_public(infos[model], model_colors(infos)[model])
+    return model_public(infos[model], model_colors(infos)[model], live.engine(infos[model]))
 
 
 @palette_router.get("", response_model=PalettePublic)

@@ -21,6 +21,7 @@ from viewer.schemas import (
     PathPublic,
     PredictionsComputing,
     PredictionsPublic,
+    PredictionWindowPublic,
     ScoresComputing,
     ScoresPublic,
     TrajectoriesPublic,
@@ -30,6 +31,8 @@ from viewer.store import OpenRun
 router = APIRouter(prefix="/runs/{name}", tags=["predictions"])
 ModelName = Annotated[str, Query(min_length=1, max_length=128, description="a model name")]
 Frame = Annotated[int, Path(ge=-MAX_FRAME, le=MAX_FRAME)]
+WindowFrame = Annotated[int | None, Query(ge=-MAX_FRAME, le=MAX_FRAME,
+                                          description="a window of frames, predicted first")]
 ERRORS = {
     **NOT_FOUND,
     422: {"model": ErrorPublic, "description": "the model cannot predict (reason given)"},
@@ -78,18 +81,30 @@ def _json(body: dict, status: int = 200) -> Response:
         **ERRORS,
     },
 )
-def read_predictions(entry: RunDep, model: ModelName, live: LiveDep) -> Response:
+def read_predictions(
+    entry: RunDep,
+    model: ModelName,
+    live: LiveDep,
+    start: WindowFrame = None,
+    stop: WindowFrame = None,
+) -> Response:
     """The model's predictions for every frame, aligned and scored: 202 with progress, then 200.
 
     `offsets[k]` says which frame prediction k of a moment belongs to; `error` and `split` are
-    the per-moment validation error and split that `multinet-view evaluate` uses.
+    the per-moment validation error and split that `multinet-view evaluate` uses. With a window
+    (`start`, `stop`: frames start..stop-1, around the playhead) the server predicts those
+    frames first, and each 202 carries the window's values done so far.
     """
-    result = _model_errors(live.run_predictions, model, entry)
+    window = _window(entry, start, stop)
+    focus = None if window is None else (window[0] + window[1]) // 2
+    result = _model_errors(live.run_predictions, model, entry, focus)
     if isinstance(result, Failed):
         raise HTTPException(result.status, result.reason)
     if isinstance(result, Pending):
         body = PredictionsComputing(
-            status="computing", progress=result.progress, model=model, run=entry.name
+            status="computing", progress=result.progress, model=model, run=entry.name,
+            window=None if window is None else _window_body(result, window,
+                                                           _model_errors(live.stride, model)),
         )
         return Response(body.model_dump_json(), status_code=202, media_type="application/json")
     values = result.values  # (N, 20)
@@ -105,6 +120,28 @@ def read_predictions(entry: RunDep, model: ModelName, live: LiveDep) -> Response
         "error": _numbers(result.error),
         "split": frame_split(len(values), result.moments),
     })
+
+
+def _window(entry: OpenRun, start: int | None, stop: int | None) -> tuple[int, int] | None:
+    """The window asked for, clipped to the run; None when none was asked for."""
+    if start is None and stop is None:
+        return None
+    n = len(entry.run)
+    a = 0 if start is None else max(0, start)
+    b = n if stop is None else min(n, stop)
+    if b <= a:
+        raise HTTPException(422, f"the window start={start}, stop={stop} holds no frame of run "
+                            f"{entry.name!r} (frames 0..{n - 1}); give start < stop")
+    return a, b
+
+
+def _window_body(pending: Pending, window: tuple[int, int], stride: int) -> PredictionWindowPublic:
+    values, done = pending.window(*window)  # (k, 20), (k,)
+    rows = _numbers(values)
+    return PredictionWindowPublic(
+        start=window[0], stop=window[1], values=[r if d else None for r, d in zip(rows, done,
+                                                                                  strict=True)],
+        stride=stride, offsets=offsets(stride).tolist())
 
 
 @router.get("/predictions/{frame}", response_model=MomentPredictionPublic, responses=ERRORS)
