@@ -304,6 +304,39 @@ def prepare_int8(info: ModelInfo, runs: Sequence[Path], config: MomentConfig, ou
     return result
 
 
+def export_int8(info: ModelInfo, out: Path, runs: Sequence[Path], *,
+                tolerance: GateTolerance = GateTolerance(),  # noqa: B008
+                repeats: int = 100) -> dict:
+    """`export-model --format onnx --int8`: the int8 driver for a car with an int8 runtime.
+
+    Calibrated and gated as the server's (`prepare_int8`, on the model's own split of `runs`);
+    a failed gate raises QuantizeError naming why, and writes nothing. The report holds the
+    gate's figures and the batch-1 latency of the int8 file beside eager PyTorch.
+    """
+    from multinet.export_model import _median_ms
+
+    if not runs:
+        raise QuantizeError("int8 needs runs to calibrate on and to check against fp32: "
+                            "give --runs, or export from a workspace's models/")
+    from multinet.predict import moment_config
+
+    config = moment_config(info.meta)
+    out = Path(out)
+    result = prepare_int8(info, runs, config, out, tolerance)
+    if not result.passed:
+        raise QuantizeError(f"{result.reason}; nothing was written to {out}")
+    runner, predictor = OnnxPredictor(out, info.modes), load_predictor(info)
+    x, m = torch.rand((1, 12, 94, 168)) - 0.5, torch.zeros(1, dtype=torch.int64)
+    return {
+        "path": str(out), "format": "onnx", "int8": True, "name": info.name,
+        "kind": info.kind, "modes": list(info.modes), "bytes": out.stat().st_size,
+        "gate": result.to_dict(), "ok": True,
+        "latency_ms": _median_ms(lambda: runner(x, m), repeats),
+        "pytorch_latency_ms": _median_ms(lambda: predictor(x, m), repeats),
+        "threads": torch.get_num_threads(),
+    }
+
+
 def read_gate(path: Path) -> GateResult | None:
     """A gate result written by `write_gate`; None when missing or unreadable (recompute)."""
     try:
@@ -326,6 +359,7 @@ __all__ = [
     "QuantizeError",
     "balanced_moments",
     "calibrate_and_quantize",
+    "export_int8",
     "gate",
     "prepare_int8",
     "quantize_onnx",

@@ -30,6 +30,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--moments", type=int, default=32, help="moments in the parity check (32)")
     p.add_argument("--repeats", type=int, default=200, help="timed batch-1 calls (200)")
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all)")
+    p.add_argument("--int8", action="store_true",
+                   help="onnx only: statically quantized int8 (QDQ, per channel) for cars with "
+                        "int8 runtimes, calibrated on --runs and written only if it passes the "
+                        "accuracy gate against fp32 on their validation split")
 
 
 def parity_runs(args: argparse.Namespace, meta: dict) -> list[Path]:
@@ -67,27 +71,46 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--moments and --repeats must be at least 1")
     if args.threads:
         torch.set_num_threads(args.threads)
-    suffix = ".onnx" if args.format == "onnx" else ".pt"
+    if args.int8 and args.format != "onnx":
+        raise CommandError("--int8 is for --format onnx (onnxruntime's int8 kernels)")
+    suffix = (".int8.onnx" if args.int8 else ".onnx") if args.format == "onnx" else ".pt"
     out = args.out or args.checkpoint.with_suffix(suffix)
     try:
         info = model_for_checkpoint(args.checkpoint)
         runs = parity_runs(args, info.meta)
-        if not runs:
+        if not runs and not args.int8:
             print("note: no run files found; the parity check uses random inputs")
-        report(0.1, f"exporting {info.name} as {args.format}")
-        result = export_model(info, out, args.format, runs=runs, moments=args.moments,
-                              repeats=args.repeats)
+        report(0.1, f"exporting {info.name} as {args.format}{' int8' if args.int8 else ''}")
+        if args.int8:
+            from multinet.quantize import export_int8
+
+            summary = export_int8(info, out, runs, repeats=args.repeats)
+        else:
+            summary = export_model(info, out, args.format, runs=runs, moments=args.moments,
+                                   repeats=args.repeats).to_dict()
     except (CheckpointError, ExportError, MomentError, OSError) as e:
         raise CommandError(str(e)) from None
-    summary = result.to_dict()
     sidecar = out.with_name(out.name + ".json")
     from multinet.checkpoints import write_atomic
 
     write_atomic(sidecar, json.dumps(summary, indent=1).encode())
-    print(format_report(summary))
-    report(1.0, "exported", path=str(out), report=str(sidecar), **{
-        k: summary[k] for k in ("parity_max_abs", "latency_ms", "pytorch_latency_ms")})
+    print(format_int8_report(summary) if args.int8 else format_report(summary))
+    keys = ("latency_ms", "pytorch_latency_ms") + (() if args.int8 else ("parity_max_abs",))
+    report(1.0, "exported", path=str(out), report=str(sidecar), **{k: summary[k] for k in keys})
     return 0
+
+
+def format_int8_report(r: dict) -> str:
+    g = r["gate"]
+    ratio = r["pytorch_latency_ms"] / r["latency_ms"] if r["latency_ms"] else float("nan")
+    return "\n".join([
+        f"exported {r['name']} ({r['kind']}, modes {', '.join(r['modes'])}) as onnx int8: "
+        f"{r['path']} ({r['bytes'] / 1e6:.1f} MB)",
+        f"  gate     {g['reason']} (calibrated on {g['calibration_moments']} moments; worst "
+        f"|int8 - fp32| of the 10th steer/motor {g['max_abs']:.3g})",
+        f"  latency  batch 1, median: int8 {r['latency_ms']:.2f} ms, pytorch eager "
+        f"{r['pytorch_latency_ms']:.2f} ms ({ratio:.2f}x), {r['threads']} threads",
+    ])
 
 
 def format_report(r: dict) -> str:
