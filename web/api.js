@@ -129,17 +129,24 @@ export const listModels = () => getJson('/models');
 
 /**
  * A model's predictions for a whole run. The server answers 202 while it computes them;
- * poll until ready, telling `onProgress(fraction)` how far it is.
+ * poll until ready, telling `onProgress(fraction, body)` how far it is. `window()`, when given,
+ * names the frames to predict first ({start, stop}, asked afresh at every poll, so a seek
+ * reorders the work); each 202 then carries those frames' values done so far (`body.window`).
  */
-export function getPredictions(run, model, { onProgress, signal, everyMs = 400 } = {}) {
-  const path = `/runs/${enc(run)}/predictions?model=${enc(model)}`;
-  return poll(path, { signal, everyMs, onProgress: onProgress && ((d) => onProgress(Number(d && d.progress) || 0)) });
+export function getPredictions(run, model, { onProgress, signal, everyMs = 400, window } = {}) {
+  const base = `/runs/${enc(run)}/predictions?model=${enc(model)}`;
+  const path = () => {
+    const w = window && window();
+    return w ? `${base}&start=${w.start}&stop=${w.stop}` : base;
+  };
+  return poll(path, { signal, everyMs, onProgress: onProgress && ((d) => onProgress(Number(d && d.progress) || 0, d)) });
 }
 
-/** GET `path` until it answers 200, handing each 202 body to `onProgress`; a 4xx/5xx throws once. */
+/** GET `path` (a string, or a function asked at every poll) until it answers 200, handing each
+ * 202 body to `onProgress`; a 4xx/5xx throws once. */
 async function poll(path, { onProgress, signal, everyMs = 400 } = {}) {
   for (;;) {
-    const { status, data } = await send(path, { signal, accept202: true });
+    const { status, data } = await send(typeof path === 'function' ? path() : path, { signal, accept202: true });
     if (status === 200) return data;
     if (onProgress) onProgress(data);
     await new Promise((resolve, reject) => {

@@ -9,7 +9,7 @@ import { getTrajectories } from './api.js';
 import { showError } from './errors.js';
 import { FrameCache } from './frames.js';
 import { groundTruthColor, modelColor } from './modes.js';
-import { forecastAt } from './predictions.js';
+import { drawable, forecastAt } from './predictions.js';
 import { addPainter, invalidate } from './render.js';
 import { state, subscribe } from './state.js';
 
@@ -180,7 +180,7 @@ function momentLabel() {
 function forecastLabel(frame) {
   for (const name of state.chosen) {
     const p = state.predictions.get(name);
-    const fc = p && p.status === 'ready' ? forecastAt(p, frame) : null;
+    const fc = drawable(p) ? forecastAt(p, frame) : null;
     if (fc) return ` · predicts ${fc.frames[0]}–${fc.frames[fc.frames.length - 1]}`;
   }
   return '';

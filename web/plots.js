@@ -9,7 +9,7 @@
 // out (time, ground truth and each model's value there) above the plots.
 
 import { groundTruthColor, modeColor, modelColor } from './modes.js';
-import { failedPredictions, forecastAt, valueForFrame } from './predictions.js';
+import { drawable, failedPredictions, forecastAt, valueForFrame } from './predictions.js';
 import { showPredictionProgress } from './progress.js';
 import { addPainter, invalidate } from './render.js';
 import { state, subscribe } from './state.js';
@@ -140,10 +140,16 @@ function paintPlot({ canvas, spec }) {
   const gt = groundTruthColor();
   const ready = state.chosen
     .map((name) => ({ name, pred: state.predictions.get(name) }))
-    .filter(({ pred }) => pred && pred.status === 'ready');
+    .filter(({ pred }) => drawable(pred));
+  let drawn = 0; // frames of the window where some model's value is drawn (data-drawn, tests)
   for (const { name, pred } of ready) {
-    line(g, x0, x0, x1, scale, yOf, modelColor(name), 1.2, (i) => valueForFrame(pred, spec.key, 0, i));
+    line(g, x0, x0, x1, scale, yOf, modelColor(name), 1.2, (i) => {
+      const v = valueForFrame(pred, spec.key, 0, i);
+      if (v !== null) drawn += 1;
+      return v;
+    });
   }
+  canvas.dataset.drawn = String(drawn);
   line(g, x0, x0, x1, scale, yOf, gt, 1.6, (i) => truth[i]);
   // the 10-step forecast of the moment at the playhead, on the frames it predicts
   const f = state.frame;
@@ -184,7 +190,7 @@ export function readout(frame) {
     const values = [`truth ${sig[spec.key][frame].toFixed(3)}`];
     for (const name of state.chosen) {
       const pred = state.predictions.get(name);
-      if (!pred || pred.status !== 'ready') continue;
+      if (!drawable(pred)) continue;
       const v = valueForFrame(pred, spec.key, 0, frame);
       values.push(`${name} ${v === null || Number.isNaN(v) ? '–' : v.toFixed(3)}`);
     }

@@ -4,6 +4,8 @@
 // then 10 motor), the `offsets` that place value k of moment t at frame t + offsets[k], and the
 // per-moment `error` and `split`. The page adds offsets; it never derives the alignment itself.
 // A prediction that failed keeps the server's reason (shown once, by Compare and the plots).
+// Progressive: the page asks for the frames around the playhead first (a window, renewed at every
+// poll, so a seek moves it); while the rest computes, the frames done so far are drawn.
 
 import { getPredictions } from './api.js';
 import { invalidate } from './render.js';
@@ -75,6 +77,40 @@ export function valueForFrame(pred, key, step, frame) {
   return pred.values[t * OUTPUTS + (key === 'motor' ? STEPS : 0) + step];
 }
 
+/** Whether a prediction has values to draw: ready, or computing with some frames done. */
+export const drawable = (pred) => Boolean(pred && pred.valid && (pred.status === 'ready' || pred.status === 'computing'));
+
+export const WINDOW = 60; // frames either side of the playhead predicted first (2 s at 30 Hz)
+
+/** The frames to ask for first: the playhead's neighbourhood. */
+export const windowAround = (frame, frames) => ({
+  start: Math.max(0, frame - WINDOW),
+  stop: Math.max(1, Math.min(frames || frame + WINDOW + 1, frame + WINDOW + 1)),
+});
+
+/**
+ * Merge a 202's window (frames start..stop-1, null where not done yet) into `entry`, which keeps
+ * the whole run's arrays so frames done earlier stay drawn after a seek.
+ */
+export function mergeWindow(entry, win, frames) {
+  if (!win || !Array.isArray(win.values) || !Array.isArray(win.offsets) || win.offsets.length !== STEPS) return false;
+  if (!entry.valid || entry.valid.length !== frames) {
+    Object.assign(entry, {
+      values: new Float32Array(frames * OUTPUTS), valid: new Uint8Array(frames),
+      offsets: Int32Array.from(win.offsets), stride: win.stride,
+    });
+  }
+  let added = 0;
+  win.values.forEach((row, k) => {
+    const t = win.start + k;
+    if (!row || row.length !== OUTPUTS || t >= frames || entry.valid[t]) return;
+    entry.values.set(row, t * OUTPUTS);
+    entry.valid[t] = 1;
+    added += 1;
+  });
+  return added > 0;
+}
+
 let controller = null;
 
 async function loadOne(run, model, signal) {
@@ -84,7 +120,13 @@ async function loadOne(run, model, signal) {
   try {
     const data = await getPredictions(run, model, {
       signal,
-      onProgress: (p) => { entry.progress = p; notify('predictions'); },
+      everyMs: 250,
+      window: () => windowAround(state.frame, state.frames),
+      onProgress: (p, body) => {
+        entry.progress = p;
+        if (state.run === run && mergeWindow(entry, body && body.window, state.frames)) invalidate();
+        notify('predictions');
+      },
     });
     Object.assign(entry, packPredictions(data), { status: 'ready', progress: 1 });
   } catch (err) {

@@ -26,7 +26,8 @@ def test_scores_equal_evaluate_on_the_validation_split(tmp_path: Path) -> None:
     shutil.copy(SAMPLE / "runs" / f"{RUN}.h5", ws / "runs")
     shutil.copy(SAMPLE / "runs" / "sim-07-direct-day-autonomous.h5", ws / "runs")  # not scored
     shutil.copytree(SAMPLE / "models", ws / "models")
-    server = start_server(ws, "--no-rerun", "--no-viser")
+    # fp32 (--no-int8): evaluate is PyTorch fp32; an int8 engine agrees only within its gate
+    server = start_server(ws, "--no-rerun", "--no-viser", "--no-int8")
     try:
         with httpx.Client(base_url=f"{server.url}/api/v1", timeout=60) as api:
             # relabel parts of the validation stretch, so every mode has validation moments
