@@ -19,7 +19,8 @@ MODEL = "multinet-sample"
 # one snapshot of the page: the steer plot draws model values while the model still computes
 DRAWN_WHILE_COMPUTING = """() => {
   const canvas = document.querySelector("canvas[data-plot='steer']");
-  const pending = document.querySelector("[data-plots-progress] [data-computing='multinet-sample']");
+  const pending = document.querySelector(
+    "[data-plots-progress] [data-computing='multinet-sample']");
   const drawn = Number(canvas && canvas.dataset.drawn || 0);
   return drawn > 0 && pending && Number(pending.dataset.progress) < 1
     ? { drawn, progress: Number(pending.dataset.progress) } : null;
