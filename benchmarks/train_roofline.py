@@ -112,22 +112,24 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     fwd, counted = forward_flops(), train_step_flops()
-    gflops = sgemm(device)
+    before = sgemm(device)
+    steps = step_variants(device, args.batch, args.steps, args.threads)
+    gflops = (before + sgemm(device)) / 2  # before and after: other load may change meanwhile
     roof = gflops * 1e9 / (3 * fwd)
     print(f"{device}: sgemm {gflops:.1f} GFLOP/s ({args.threads} threads); Z2Color forward "
           f"{fwd / 1e6:.0f} MFLOP, forward+backward counted {counted / 1e6:.0f} MFLOP "
           f"({counted / fwd:.2f}x)")
     print(f"  roofline (3x forward): {roof:.1f} samples/s; with the counted FLOPs "
           f"{gflops * 1e9 / counted:.1f} samples/s")
-    for name, rate in step_variants(device, args.batch, args.steps, args.threads).items():
+    for name, rate in steps.items():
         print(f"  train_step {name:30s} {rate:7.1f} samples/s  x{rate / roof:.2f} of the roofline")
     runs = sorted((sample_data_dir() / "runs").glob("*.h5"))
     base = TrainConfig(save=False, epochs=1, batch_size=args.batch, device=args.device,
                        moments_per_epoch=args.moments, threads=args.threads)
     for workers in (0, 1):
         rate = trainer_rate(runs, replace(base, num_workers=workers))
-        print(f"  trainer, num_workers {workers} ({'inline' if not workers else 'off the path'}"
-              f" data)       {rate:7.1f} samples/s  x{rate / roof:.2f} of the roofline")
+        name = f"num_workers {workers} ({'inline data' if not workers else 'data off the path'})"
+        print(f"  trainer    {name:30s} {rate:7.1f} samples/s  x{rate / roof:.2f} of the roofline")
     print(f"  (batch {args.batch}, {args.steps} interleaved steps per variant; the trainer on "
           f"{args.moments} moments of {len(runs)} sample runs)")
 

@@ -27,7 +27,7 @@ from multinet.moment_images import MomentImages
 from multinet.predict import OUTPUTS, predict_span
 from multinet.runs import Run
 
-CHUNK = 32  # moments per step: ~0.1-0.3 s of work, so a seek is served within one step
+CHUNK = 16  # moments per step: ~0.1-0.5 s of work, so a seek is served within one step
 IDLE_WAIT = 2.0  # seconds between asks for background work when there is none
 
 
