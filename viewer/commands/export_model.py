@@ -4,6 +4,9 @@ Writes one file that runs without multinet-view (onnxruntime or torch.jit; see
 examples/car_loop.py), after checking it against PyTorch on real moments (max abs difference
 <= 1e-4) and timing both at batch 1. An MTL checkpoint exports its whole group (one network
 per mode, in one file). The report is printed and written beside the file as FILE.json.
+With `--int8` (onnx) the file is statically quantized int8 for cars with int8 runtimes,
+calibrated on the runs and written only if it passes the accuracy gate against fp32
+(`multinet.quantize`; docs/PERFORMANCE.md).
 """
 
 from __future__ import annotations
