@@ -127,9 +127,12 @@ def main() -> None:
     base = TrainConfig(save=False, epochs=1, batch_size=args.batch, device=args.device,
                        moments_per_epoch=args.moments, threads=args.threads)
     for workers in (0, 1):
+        before = sgemm(device)  # around each trainer run: the load moves within minutes
         rate = trainer_rate(runs, replace(base, num_workers=workers))
+        local = (before + sgemm(device)) / 2 * 1e9 / (3 * fwd)
         name = f"num_workers {workers} ({'inline data' if not workers else 'data off the path'})"
-        print(f"  trainer    {name:30s} {rate:7.1f} samples/s  x{rate / roof:.2f} of the roofline")
+        print(f"  trainer    {name:30s} {rate:7.1f} samples/s  x{rate / local:.2f} of the roofline"
+              f" ({local:.1f} samples/s, sgemm measured around it)")
     print(f"  (batch {args.batch}, {args.steps} interleaved steps per variant; the trainer on "
           f"{args.moments} moments of {len(runs)} sample runs)")
 

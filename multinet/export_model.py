@@ -28,7 +28,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 import torch
@@ -164,18 +164,24 @@ def to_torchscript_bytes(graph: DrivingGraph, meta: dict) -> bytes:
 Runner = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
+def onnx_session(model: bytes | Path, threads: int | None = None) -> Any:
+    """An onnxruntime CPU session of an ONNX file or its bytes (fp32 or int8)."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise ExportError("running an ONNX file needs onnxruntime: pip install "
+                          "'multinet-view[export]'") from None
+    options = ort.SessionOptions()
+    if threads:
+        options.intra_op_num_threads = threads
+    source = model if isinstance(model, bytes) else str(model)
+    return ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+
+
 def load_runner(path: Path, fmt: ExportFormat, threads: int | None = None) -> Runner:
     """The exported file, loaded by its own runtime: (images, mode) numpy -> (B, 20) numpy."""
     if fmt == "onnx":
-        try:
-            import onnxruntime as ort
-        except ImportError:
-            raise ExportError("running an ONNX file needs onnxruntime: pip install "
-                              "'multinet-view[export]'") from None
-        options = ort.SessionOptions()
-        if threads:
-            options.intra_op_num_threads = threads
-        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        session = onnx_session(path, threads)
         return lambda images, mode: session.run(None, {"images": images, "mode": mode})[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -332,6 +338,7 @@ __all__ = [
     "export_model",
     "load_runner",
     "model_for_checkpoint",
+    "onnx_session",
     "read_export_metadata",
     "real_moments",
 ]

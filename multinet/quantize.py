@@ -31,6 +31,7 @@ from multinet.export_model import (
     ExportError,
     driving_graph,
     export_metadata,
+    onnx_session,
     to_onnx_bytes,
 )
 from multinet.moments import MomentConfig, MomentDataset
@@ -90,16 +91,7 @@ class OnnxPredictor:
 
     def __init__(self, model: bytes | Path, modes: Sequence[str], *, name: str = "the model",
                  threads: int | None = None) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError:
-            raise QuantizeError("the int8 path needs onnxruntime: pip install "
-                                "'multinet-view[export]'") from None
-        options = ort.SessionOptions()
-        if threads:
-            options.intra_op_num_threads = threads
-        source = model if isinstance(model, bytes) else str(model)
-        self.session = ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+        self.session = onnx_session(model, threads)
         self.modes, self.name = list(modes), name
 
     def __call__(self, images: torch.Tensor, modes: torch.Tensor) -> torch.Tensor:

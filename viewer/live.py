@@ -36,7 +36,7 @@ import numpy as np
 
 from multinet.predict import RunPrediction
 from viewer.int8_gate import Engine, Int8Gates
-from viewer.prediction_queue import PredictionQueue, RunJob
+from viewer.prediction_queue import CHUNK, PredictionQueue, RunJob
 from viewer.store import OpenRun, RunStore
 from viewer.workspace import Workspace
 
@@ -261,7 +261,7 @@ class LiveModels:
         if interactive:
             self._opened(model, entry.name)
         job = RunJob(key, predict, entry.path, modes, interactive=interactive,
-                     focus=0 if focus is None else focus,
+                     focus=0 if focus is None else focus, chunk=min(self.batch, CHUNK),
                      on_done=lambda v: self._finish(key, entry, v, state.behavioral, config),
                      on_fail=lambda e: self._failure(key, entry, e))
         return Pending(self.queue.submit(job))

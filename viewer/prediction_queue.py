@@ -43,14 +43,15 @@ class RunJob:
     on_fail: Callable[[BaseException], None]
     interactive: bool = True
     focus: int = 0
+    chunk: int = CHUNK  # moments per step
     asked: float = field(default_factory=time.monotonic)
 
     def __post_init__(self) -> None:
         n = len(self.modes)
         self.values = np.full((n, OUTPUTS), np.nan, np.float32)  # (N, 20); NaN: not yet
         self.done = np.zeros(n, bool)  # (N,) frames predicted
-        starts = np.arange(0, n, CHUNK)
-        self._chunks = [(int(a), int(min(a + CHUNK, n))) for a in starts]
+        starts = np.arange(0, n, max(1, self.chunk))
+        self._chunks = [(int(a), int(min(a + self.chunk, n))) for a in starts]
         self._left = set(range(len(self._chunks)))
         self._run: Run | None = None
         self._images: MomentImages | None = None

@@ -30,7 +30,7 @@ class Settings:
     max_training_jobs: int = 1  # one CPU-heavy job at a time on a small machine; the rest queue
     max_export_jobs: int = 2
     max_queued_jobs: int = 32  # jobs waiting to start; POST /jobs beyond answers 429
-    predict_batch: int = 64  # moments per forward pass when predicting a whole run
+    predict_batch: int = 64  # moments per forward pass for a whole run (at most the chunk, 16)
     device: str = "auto"  # where the live model runs: auto (cuda when present), cpu, cuda, cuda:1
     max_body_bytes: int = 1 << 20  # a request body; the largest the page sends is a few KB
     int8: bool = True  # predict through onnxruntime int8 where a model's int8 file passes its gate

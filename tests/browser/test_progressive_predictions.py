@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.browser.conftest import VIEWPORT, Console, Server, _start, _stop, screenshot
+from tests.browser import conftest as ui
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
 RUN = "sim-03-furtive-evening-expert"
@@ -28,32 +28,30 @@ DRAWN_WHILE_COMPUTING = """() => {
 
 
 @pytest.fixture(scope="module")
-def sample_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    if not Path("/usr/bin/chromium").exists():
-        pytest.skip("Debian's chromium is missing")
+def sample_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ui.Server]:
+    ui._need_chromium()
     root = tmp_path_factory.mktemp("progressive") / "workspace"
-    for sub in ("runs", "models", "results", "recordings"):
-        (root / sub).mkdir(parents=True)
-    shutil.copy(SAMPLE / "runs" / f"{RUN}.h5", root / "runs")
-    shutil.copy(SAMPLE / "models" / f"{MODEL}.safetensors", root / "models")
-    server = _start(root, 90, "--no-int8")  # fp32: the slower engine, the longer the wait
+    for source in (SAMPLE / "runs" / f"{RUN}.h5", SAMPLE / "models" / f"{MODEL}.safetensors"):
+        (root / source.parent.name).mkdir(parents=True)
+        shutil.copy(source, root / source.parent.name)  # the server makes the other folders
+    server = ui._start(root, 90, "--no-int8")  # fp32: the slower engine, the longer the wait
     yield server
-    _stop(server.proc)
+    ui._stop(server.proc)
 
 
 def test_predictions_near_the_playhead_are_drawn_before_the_run_is_done(
-    browser, sample_server: Server  # noqa: ANN001
+    browser, sample_server: ui.Server  # noqa: ANN001
 ) -> None:
-    context = browser.new_context(viewport=VIEWPORT)
+    context = browser.new_context(viewport=ui.VIEWPORT)
     page = context.new_page()
-    console = Console(sample_server.url)
+    console = ui.Console(sample_server.url)
     page.on("console", console.on_console)
     page.on("pageerror", console.on_page_error)
     page.goto(f"{sample_server.url}/?run={RUN}&frame=600&models={MODEL}")
     page.wait_for_selector("body[data-ready='true']", timeout=60_000)
     seen = page.wait_for_function(DRAWN_WHILE_COMPUTING, timeout=60_000, polling=50).json_value()
     assert seen["drawn"] > 0 and seen["progress"] < 1, seen
-    screenshot(page, "30-progressive-predictions")
+    ui.screenshot(page, "30-progressive-predictions")
     # then the whole run: the progress line goes, the plot keeps drawing
     page.wait_for_selector("[data-plots-progress][data-waiting='0']", state="attached",
                            timeout=240_000)
