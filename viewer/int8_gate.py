@@ -164,8 +164,15 @@ class Int8Gates:
             f.exception(timeout=timeout)
 
     def stop(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+        """End a preparation still running: the server must not wait minutes for it to exit
+        (what it would have written is written atomically or not at all)."""
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 __all__ = ["Engine", "Int8Gates"]
