@@ -4,14 +4,16 @@ Per checkpoint stamp (the model files' names, sizes and times), once: the model 
 calibrated on the workspace's runs and gated (`multinet.quantize.prepare_int8`) in a child
 process at the lowest CPU priority, so it never slows what a person asked for. The result
 (gate.json, and model.int8.onnx when it passed) is cached under
-`WORKSPACE/.cache/int8/<model>-<stamp>-<tolerance>/`, so a restarted server only loads it. Until the
-result is in, and whenever it failed, fp32 PyTorch predicts; the model card says which and why.
+`WORKSPACE/.cache/int8/<model>-<stamp>-<tolerance>/`, so a restarted server only loads it.
+Until the result is in, and whenever it failed, fp32 PyTorch predicts; the model card says
+which and why.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -35,7 +37,17 @@ class Engine:
     gate: dict | None = None  # the gate's figures, once it ran
 
     def public(self) -> dict:
-        return {"path": self.path, "reason": self.reason, "gate": self.gate}
+        """As the API sends it: JSON has no NaN or infinity (a gate with no moments has no
+        worst difference), so those are null."""
+        return {"path": self.path, "reason": self.reason, "gate": _finite(self.gate)}
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _lowest_priority() -> None:
