@@ -16,6 +16,12 @@ from viewer.viewers import ViewServices
 from viewer.workspace import Workspace
 
 
+def _tolerance(settings: Settings):  # noqa: ANN202 - multinet.quantize is imported late
+    from multinet.quantize import GateTolerance
+
+    return GateTolerance(loss_rel=settings.int8_loss_rel, max_abs=settings.int8_max_abs)
+
+
 @dataclass
 class Services:
     settings: Settings
@@ -39,7 +45,8 @@ class Services:
     def create(settings: Settings) -> Services:
         workspace = Workspace.open(settings.workspace)
         store = RunStore(workspace)
-        live = LiveModels(workspace, store, batch=settings.predict_batch, device=settings.device)
+        live = LiveModels(workspace, store, batch=settings.predict_batch, device=settings.device,
+                          int8=settings.int8, int8_tolerance=_tolerance(settings))
         jobs = JobManager(
             workspace,
             max_training=settings.max_training_jobs,
