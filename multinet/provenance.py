@@ -1,0 +1,84 @@
+"""Which labels a model learned from: one digest of a run's effective labels and exclusions.
+
+A run file never changes, but its labels do (multinet/labels.py keeps edits in a sidecar), so a
+model trained on Monday and the run as labelled on Tuesday may disagree. Training records, per
+run, the run id, the sidecar's version and `labels_digest` of what it trained on; the viewer
+computes the same digest now and calls the model stale when any differ. The digest covers the
+effective behavioral modes and the excluded frames, not the version number: undoing an edit
+brings the old digest back, and a model trained before the edit is current again.
+
+`labels_digest` is the one function that computes it: the viewer's caches (viewer/store.py) key
+on it too, so a prediction, a health report and a model's provenance agree on "these labels".
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from multinet.labels import Labels, load_labels
+from multinet.runs import Run
+
+PROVENANCE_VERSION = 1  # bump when the digest's input changes: old digests then all differ
+DIGEST_CHARS = 16  # 64 bits: a cache key and a comparison, not a signature
+
+
+def excluded_frames(labels: Labels, n_frames: int) -> np.ndarray:
+    """(n,) bool: frames a person excluded from training (issue 15 part 1).
+
+    The one place health and provenance read exclusions from the labels, so when the sidecar
+    learns exclusion ranges only this function changes. Until then no frame is excluded.
+    """
+    return np.zeros(n_frames, dtype=bool)
+
+
+def labels_digest(behavioral: np.ndarray, excluded: np.ndarray) -> str:
+    """A short hex digest of effective per-frame modes and the excluded frames."""
+    h = hashlib.sha256(f"multinet-labels-digest/{PROVENANCE_VERSION}/".encode())
+    h.update(np.ascontiguousarray(behavioral, dtype=np.uint8).tobytes())
+    h.update(np.packbits(np.asarray(excluded, dtype=bool)).tobytes())
+    return h.hexdigest()[:DIGEST_CHARS]
+
+
+def run_labels(run: Run, labels: Labels | None = None) -> dict:
+    """One run's entry of a snapshot: file name, run id, labels version and digest."""
+    labels = load_labels(run) if labels is None else labels
+    behavioral = labels.apply_to(run.behavioral)
+    return {
+        "run": run.path.stem,
+        "run_id": run.run_id,
+        "labels_version": labels.version,
+        "digest": labels_digest(behavioral, excluded_frames(labels, len(run))),
+    }
+
+
+def snapshot(paths: Sequence[str | os.PathLike[str]]) -> dict:
+    """What a model trains on: every run's labels entry and one digest over all of them."""
+    entries = []
+    for path in paths:
+        with Run(Path(path)) as run:
+            entries.append(run_labels(run))
+    return {"version": PROVENANCE_VERSION, "runs": entries, "digest": combined(entries)}
+
+
+def combined(entries: Sequence[Mapping]) -> str:
+    """One digest over a snapshot's runs (order-free: the same runs listed differently agree)."""
+    pairs = sorted((str(e.get("run_id")), str(e.get("digest"))) for e in entries)
+    return hashlib.sha256(json.dumps(pairs).encode()).hexdigest()[:DIGEST_CHARS]
+
+
+def changed_runs(recorded: Mapping, current: Mapping[str, str | None]) -> list[str]:
+    """Runs of a recorded snapshot whose labels differ now: `current` maps run id -> digest
+    (None: the run is no longer in the workspace, which also counts as changed)."""
+    out = []
+    for entry in recorded.get("runs", []) if isinstance(recorded, Mapping) else []:
+        if not isinstance(entry, Mapping):
+            continue
+        if current.get(str(entry.get("run_id"))) != entry.get("digest"):
+            out.append(str(entry.get("run", entry.get("run_id"))))
+    return out

@@ -1,0 +1,138 @@
+"""The health report on real run files: planted flicker, stills, jerks, gaps and mislabelled
+stretches are found; the sample's clean expert runs give nothing."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from multinet.health import (
+    FLICKER_SECONDS,
+    RunData,
+    finding_counts,
+    mode_totals,
+    report,
+)
+from multinet.labels import apply_edit
+from multinet.runs import Run, RunWriter, list_runs
+
+SAMPLE = Path(__file__).resolve().parents[3] / "sample_data" / "runs"
+
+
+def copy_run(src: Path, dst: Path, *, motor: np.ndarray | None = None,
+             timestamps: np.ndarray | None = None, steer: np.ndarray | None = None,
+             behavioral: np.ndarray | None = None, lead: bool = True) -> Path:
+    """A new run file with a sample run's signals (some replaced) and small blank frames."""
+    with Run(src) as r:
+        t = r.timestamps if timestamps is None else timestamps
+        s = r.steer if steer is None else steer
+        m = r.motor if motor is None else motor
+        b = r.behavioral if behavioral is None else behavioral
+        o = r.operation
+        extra = {k: r.dataset(k) for k in ("sim/lead", "sim/speed") if lead or k != "sim/lead"}
+    if motor is not None:
+        extra.pop("sim/speed")  # the speed would contradict the planted motor
+    blank = np.zeros((8, 8, 3), np.uint8)
+    with RunWriter(dst, height=8, width=8, source="test") as w:
+        for i in range(len(t)):
+            w.append(blank, blank, timestamp=float(t[i]), steer=float(s[i]), motor=float(m[i]),
+                     behavioral=int(b[i]), operation=int(o[i]))
+        for k, v in extra.items():
+            if v is not None:
+                w.add_dataset(k, v)
+    return dst
+
+
+@pytest.fixture
+def workspace(tmp_path: Path) -> Path:
+    """The sample's expert runs, copied (the planted runs join them)."""
+    for p in list_runs(SAMPLE):
+        if "expert" in p.name:
+            shutil.copy(p, tmp_path / p.name)
+    return tmp_path
+
+
+def health_of(folder: Path) -> dict:
+    runs = [Run(p) for p in list_runs(folder)]
+    try:
+        return {h.run: h for h in report([RunData.of(r.path.stem, r) for r in runs])}
+    finally:
+        for r in runs:
+            r.close()
+
+
+def kinds(h) -> list[str]:  # noqa: ANN001 - a RunHealth
+    return [f.kind for f in h.findings]
+
+
+def test_clean_expert_runs_have_no_findings(workspace: Path) -> None:
+    reports = health_of(workspace)
+    for name in ("sim-01-direct-day-expert", "sim-02-follow-day-wet-expert",
+                 "sim-03-furtive-evening-expert", "sim-04-direct-night-expert",
+                 "sim-05-follow-evening-expert"):
+        assert reports[name].findings == [], (name, reports[name].findings)
+        assert reports[name].usable_moments > 900  # 930 frames, all expert, no gaps
+    # sim-06's furtive expert drives at 2.3 m/s until it finds a shrub edge (docs/SIMULATOR.md):
+    # the one furtive run beside it never does, so its first 12 s are reported, and nothing else
+    assert kinds(reports["sim-06-furtive-day-mud-expert"]) == ["speed"]
+    assert reports["sim-06-furtive-day-mud-expert"].findings[0].start == 0
+
+
+def test_planted_flicker_still_jerk_and_gap(workspace: Path) -> None:
+    src = SAMPLE / "sim-01-direct-day-expert.h5"
+    with Run(src) as r:
+        b, m, s, t = (np.array(x) for x in (r.behavioral, r.motor, r.steer, r.timestamps))
+    b[400:410] = 2  # 0.33 s of furtive inside direct driving: a mis-click
+    m[600:720] = 0.5  # 4 s standing
+    s[200:260] = np.where(np.arange(60) % 2, 0.2, 0.8)  # 2 s of steering flipped every frame
+    t[800:] += 0.5  # 15 frames' worth dropped after frame 799
+    copy_run(src, workspace / "planted.h5", behavioral=b, motor=m, steer=s, timestamps=t)
+    h = health_of(workspace)["planted"]
+    by = {f.kind: f for f in h.findings}
+    assert by["flicker"].start == 400 and by["flicker"].stop == 410
+    assert by["flicker"].mode == "furtive"
+    assert 600 <= by["still"].start <= 605 and by["still"].stop == 720
+    assert "4.0 s" in by["still"].message
+    assert by["jerk"].start <= 205 and by["jerk"].stop >= 255 and "steer" in by["jerk"].message
+    assert (by["gap"].start, by["gap"].stop) == (799, 801) and "15 frames" in by["gap"].message
+    assert h.usable_moments == 919 - 11  # no moment spans the gap: t = 790..800 are lost
+    assert 10 / 30 < FLICKER_SECONDS
+
+
+def test_planted_mislabelled_stretch_through_the_sidecar(workspace: Path) -> None:
+    """Slow furtive driving relabelled direct (a real sidecar edit) is unlike direct's speed,
+    learnt from the other runs; the same stretch as recorded is fine."""
+    path = copy_run(SAMPLE / "sim-03-furtive-evening-expert.h5", workspace / "relabelled.h5")
+    assert health_of(workspace)["relabelled"].findings == []
+    with Run(path) as run:
+        apply_edit(run, 300, 600, 0, version=0)  # direct
+    h = health_of(workspace)["relabelled"]
+    assert kinds(h) == ["speed"]
+    f = h.findings[0]
+    assert f.mode == "direct" and 290 <= f.start <= 320 and 580 <= f.stop <= 600
+    assert "usual for furtive" in f.message
+
+
+def test_follow_without_lead_car(workspace: Path) -> None:
+    """A direct run (the simulator recorded no lead car) partly labelled follow."""
+    src = SAMPLE / "sim-01-direct-day-expert.h5"
+    with Run(src) as r:
+        b = np.array(r.behavioral)
+    b[300:500] = 1
+    copy_run(src, workspace / "nolead.h5", behavioral=b)
+    h = health_of(workspace)["nolead"]
+    lead = [f for f in h.findings if f.kind == "lead"]
+    assert [(f.start, f.stop, f.mode) for f in lead] == [(300, 500, "follow")]
+    assert "no lead car" in lead[0].message
+
+
+def test_totals_per_mode(workspace: Path) -> None:
+    reports = list(health_of(workspace).values())
+    totals = {m.mode: m for m in mode_totals(reports)}
+    assert set(totals) == {"direct", "follow", "furtive"}
+    assert totals["direct"].seconds == pytest.approx(2 * 930 / 30, rel=0.01)
+    assert totals["direct"].usable_moments == 2 * 919
+    assert finding_counts(reports) == {"speed": 1}
