@@ -81,7 +81,8 @@ def run_trial(config_dict: dict, threads: int | None = None) -> dict:
     return {"kind": config.kind, "seed": config.seed, "parameters": result.parameters,
             "curves": _curves(result.history, config.mode_names),
             "train_loss": [r["train_loss"] for r in result.history],
-            "seconds": sum(r["seconds"] for r in result.history)}
+            "seconds": sum(r["seconds"] for r in result.history),
+            "provenance": result.provenance}
 
 
 def _trial_path(config: ExperimentConfig, trial: int, kind: str) -> Path:
@@ -161,7 +162,16 @@ def summarize(config: ExperimentConfig, results: dict) -> dict:
         "parameters": parameter_counts(config.train.mode_names),
         "epochs": config.train.epochs, "modes": list(modes), "curves": curves, "delta": delta,
         "trials": {f"{t}-{k}": r for (t, k), r in sorted(results.items())},
+        "provenance": _provenance(results),
     }
+
+
+def _provenance(results: dict) -> dict:
+    """The labels the trials learned from (multinet.provenance.snapshot): the first trial's,
+    and whether every trial saw the same (a resumed experiment may mix older trials in)."""
+    snaps = [r.get("provenance") or {} for _, r in sorted(results.items())]
+    first = snaps[0] if snaps else {}
+    return {**first, "trials_agree": all(s.get("digest") == first.get("digest") for s in snaps)}
 
 
 def _csv(rows: list[list]) -> bytes:

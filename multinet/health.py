@@ -428,3 +428,14 @@ def finding_counts(reports: Sequence[RunHealth]) -> Mapping[str, int]:
         for f in r.findings:
             out[f.kind] = out.get(f.kind, 0) + 1
     return out
+
+
+def thresholds() -> dict[str, float]:
+    """The named thresholds, as a report shows them beside its findings."""
+    return {
+        "still_seconds": STILL_SECONDS, "still_speed": STILL_SPEED, "still_motor": STILL_MOTOR,
+        "jerk_window_s": JERK_WINDOW_S, "jerk_limit": JERK_LIMIT,
+        "flicker_seconds": FLICKER_SECONDS, "lead_min_seconds": LEAD_MIN_SECONDS,
+        "speed_window_s": SPEED_WINDOW_S, "speed_min_seconds": SPEED_MIN_SECONDS,
+        "speed_tail": SPEED_TAIL, "speed_margin": SPEED_MARGIN,
+    }

@@ -48,6 +48,7 @@ from multinet.modes import BEHAVIORAL_NAMES
 from multinet.moments import MomentConfig, MomentDataset
 from multinet.nets import Head, Kind, NetConfig, build_net, count_parameters, mode_tensor
 from multinet.predict import ModeMap, ModeMapError
+from multinet.provenance import snapshot
 from multinet.sampling import ModeBalancedBatchSampler
 
 Event = dict
@@ -169,6 +170,7 @@ class TrainResult:
     parameters: int
     resumed_from: tuple[int, int] | None  # (epoch, step) the run went on from, if resumed
     nets: list[nn.Module] = field(default_factory=list, repr=False)  # trained, unwrapped
+    provenance: dict = field(default_factory=dict)  # multinet.provenance.snapshot it trained on
 
 
 def choose_device(name: str) -> torch.device:
@@ -446,7 +448,9 @@ def _load_state(config: TrainConfig, members: list[Member], fingerprint: str) ->
 
 
 def _checkpoint_meta(config: TrainConfig, member: Member, epoch: int, history: list[dict],
-                     fingerprint: str) -> dict:
+                     fingerprint: str, provenance: dict) -> dict:
+    """What a checkpoint says of itself; `provenance` is the labels it learned from
+    (multinet.provenance.snapshot), which the split fingerprint leaves out."""
     meta = {
         "kind": config.kind, "modes": list(config.mode_names), "epoch": epoch,
         "epochs": config.epochs, "seed": config.seed, "split_fingerprint": fingerprint,
@@ -454,10 +458,23 @@ def _checkpoint_meta(config: TrainConfig, member: Member, epoch: int, history: l
         "config": member.module.config.to_dict(), "train_config": config.to_dict(),
         "parameters": count_parameters(member.module), "name": config.run_name,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "torch": torch.__version__,
+        "provenance": provenance,
     }
     if member.mode is not None:
         meta |= {"group": config.run_name, "mode": config.mode_names[member.mode]}
     return meta
+
+
+def _labels_snapshot(config: TrainConfig, dataset: MomentDataset) -> dict:
+    """The labels the datasets were indexed with; refused if an edit landed in between."""
+    snap = snapshot(config.runs)
+    versions = [e["labels_version"] for e in snap["runs"]]
+    if versions != list(dataset.labels_versions):
+        changed = [e["run"] for e, v in zip(snap["runs"], dataset.labels_versions, strict=True)
+                   if e["labels_version"] != v]
+        raise TrainError(f"the labels of {', '.join(changed)} changed while training started; "
+                         "start it again")
+    return snap
 
 
 def checkpoint_paths(config: TrainConfig) -> list[Path]:
@@ -517,6 +534,7 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
         raise TrainError(f"{len(train_ds)} training moments, fewer than batch size "
                          f"{config.batch_size}; lower --batch-size or add runs")
     fingerprint = train_ds.fingerprint()
+    provenance = _labels_snapshot(config, train_ds)
     try:  # the dataset's BehavioralMode -> positions in config.mode_names (-1: not trained)
         mode_map = ModeMap(config.mode_names, config.run_name)
     except ModeMapError as e:
@@ -567,7 +585,8 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
         partial = [0.0] * (2 * len(members))
         if config.save and dist.rank == 0:
             for member, path in zip(members, checkpoint_paths(config), strict=True):
-                meta = _checkpoint_meta(config, member, epoch + 1, history, fingerprint)
+                meta = _checkpoint_meta(config, member, epoch + 1, history, fingerprint,
+                                        provenance)
                 dtype = torch.float16 if config.checkpoint_dtype == "float16" else None
                 save_checkpoint(path, member.module, meta, dtype=dtype)
             _save_state(config, members, epoch + 1, 0, partial, history, fingerprint)
@@ -581,7 +600,7 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
                            "parameters": params})
     return TrainResult(config.run_name, config.kind, paths, history, params,
                        (start_epoch, start_step) if state is not None else None,
-                       [m.module for m in members])
+                       [m.module for m in members], provenance)
 
 
 def parameter_digest(nets: Sequence[nn.Module]) -> str:

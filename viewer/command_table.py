@@ -11,6 +11,7 @@ COMMANDS: dict[str, str] = {
     "serve": "viewer.commands.serve",
     "info": "viewer.commands.info",
     "validate": "viewer.commands.validate",
+    "health": "viewer.commands.health",
     "sample": "viewer.commands.sample",
     "train": "viewer.commands.train",
     "experiment": "viewer.commands.experiment",

@@ -117,6 +117,9 @@ class ModelPublic(BaseModel):
     meta: dict[str, Any] = {}
     error: str | None = None
     color: str | None = None  # viewer.palette.model_colors over the workspace's model names
+    provenance: dict[str, Any] | None = None  # the labels it trained on (multinet.provenance)
+    labels_changed: bool | None = None  # null: trained before models recorded provenance
+    changed_runs: list[str] = []  # runs whose labels differ now (or that are gone)
 
 
 class PredictionsComputing(BaseModel):
@@ -326,3 +329,49 @@ class DriveRetrainIn(BaseModel):
     fine_tune: bool = Field(
         True, description="start from the weights of the model that drove (the paper's DAgger); "
                           "false: train a fresh model of its kind")
+
+
+class FindingPublic(BaseModel):
+    """One finding of the health report: frames [start, stop) of `run`, their mode, and why."""
+
+    kind: Literal["still", "jerk", "gap", "flicker", "lead", "speed"]
+    start: int
+    stop: int
+    mode: str
+    message: str
+
+
+class ModeHealthPublic(BaseModel):
+    mode: str
+    seconds: float
+    usable_moments: int
+    correction_seconds: float
+    findings: int
+
+
+class RunHealthPublic(BaseModel):
+    run: str
+    frames: int
+    seconds: float
+    usable_moments: int
+    corrections: int
+    corrections_per_minute: float
+    correction_seconds: float
+    excluded_frames: int
+    modes: list[ModeHealthPublic]
+    findings: list[FindingPublic]
+
+
+class UnreadablePublic(BaseModel):
+    run: str
+    error: str
+
+
+class HealthReportPublic(BaseModel):
+    """The workspace's health: every run's report, totals per mode, findings per kind."""
+
+    runs: list[RunHealthPublic]
+    modes: list[ModeHealthPublic]
+    counts: dict[str, int]
+    unreadable: list[UnreadablePublic]
+    thresholds: dict[str, float]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from viewer.health_reports import HealthReports
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_drive import LiveConfig
@@ -23,10 +24,12 @@ class Services:
     jobs: JobManager
     views: ViewServices
     drives: LiveSessions = field(init=False)  # the live drive, its views and who steers it
+    health: HealthReports = field(init=False)  # the dataset health report, cached per run
     drive_autostart: LiveConfig | None = None  # `multinet-view drive`: starts with the server
 
     def __post_init__(self) -> None:
         self.drives = LiveSessions(self)
+        self.health = HealthReports(self.store)
 
     @staticmethod
     def create(settings: Settings) -> Services:

@@ -9,7 +9,6 @@ reason until it changes, so a hostile file is examined once, not on every list r
 
 from __future__ import annotations
 
-import hashlib
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from multinet.labels import Labels, labels_path, load_labels
+from multinet.provenance import excluded_frames, labels_digest
 from multinet.runs import Run, RunFormatError, RunSummary
 from viewer.workspace import Workspace
 
@@ -41,7 +41,7 @@ class LabelState:
 
     labels: Labels
     behavioral: np.ndarray  # (N,) uint8, effective
-    digest: str  # of the effective modes: a cache key that changes when the labels do
+    digest: str  # multinet.provenance.labels_digest: a cache key that changes with the labels
     summary: RunSummary
 
 
@@ -65,7 +65,7 @@ class OpenRun:
             state = LabelState(
                 labels,
                 behavioral,
-                hashlib.sha1(behavioral.tobytes()).hexdigest()[:16],
+                labels_digest(behavioral, excluded_frames(labels, len(self.run))),
                 self.run.summary(behavioral),
             )
             self._labels = (stamp, state)

@@ -3,6 +3,7 @@
 from viewer.routers import (
     drive,
     health,
+    health_report,
     jobs,
     labels,
     models,
@@ -15,6 +16,7 @@ from viewer.routers import (
 
 ROUTERS = (
     health.router,
+    health_report.router,
     runs.router,
     labels.router,
     models.router,

@@ -6,8 +6,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Path
 
-from viewer.deps import LiveDep
+from viewer.deps import LiveDep, StoreDep
 from viewer.live import ModelNotFound
+from viewer.model_provenance import staleness
 from viewer.palette import model_colors, public
 from viewer.schemas import ErrorPublic, ModelPublic, PalettePublic
 
@@ -16,9 +17,14 @@ palette_router = APIRouter(prefix="/palette", tags=["palette"])
 MODEL_NOT_FOUND = {404: {"model": ErrorPublic, "description": "unknown model"}}
 
 
-def model_public(info: Any, color: str | None = None) -> ModelPublic:
-    """A model as the API shows it; an unreadable checkpoint keeps its name and its error."""
+def model_public(info: Any, color: str | None = None,
+                 stale: tuple[bool | None, list[str]] = (None, [])) -> ModelPublic:
+    """A model as the API shows it; an unreadable checkpoint keeps its name and its error.
+
+    `stale` is viewer.model_provenance.staleness: have its runs' labels changed since training?
+    """
     meta = dict(info.meta)
+    provenance = meta.get("provenance")
     epoch = meta.get("epoch")
     metrics = meta.get("metrics")
     return ModelPublic(
@@ -27,28 +33,38 @@ def model_public(info: Any, color: str | None = None) -> ModelPublic:
         modes=list(info.modes),
         epoch=int(epoch) if isinstance(epoch, (int, float)) else None,
         metrics=metrics if isinstance(metrics, dict) else {},
-        meta={k: v for k, v in meta.items() if k not in ("metrics",)},
+        meta={k: v for k, v in meta.items() if k not in ("metrics", "provenance")},
         error=info.error,
         color=color,
+        provenance=provenance if isinstance(provenance, dict) else None,
+        labels_changed=stale[0],
+        changed_runs=stale[1],
     )
 
 
 @router.get("", response_model=list[ModelPublic])
-def read_models(live: LiveDep) -> list[ModelPublic]:
+def read_models(live: LiveDep, store: StoreDep) -> list[ModelPublic]:
     """Every model in models/ (an MTL group of per-mode networks is one model), each with its
-    colour; a checkpoint that cannot be read is listed with its `error`."""
+    colour and whether its runs' labels changed since it was trained; a checkpoint that cannot
+    be read is listed with its `error`."""
     infos = live.models()
     colors = model_colors(info.name for info in infos)
-    return [model_public(info, colors[info.name]) for info in infos]
+    names = store.names()
+    return [model_public(info, colors[info.name], staleness(store, info.meta, names))
+            for info in infos]
 
 
 @router.get("/{model}", response_model=ModelPublic, responses=MODEL_NOT_FOUND)
-def read_model(model: Annotated[str, Path(max_length=128)], live: LiveDep) -> ModelPublic:
-    """One model's kind, modes, epoch, metrics and metadata."""
+def read_model(model: Annotated[str, Path(max_length=128)], live: LiveDep,
+               store: StoreDep) -> ModelPublic:
+    """One model's kind, modes, epoch, metrics, metadata and provenance: the runs, label
+    versions and labels digest it trained on, and whether they changed since."""
     infos = {info.name: info for info in live.models()}
     if model not in infos:
         raise HTTPException(404, str(ModelNotFound(model)))
-    return model_public(infos[model], model_colors(infos)[model])
+    info = infos[model]
+    return model_public(info, model_colors(infos)[model],
+                        staleness(store, info.meta, store.names()))
 
 
 @palette_router.get("", response_model=PalettePublic)

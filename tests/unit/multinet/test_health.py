@@ -17,33 +17,8 @@ from multinet.health import (
     report,
 )
 from multinet.labels import apply_edit
-from multinet.runs import Run, RunWriter, list_runs
-
-SAMPLE = Path(__file__).resolve().parents[3] / "sample_data" / "runs"
-
-
-def copy_run(src: Path, dst: Path, *, motor: np.ndarray | None = None,
-             timestamps: np.ndarray | None = None, steer: np.ndarray | None = None,
-             behavioral: np.ndarray | None = None, lead: bool = True) -> Path:
-    """A new run file with a sample run's signals (some replaced) and small blank frames."""
-    with Run(src) as r:
-        t = r.timestamps if timestamps is None else timestamps
-        s = r.steer if steer is None else steer
-        m = r.motor if motor is None else motor
-        b = r.behavioral if behavioral is None else behavioral
-        o = r.operation
-        extra = {k: r.dataset(k) for k in ("sim/lead", "sim/speed") if lead or k != "sim/lead"}
-    if motor is not None:
-        extra.pop("sim/speed")  # the speed would contradict the planted motor
-    blank = np.zeros((8, 8, 3), np.uint8)
-    with RunWriter(dst, height=8, width=8, source="test") as w:
-        for i in range(len(t)):
-            w.append(blank, blank, timestamp=float(t[i]), steer=float(s[i]), motor=float(m[i]),
-                     behavioral=int(b[i]), operation=int(o[i]))
-        for k, v in extra.items():
-            if v is not None:
-                w.add_dataset(k, v)
-    return dst
+from multinet.runs import Run, list_runs
+from tests.health_runs import SAMPLE, copy_run
 
 
 @pytest.fixture
