@@ -17,7 +17,7 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "runs"
 def copy_run(src: Path, dst: Path, *, motor: np.ndarray | None = None,
              timestamps: np.ndarray | None = None, steer: np.ndarray | None = None,
              behavioral: np.ndarray | None = None, size: tuple[int, int] = (8, 8),
-             attrs: dict | None = None) -> Path:
+             attrs: dict | None = None, source: str = "test") -> Path:
     """A new run file with `src`'s signals (some replaced), its sim/lead and, unless the motor
     is replaced (the speed would contradict it), its sim/speed."""
     with Run(src) as r:
@@ -31,7 +31,7 @@ def copy_run(src: Path, dst: Path, *, motor: np.ndarray | None = None,
     if motor is not None:
         extra.pop("sim/speed")
     blank = np.zeros((*size, 3), np.uint8)
-    with RunWriter(dst, height=size[0], width=size[1], source="test",
+    with RunWriter(dst, height=size[0], width=size[1], source=source,
                    attrs={**keep, **(attrs or {})}) as w:
         for i in range(len(t)):
             w.append(blank, blank, timestamp=float(t[i]), steer=float(s[i]), motor=float(m[i]),

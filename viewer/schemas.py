@@ -52,6 +52,8 @@ class RunPublic(BaseModel):
     run_id: str
     source: str
     error: str | None = None
+    condition: str = ""  # the root attribute `condition` (day, night-wet, ...), if recorded
+    created: str = ""  # the root attribute `created`, ISO 8601 UTC
 
 
 class RunDetailPublic(RunPublic):

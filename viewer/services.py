@@ -11,6 +11,7 @@ from viewer.live_drive import LiveConfig
 from viewer.live_sessions import LiveSessions
 from viewer.settings import Settings
 from viewer.store import RunStore
+from viewer.thumbnails import Thumbnails
 from viewer.viewers import ViewServices
 from viewer.workspace import Workspace
 
@@ -25,6 +26,7 @@ class Services:
     views: ViewServices
     drives: LiveSessions = field(init=False)  # the live drive, its views and who steers it
     health: HealthReports = field(init=False)  # the dataset health report, cached per run
+    thumbnails: Thumbnails = field(default_factory=Thumbnails)  # the runs list's pictures
     drive_autostart: LiveConfig | None = None  # `multinet-view drive`: starts with the server
 
     def __post_init__(self) -> None:

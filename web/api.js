@@ -116,6 +116,13 @@ const enc = encodeURIComponent;
 
 export const getHealth = () => getJson('/health');
 export const listRuns = () => getJson('/runs');
+/** The runs list filtered, searched and sorted by the server: `query` is GET /runs' params. */
+export const findRuns = (query) => {
+  const q = new URLSearchParams(Object.entries(query).filter(([, v]) => v !== '' && v != null));
+  return getJson(`/runs${q.toString() ? `?${q}` : ''}`);
+};
+export const thumbnailUrl = (run) => `${API}/runs/${enc(run)}/thumbnail`;
+export const getHealthReport = () => getJson('/health-report');
 export const getRun = (run) => getJson(`/runs/${enc(run)}`);
 export const getSignals = (run) => getJson(`/runs/${enc(run)}/signals`);
 export const frameUrl = (run, index, camera) =>

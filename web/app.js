@@ -6,6 +6,7 @@ import { guarded, installGlobalHandlers, showError, toast } from './errors.js';
 import { defaultChoice, initCompare, refreshModels } from './compare.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
+import { initHealth } from './health.js';
 import { initLabels } from './labels.js';
 import { forgetPaths, initMoment, openMoment } from './moment.js';
 import { paletteCss, setPalette } from './modes.js';
@@ -97,6 +98,7 @@ async function start() {
   initTrain($('#tab-train'));
   initEvaluate($('#tab-evaluate'));
   initExport($('#tab-export'));
+  initHealth($('#tab-health'), openRun);
   initViews($('#views'));
   initPlayback($('button[data-play]'));
   initTransport($('#timeline'));

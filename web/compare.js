@@ -6,7 +6,7 @@
 // failed, so a failed model is shown once with its reason and the others are still scored.
 
 import { getScores, listModels } from './api.js';
-import { showError } from './errors.js';
+import { guarded, showError } from './errors.js';
 import { modeColor, modelColor, setModelColors } from './modes.js';
 import {
   SPLITS, disagreementMoments, jumpText, pendingText, scoreTable, scoresRequest, splitLabel,
@@ -205,7 +205,28 @@ function renderModels() {
     text.textContent = `${m.name} (${m.kind}${m.epoch ? `, epoch ${m.epoch}` : ''}${val})`;
     if (m.error) text.textContent += ` — unreadable: ${m.error}`;
     label.append(cb, sw, text);
+    if (m.labels_changed) label.append(staleNote(m));
     box.append(label);
+  }
+}
+
+/** The server's provenance check: the labels this model learned from differ now. */
+function staleNote(m) {
+  const note = document.createElement('span');
+  note.className = 'stale-note';
+  note.dataset.stale = 'true';
+  note.textContent = 'labels changed since training';
+  note.title = `relabelled since this model was trained: ${m.changed_runs.join(', ')}`;
+  return note;
+}
+
+/** After a label edit, ask whether any model went stale (or current again, after an undo). */
+async function recheckStale() {
+  const models = await listModels();
+  const flags = (list) => list.map((m) => `${m.name}:${m.labels_changed}`).join(',');
+  if (flags(models) !== flags(state.models)) {
+    state.models = models;
+    renderModels();
   }
 }
 
@@ -256,6 +277,12 @@ export function initCompare(el) {
   initSplit();
   subscribe(['models', 'chosen'], renderModels);
   subscribe(['predictions', 'chosen', 'split', 'run'], refreshScores);
+  let seen = '';
+  subscribe('labels', (labels) => {
+    const now = `${state.run}@${labels ? labels.version : ''}`;
+    if (seen.startsWith(`${state.run}@`) && seen !== now) guarded('checking which models are stale', recheckStale);
+    seen = now;
+  });
   renderModels();
   render();
 }

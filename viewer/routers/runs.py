@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, Header, HTTPException, Path, Response
+from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Response
 
 from multinet.modes import to_segments
 from multinet.runs import RunFormatError
-from viewer.deps import RunDep, StoreDep, open_run
+from viewer.deps import RunDep, ServicesDep, StoreDep, open_run
+from viewer.run_filter import RunQuery, SortKey, select
 from viewer.schemas import (
     MAX_FRAME,
     Camera,
@@ -43,6 +44,8 @@ def run_public(entry: OpenRun) -> RunPublic:
         labels_version=state.labels.version,
         run_id=run.run_id,
         source=str(run.attrs.get("source", "")),
+        condition=str(run.attrs.get("condition", ""))[:64],
+        created=str(run.attrs.get("created", ""))[:64],
     )
 
 
@@ -74,16 +77,56 @@ def _unreadable(name: str, reason: str) -> RunPublic:
     )
 
 
+Text = Annotated[str | None, Query(max_length=128)]
+
+
+def run_query(
+    q: Annotated[str | None, Query(max_length=200, description="words to find in name, "
+                                   "condition, source or run id (all of them)")] = None,
+    mode: Text = None,
+    condition: Text = None,
+    source: Text = None,
+    expert: Annotated[bool | None, Query(description="true: expert driving only; false: runs "
+                                         "with autonomy")] = None,
+    autonomy_min: Annotated[float | None, Query(ge=0, le=100)] = None,
+    autonomy_max: Annotated[float | None, Query(ge=0, le=100)] = None,
+    created_from: Annotated[str | None, Query(max_length=32, examples=["2019-08-01"])] = None,
+    created_to: Annotated[str | None, Query(max_length=32, examples=["2019-08-31"])] = None,
+    sort: SortKey = "name",
+    order: Literal["asc", "desc"] = "asc",
+) -> RunQuery:
+    return RunQuery(q, mode, condition, source, expert, autonomy_min, autonomy_max, created_from,
+                    created_to, sort, order == "desc")
+
+
 @router.get("", response_model=list[RunPublic])
-def read_runs(store: StoreDep) -> list[RunPublic]:
-    """Every run in the workspace with its summary (effective labels); unreadable ones say why."""
+def read_runs(store: StoreDep, query: Annotated[RunQuery, Depends(run_query)]) -> list[RunPublic]:
+    """The runs of the workspace with their summaries (effective labels), filtered, searched
+    and sorted as asked (all of them, by name, when nothing is); unreadable ones say why."""
     out = []
     for name in store.names():
         try:
             out.append(run_public(store.get(name)))
         except (RunFormatError, ValueError, OSError, KeyError) as e:
             out.append(_unreadable(name, str(e)))
-    return out
+    return select(out, query)
+
+
+@router.get(
+    "/{name}/thumbnail",
+    response_class=Response,
+    responses={200: {"content": {"image/jpeg": {}}, "description": "a small JPEG"},
+               **NOT_FOUND, **UNREADABLE},
+)
+def read_thumbnail(entry: RunDep, services: ServicesDep) -> Response:
+    """The run's middle frame, 84 pixels wide, for the runs list; cached, and cacheable."""
+    try:
+        data = services.thumbnails.get(entry)
+    except (OSError, KeyError, ValueError) as e:  # RunFormatError is a ValueError
+        raise HTTPException(422, f"run {entry.name!r} has no thumbnail: {e}") from None
+    return Response(content=data, media_type="image/jpeg",
+                    headers={"Cache-Control": "private, max-age=86400",
+                             "ETag": f'"{entry.run.run_id}-thumbnail"'})
 
 
 @router.get("/{name}", response_model=RunDetailPublic, responses={**NOT_FOUND, **UNREADABLE})
