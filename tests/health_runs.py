@@ -42,10 +42,10 @@ def copy_run(src: Path, dst: Path, *, motor: np.ndarray | None = None,
     return dst
 
 
-def flicker_run(dst: Path) -> Path:
+def flicker_run(dst: Path, size: tuple[int, int] = (8, 8)) -> Path:
     """sim-01 (direct) with frames 400-409 labelled furtive: a mis-click's flicker."""
     src = SAMPLE / "sim-01-direct-day-expert.h5"
     with Run(src) as r:
         b = np.array(r.behavioral)
     b[400:410] = 2
-    return copy_run(src, dst, behavioral=b)
+    return copy_run(src, dst, behavioral=b, size=size)
