@@ -9,6 +9,7 @@ from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_drive import LiveConfig
 from viewer.live_sessions import LiveSessions
+from viewer.run_list import RunList
 from viewer.settings import Settings
 from viewer.store import RunStore
 from viewer.thumbnails import Thumbnails
@@ -27,11 +28,13 @@ class Services:
     drives: LiveSessions = field(init=False)  # the live drive, its views and who steers it
     health: HealthReports = field(init=False)  # the dataset health report, cached per run
     thumbnails: Thumbnails = field(default_factory=Thumbnails)  # the runs list's pictures
+    run_list: RunList = field(init=False)  # the runs list's summaries, kept per file version
     drive_autostart: LiveConfig | None = None  # `multinet-view drive`: starts with the server
 
     def __post_init__(self) -> None:
         self.drives = LiveSessions(self)
         self.health = HealthReports(self.store)
+        self.run_list = RunList(self.store)
 
     @staticmethod
     def create(settings: Settings) -> Services:

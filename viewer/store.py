@@ -56,7 +56,7 @@ class OpenRun:
 
     def label_state(self) -> LabelState:
         """Labels, effective modes and summary, recomputed only when the sidecar changed."""
-        stamp = _stamp(labels_path(self.path))
+        stamp = stamp_of(labels_path(self.path))
         with self._lock:
             if self._labels is not None and self._labels[0] == stamp:
                 return self._labels[1]
@@ -72,7 +72,8 @@ class OpenRun:
             return state
 
 
-def _stamp(path: Path) -> tuple[int, int] | None:
+def stamp_of(path: Path) -> tuple[int, int] | None:
+    """(inode, mtime in ns) of a file, or None when it is absent: has it changed?"""
     try:
         st = path.stat()
     except FileNotFoundError:
@@ -126,7 +127,7 @@ class RunStore:
             if entry is not None:
                 return entry
             path = self.path_of(name)
-            stamp = _stamp(path)
+            stamp = stamp_of(path)
             if stamp is None:
                 raise RunNotFound(name)
             entry = OpenRun(name, path, self._open_run(path, stamp), stamp)
@@ -146,7 +147,7 @@ class RunStore:
             entry = self._open.get(name)
             if entry is not None:
                 self._open.move_to_end(name)
-        if entry is not None and _stamp(entry.path) == entry.stamp:
+        if entry is not None and stamp_of(entry.path) == entry.stamp:
             return entry
         return None
 

@@ -7,9 +7,9 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Response
 
 from multinet.modes import to_segments
-from multinet.runs import RunFormatError
 from viewer.deps import RunDep, ServicesDep, StoreDep, open_run
 from viewer.run_filter import RunQuery, SortKey, select
+from viewer.run_list import run_public
 from viewer.schemas import (
     MAX_FRAME,
     Camera,
@@ -27,28 +27,6 @@ UNREADABLE = {422: {"model": ErrorPublic, "description": "the run file cannot be
 IMMUTABLE = "public, max-age=31536000, immutable"  # a run file never changes once written
 
 
-def run_public(entry: OpenRun) -> RunPublic:
-    state = entry.label_state()
-    s, run = state.summary, entry.run
-    return RunPublic(
-        name=entry.name,
-        frames=s.frames,
-        duration_s=s.duration_s,
-        mode_seconds=s.mode_seconds,
-        corrections=len(s.corrections),
-        correction_segments=[(c.start, c.stop) for c in s.corrections],
-        autonomy=s.autonomy,
-        width=run.width,
-        height=run.height,
-        frame_rate=run.frame_rate,
-        labels_version=state.labels.version,
-        run_id=run.run_id,
-        source=str(run.attrs.get("source", "")),
-        condition=str(run.attrs.get("condition", ""))[:64],
-        created=str(run.attrs.get("created", ""))[:64],
-    )
-
-
 def segments(values, names: tuple[str, ...]) -> list[SegmentPublic]:
     def name(v: int) -> str:
         return names[v] if v < len(names) else str(v)
@@ -56,25 +34,6 @@ def segments(values, names: tuple[str, ...]) -> list[SegmentPublic]:
     return [
         SegmentPublic(start=s.start, stop=s.stop, mode=name(s.value)) for s in to_segments(values)
     ]
-
-
-def _unreadable(name: str, reason: str) -> RunPublic:
-    return RunPublic(
-        name=name,
-        frames=0,
-        duration_s=0.0,
-        mode_seconds={},
-        corrections=0,
-        correction_segments=[],
-        autonomy=None,
-        width=0,
-        height=0,
-        frame_rate=0.0,
-        labels_version=0,
-        run_id="",
-        source="",
-        error=reason,
-    )
 
 
 Text = Annotated[str | None, Query(max_length=128)]
@@ -100,16 +59,11 @@ def run_query(
 
 
 @router.get("", response_model=list[RunPublic])
-def read_runs(store: StoreDep, query: Annotated[RunQuery, Depends(run_query)]) -> list[RunPublic]:
+def read_runs(services: ServicesDep,
+              query: Annotated[RunQuery, Depends(run_query)]) -> list[RunPublic]:
     """The runs of the workspace with their summaries (effective labels), filtered, searched
     and sorted as asked (all of them, by name, when nothing is); unreadable ones say why."""
-    out = []
-    for name in store.names():
-        try:
-            out.append(run_public(store.get(name)))
-        except (RunFormatError, ValueError, OSError, KeyError) as e:
-            out.append(_unreadable(name, str(e)))
-    return select(out, query)
+    return select(services.run_list.all(), query)
 
 
 @router.get(
