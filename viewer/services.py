@@ -51,6 +51,7 @@ class Services:
         return Services(settings, workspace, store, live, jobs, views)
 
     def start(self) -> None:
+        self.run_list.warm()
         self.jobs.start()
         self.views.start()
         self.drives.recover()
