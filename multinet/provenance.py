@@ -29,12 +29,11 @@ DIGEST_CHARS = 16  # 64 bits: a cache key and a comparison, not a signature
 
 
 def excluded_frames(labels: Labels, n_frames: int) -> np.ndarray:
-    """(n,) bool: frames a person excluded from training (issue 15 part 1).
+    """(n,) bool: frames a person excluded from training (the sidecar's exclusion ranges).
 
-    The one place health and provenance read exclusions from the labels, so when the sidecar
-    learns exclusion ranges only this function changes. Until then no frame is excluded.
+    The one place health, provenance and the server's label digests read exclusions from.
     """
-    return np.zeros(n_frames, dtype=bool)
+    return labels.excluded(n_frames)
 
 
 def labels_digest(behavioral: np.ndarray, excluded: np.ndarray) -> str:

@@ -221,8 +221,8 @@ class RunWriter:
 
     def append(
         self,
-        left: np.ndarray,
-        right: np.ndarray,
+        left: np.ndarray | bytes,
+        right: np.ndarray | bytes,
         *,
         timestamp: float,
         steer: float,
@@ -230,9 +230,21 @@ class RunWriter:
         behavioral: int,
         operation: int = OperationMode.EXPERT,
     ) -> None:
-        """Add one frame: the stereo pair (HxWx3 uint8) and the signals at its timestamp."""
+        """Add one frame: the stereo pair and the signals at its timestamp.
+
+        Frames are HxWx3 uint8 arrays, or, for a jpeg run, JPEG files (bytes) stored as they
+        are: copying frames from run to run (`multinet.curate`) must not decode and encode
+        again, which would lose quality with every copy. A JPEG's header must declare H x W.
+        """
         for name, img in (("left", left), ("right", right)):
-            if img.shape != (self.height, self.width, 3) or img.dtype != np.uint8:
+            if isinstance(img, bytes):
+                if self.encoding != "jpeg":
+                    raise ValueError(f"{name} frame is JPEG bytes; a raw run takes arrays")
+                h, w, *_ = simplejpeg.decode_jpeg_header(img)
+                if (h, w) != (self.height, self.width):
+                    raise ValueError(f"{name} JPEG is {h}x{w}, the run is "
+                                     f"{self.height}x{self.width}")
+            elif img.shape != (self.height, self.width, 3) or img.dtype != np.uint8:
                 raise ValueError(
                     f"{name} frame must be uint8 {(self.height, self.width, 3)}, "
                     f"got {img.dtype} {img.shape}"
@@ -247,8 +259,9 @@ class RunWriter:
         self._last_t = timestamp
         p = self._pending
         if self.encoding == "jpeg":
-            p["camera/left"].append(encode_jpeg(left, self.jpeg_quality))
-            p["camera/right"].append(encode_jpeg(right, self.jpeg_quality))
+            for key, img in (("camera/left", left), ("camera/right", right)):
+                as_jpeg = img if isinstance(img, bytes) else encode_jpeg(img, self.jpeg_quality)
+                p[key].append(as_jpeg)
         else:
             p["camera/left"].append(left)
             p["camera/right"].append(right)
@@ -556,6 +569,19 @@ class Run:
                 f"{MAX_EXTRA_BYTES} bytes a reader loads"
             )
         return ds[...]
+
+    def extra_datasets(self) -> list[str]:
+        """Names of the datasets stored beyond the format's own (`world/path`, `sim/pose`).
+
+        The file's layout was checked when it was opened: no links leave it.
+        """
+        names: list[str] = []
+        own = {*RunWriter._keys(), *(f"camera/{c}_offsets" for c in CAMERAS)}
+        self._file().visititems(
+            lambda name, obj: names.append(name)
+            if isinstance(obj, h5py.Dataset) and name not in own else None
+        )
+        return sorted(names)
 
     def dataset_attrs(self, name: str) -> dict[str, Any]:
         f = self._file()

@@ -12,6 +12,7 @@ COMMANDS: dict[str, str] = {
     "info": "viewer.commands.info",
     "validate": "viewer.commands.validate",
     "health": "viewer.commands.health",
+    "curate": "viewer.commands.curate",
     "sample": "viewer.commands.sample",
     "train": "viewer.commands.train",
     "experiment": "viewer.commands.experiment",

@@ -41,7 +41,8 @@ class LabelState:
 
     labels: Labels
     behavioral: np.ndarray  # (N,) uint8, effective
-    digest: str  # multinet.provenance.labels_digest: a cache key that changes with the labels
+    digest: str  # multinet.provenance.labels_digest of the effective modes and exclusions
+    modes_digest: str  # the same of the effective modes alone: what predictions depend on
     summary: RunSummary
 
 
@@ -66,6 +67,7 @@ class OpenRun:
                 labels,
                 behavioral,
                 labels_digest(behavioral, excluded_frames(labels, len(self.run))),
+                labels_digest(behavioral, np.zeros(len(self.run), dtype=bool)),
                 self.run.summary(behavioral),
             )
             self._labels = (stamp, state)
