@@ -366,8 +366,7 @@ def run_health(d: RunData, profiles: Histograms) -> RunHealth:
     dur = frame_durations(d.timestamps)
     correctional = np.isin(d.operation, [i for i, n in enumerate(d.operation_names)
                                          if n == "correctional"])
-    usable = d.person() & ~d.excluded
-    moments = valid_moments(d.timestamps, usable, stride=1)
+    moments = valid_moments(d.timestamps, d.person(), stride=1, excluded=d.excluded)
     seconds = float(dur.sum())
     corrections = len(spans(correctional))
     modes = []

@@ -118,3 +118,14 @@ def test_a_model_trained_before_a_label_edit_is_stale_after_it(client: httpx.Cli
     r = client.post("/api/v1/runs/tiny/labels/undo", json={"version": r.json()["version"]})
     assert r.status_code == 200, r.text
     assert client.get("/api/v1/models/tiny-net").json()["labels_changed"] is False
+
+    # an exclusion changes what the model would train on too
+    r = client.post("/api/v1/runs/tiny/labels/exclusions",
+                    json={"start": 30, "stop": 40, "reason": "glare",
+                          "version": r.json()["version"]})
+    assert r.status_code == 200, r.text
+    assert client.get("/api/v1/models/tiny-net").json()["changed_runs"] == ["tiny"]
+    health = client.get("/api/v1/health-report/tiny").json()
+    assert health["excluded_frames"] == 10
+    r = client.post("/api/v1/runs/tiny/labels/undo", json={"version": r.json()["version"]})
+    assert client.get("/api/v1/models/tiny-net").json()["labels_changed"] is False

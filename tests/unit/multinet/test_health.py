@@ -111,3 +111,22 @@ def test_totals_per_mode(workspace: Path) -> None:
     assert totals["direct"].seconds == pytest.approx(2 * 930 / 30, rel=0.01)
     assert totals["direct"].usable_moments == 2 * 919
     assert finding_counts(reports) == {"speed": 1}
+
+
+def test_excluded_frames_leave_the_usable_moments_and_the_profiles(workspace: Path) -> None:
+    """An exclusion removes every moment with a frame in it (t-1 .. t+10) from `usable`, and
+    its frames from the speed profiles; the labels digest changes, and comes back on undo."""
+    from multinet.labels import exclude_frames, load_labels, undo_edit
+    from multinet.provenance import run_labels
+
+    path = copy_run(SAMPLE / "sim-01-direct-day-expert.h5", workspace / "cut.h5")
+    before = health_of(workspace)["cut"]
+    with Run(path) as run:
+        digest = run_labels(run)["digest"]
+        exclude_frames(run, 100, 200, "a person walked by", version=0)
+        after = health_of(workspace)["cut"]
+        assert after.excluded_frames == 100
+        assert before.usable_moments - after.usable_moments == 100 + 11  # t = 89 .. 200
+        assert run_labels(run)["digest"] != digest
+        undo_edit(run, version=load_labels(run).version)
+        assert run_labels(run)["digest"] == digest
