@@ -156,9 +156,11 @@ class RunData:
         return names[index] if 0 <= index < len(names) else str(index)
 
     def period(self) -> float:
-        """The median frame period: dropped frames do not move it."""
+        """The median frame period: dropped frames do not move it. A file whose timestamps
+        make no period (equal, NaN: the file is untrusted) is taken at 30 Hz."""
         gaps = np.diff(self.timestamps)
-        return float(np.median(gaps)) if gaps.size else 1 / 30
+        period = float(np.median(gaps)) if gaps.size else 0.0
+        return period if np.isfinite(period) and period > 1e-6 else 1 / 30
 
     def frames(self, seconds: float) -> int:
         return max(1, round(seconds / self.period()))
@@ -301,7 +303,8 @@ def histograms(d: RunData) -> Histograms:
     """This run's share of the workspace's speed profiles: seconds per motor bin, per mode."""
     mean, ok = _windowed_motor(d)
     dur = frame_durations(d.timestamps)
-    bins = np.clip((mean * PROFILE_BINS).astype(np.int64), 0, PROFILE_BINS - 1)
+    ok &= np.isfinite(mean) & np.isfinite(dur) & (dur > 0)  # an untrusted file's NaNs: no bin
+    bins = np.clip((np.where(ok, mean, 0) * PROFILE_BINS).astype(np.int64), 0, PROFILE_BINS - 1)
     out: Histograms = {}
     for m in np.unique(d.behavioral[ok]):
         sel = ok & (d.behavioral == m)

@@ -130,3 +130,24 @@ def test_excluded_frames_leave_the_usable_moments_and_the_profiles(workspace: Pa
         assert run_labels(run)["digest"] != digest
         undo_edit(run, version=load_labels(run).version)
         assert run_labels(run)["digest"] == digest
+
+
+def test_a_hostile_run_gets_a_report_not_a_crash(workspace: Path) -> None:
+    """Signals no writer of ours makes (equal and NaN timestamps, NaN and out-of-range controls,
+    modes beyond the names) give a report, whatever it says."""
+    import h5py
+
+    path = copy_run(SAMPLE / "sim-02-follow-day-wet-expert.h5", workspace / "hostile.h5")
+    with h5py.File(path, "r+") as f:
+        n = f["camera/timestamp"].shape[0]
+        f["camera/timestamp"][...] = np.where(np.arange(n) % 7 == 0, np.nan, 1.0)
+        f["control/motor"][...] = np.where(np.arange(n) % 5 == 0, np.nan, 7.0)
+        f["control/steer"][...] = -np.inf
+        f["mode/behavioral"][...] = 200
+        f["mode/operation"][...] = 9
+        del f["sim/lead"]
+        f["sim/lead"] = np.full((3, 2), np.nan)  # the wrong length: ignored
+    reports = health_of(workspace)
+    assert reports["hostile"].frames == 930 and isinstance(reports["hostile"].findings, list)
+    # and it does not poison the speed profiles the other runs are judged by
+    assert reports["sim-01-direct-day-expert"].findings == []
