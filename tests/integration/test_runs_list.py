@@ -103,3 +103,14 @@ def test_thumbnails(client: httpx.Client) -> None:
     assert simplejpeg.decode_jpeg(small.content).shape == (8, 8, 3)
     assert client.get("/api/v1/runs/ghost/thumbnail").status_code == 404
     assert client.get("/api/v1/runs/e-broken/thumbnail").status_code == 422
+
+
+def test_health_report_lists_an_unreadable_run_with_its_reason(client: httpx.Client) -> None:
+    body = client.get("/api/v1/health-report").json()
+    assert [u["run"] for u in body["unreadable"]] == ["e-broken"]
+    assert body["unreadable"][0]["error"]
+    assert {r["run"] for r in body["runs"]} == {"a-direct", "b-follow", "c-furtive", "d-auto"}
+    r = client.get("/api/v1/health-report/e-broken")
+    assert r.status_code == 422 and "e-broken" in r.json()["detail"]
+    auto = next(r for r in body["runs"] if r["run"] == "d-auto")
+    assert auto["corrections"] == 2 and auto["corrections_per_minute"] == pytest.approx(4.0)
