@@ -127,6 +127,10 @@ def test_tiny_experiment_writes_all_its_result_files(workspace: Path) -> None:
     delta = summary["delta"]["mtl"]["direct"]
     mn, bl = delta["multinet"][0], delta["baseline"][0]
     assert delta["delta_loss_percent"] == pytest.approx((bl - mn) / mn * 100)
+    # the labels every trial learned from (multinet.provenance), the same for all four
+    prov = summary["provenance"]
+    assert [r["run"] for r in prov["runs"]] == ["run0", "run1"] and prov["trials_agree"] is True
+    assert {t["provenance"]["digest"] for t in summary["trials"].values()} == {prov["digest"]}
     rerun = cli("experiment", str(workspace), "--trials", "2", "--epochs", "2", "--name", "tiny",
                 *ONE_STEP)
     assert rerun.returncode == 0 and "trial 0" not in rerun.stderr  # finished trials are kept
