@@ -53,7 +53,8 @@ def make_runs(folder: Path, n: int, frames: int) -> None:
             for i in range(frames):
                 op = 0 if not autonomous else (2 if 20 <= i < 30 else 1)
                 steer = float(np.clip(0.5 + 0.1 * rng.standard_normal(), 0, 1))
-                w.append(img, img, timestamp=i / 30, steer=steer, motor=0.6, behavioral=mode if i < frames // 2 else (mode + 1) % 3,
+                mode_now = mode if i < frames // 2 else (mode + 1) % 3
+                w.append(img, img, timestamp=i / 30, steer=steer, motor=0.6, behavioral=mode_now,
                          operation=op)
 
 
