@@ -7,6 +7,7 @@ measures, against a baseline workspace of N_BASE runs served the same way in the
 1. GET /api/v1/runs (whole list), cold (first request after start) and warm (median of 20);
 2. GET /api/v1/runs with a filter, a search and a sort (median of 20);
 3. thumbnails: the first and a repeated GET /runs/{name}/thumbnail (median over 50 runs);
+   the health report, first and cached;
 4. the page in Debian's Chromium: from navigation until the runs list holds every row
    (`[data-runs][data-loaded]` with N rows), median of 3 loads; and a filter typed in the search
    box until the list shows its answer.
@@ -83,8 +84,13 @@ def measure_api(url: str) -> dict[str, float]:
             c.get(f"/runs/{name}/thumbnail").raise_for_status()
             first.append((time.perf_counter() - t0) * 1000)
         again = median_ms(lambda: c.get(f"/runs/{names[0]}/thumbnail").raise_for_status(), 20)
+        t0 = time.perf_counter()
+        c.get("/health-report").raise_for_status()
+        health_cold = (time.perf_counter() - t0) * 1000
+        health_warm = median_ms(lambda: c.get("/health-report").raise_for_status(), 5)
     return {"runs": len(runs), "cold": cold, "warm": warm, "filtered": filtered,
-            "thumb_first": statistics.median(first), "thumb_again": again}
+            "thumb_first": statistics.median(first), "thumb_again": again,
+            "health_cold": health_cold, "health_warm": health_warm}
 
 
 def measure_page(url: str, n: int) -> dict[str, float]:
@@ -141,6 +147,8 @@ def main() -> None:
             ("GET /runs filtered+searched+sorted", "filtered"),
             ("thumbnail, first (median of 50)", "thumb_first"),
             ("thumbnail, again (median)", "thumb_again"),
+            ("GET /health-report, first", "health_cold"),
+            ("GET /health-report, cached (median)", "health_warm"),
             ("page load until every row is listed", "page_load"),
             ("search typed until the list answers", "search")]
     print(f"\n{'':<40} {args.base:>6} runs {args.runs:>6} runs   ratio")
