@@ -2,9 +2,10 @@
 
 A run's report depends on its own signals and labels and on the other runs' speed profiles
 (multinet.health judges each run against the rest). Both halves are cached: a run's histogram
-under (file stamp, labels digest), its report under that plus a digest of the profile it was
-judged by. A label edit recomputes that run's histogram and report, and others' reports only
-when the profile they are judged by moved. `multinet-view health` and the API share this class.
+under its run file's and labels sidecar's stamps, its report under those plus a digest of the
+profile it was judged by. A label edit recomputes that run's histogram and report, and others'
+reports only when the profile they are judged by moved. `multinet-view health` and the API
+share this class.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from multinet.health import Histograms, RunData, RunHealth, add, histograms, run_health
+from multinet.labels import labels_path
 from multinet.runs import RunFormatError
-from viewer.store import RunNotFound, RunStore
+from viewer.store import RunNotFound, RunStore, stamp_of
 
 OnProgress = Callable[[int, int], None]  # (runs done, runs in all)
 
@@ -45,19 +47,19 @@ class HealthReports:
         self._reports: dict[str, tuple[tuple, RunHealth]] = {}
         self._lock = threading.Lock()  # one computation at a time: a second caller then hits
 
-    def _data(self, name: str) -> tuple[tuple, RunData]:
+    def _data(self, name: str) -> RunData:
         entry = self.store.get(name)
-        state = entry.label_state()
-        return (entry.stamp, state.digest), RunData.of(name, entry.run, state.labels)
+        return RunData.of(name, entry.run, entry.label_state().labels)
 
     def _histogram(self, name: str) -> tuple[tuple, Histograms]:
-        entry = self.store.get(name)
-        key = (entry.stamp, entry.label_state().digest)
+        """A run's histogram, kept under its file's and its sidecar's stamps: a cached report
+        stats two files a run and opens none (the store keeps only 32 runs open)."""
+        path = self.store.path_of(name)
+        key = (path, stamp_of(path), stamp_of(labels_path(path)))
         cached = self._hist.get(name)
         if cached is not None and cached[0] == key:
             return cached
-        _, data = self._data(name)
-        self._hist[name] = (key, histograms(data))
+        self._hist[name] = (key, histograms(self._data(name)))
         return self._hist[name]
 
     def report(
@@ -92,8 +94,8 @@ class HealthReports:
                 full_key = (*key, _profile_digest(profile))
                 cached = self._reports.get(name)
                 if cached is None or cached[0] != full_key:
-                    _, data = self._data(name)
-                    cached = self._reports[name] = (full_key, run_health(data, profile))
+                    report = run_health(self._data(name), profile)
+                    cached = self._reports[name] = (full_key, report)
                 out.append(cached[1])
                 if on_progress:
                     on_progress(len(names) + j + 1, total_steps)
