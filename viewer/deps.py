@@ -11,9 +11,11 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Path, Request
 
 from multinet.runs import RunFormatError
+from viewer.counterfactuals import LiveCounterfactuals
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_sessions import LiveSessions
+from viewer.saliency_cache import SaliencyCache
 from viewer.services import Services
 from viewer.settings import Settings
 from viewer.store import OpenRun, RunNotFound, RunStore
@@ -56,6 +58,13 @@ def get_live(services: ServicesDep) -> LiveModels:
 LiveDep = Annotated[LiveModels, Depends(get_live)]
 
 
+def get_counterfactuals(services: ServicesDep) -> LiveCounterfactuals:
+    return services.counterfactuals
+
+
+CounterfactualsDep = Annotated[LiveCounterfactuals, Depends(get_counterfactuals)]
+
+
 def get_jobs(services: ServicesDep) -> JobManager:
     return services.jobs
 
@@ -75,6 +84,12 @@ def get_drives(services: ServicesDep) -> LiveSessions:
 
 
 DrivesDep = Annotated[LiveSessions, Depends(get_drives)]
+
+def get_saliency(services: ServicesDep) -> SaliencyCache:
+    return services.saliency
+
+
+SaliencyDep = Annotated[SaliencyCache, Depends(get_saliency)]
 
 RunName = Annotated[str, Path(description="a run name from GET /api/v1/runs", max_length=128)]
 

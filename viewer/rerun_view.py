@@ -15,6 +15,7 @@ and docs/SECURITY.md.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import socket
@@ -22,7 +23,7 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
@@ -31,7 +32,8 @@ import numpy as np
 import rerun as rr
 
 from multinet.atomic import fsync_dir
-from multinet.labels import effective_behavioral
+from multinet.exporters.common import ExportError, ExportRequest, one_run
+from multinet.labels import LabelFormatError, effective_behavioral, load_labels
 from multinet.modes import OperationMode, to_segments
 from multinet.moments import N_STEPS
 from multinet.predict import split_prediction
@@ -46,6 +48,7 @@ from viewer.rerun_recording import (
     GROUND_TRUTH,
     TIME,
     RecordingWriter,
+    clock_is_epoch,
     first_prediction_frames,
     make_blueprint,
     model_series_colors,
@@ -61,6 +64,11 @@ IMAGE_BLOCK = 512
 RETIRE_S = 30.0
 
 Predictions = Mapping[str, np.ndarray]
+# model -> (frames (F,), 8-bit maps (F, 4, H, W) of the four images: `multinet.saliency`)
+SaliencyLayers = Mapping[str, tuple[np.ndarray, np.ndarray]]
+SALIENCY_IMAGES = {"left": 2, "right": 3}  # the images at t, the ones a recording shows
+# model -> ((N, M, 20) predictions under each of its modes, the model's mode names)
+Counterfactuals = Mapping[str, tuple[np.ndarray, Sequence[str]]]
 
 
 class RerunViewError(RuntimeError):
@@ -92,8 +100,9 @@ def pick_port(host: str, port: int, what: str) -> int:
 
 
 def _seconds(run: Run, frames: np.ndarray) -> np.ndarray:
-    t = np.asarray(run.timestamps, dtype=np.float64)
-    return t[frames] - t[0]  # seconds since the first frame
+    """The frames' capture times on the run's own clock (the `time` timeline), not the
+    export's: a recording opened later shows when the run was driven."""
+    return np.asarray(run.timestamps, dtype=np.float64)[frames]
 
 
 def _log_images(w: RecordingWriter, run: Run,
@@ -140,9 +149,41 @@ def _log_paths(w: RecordingWriter, run: Run, name: str, frames: np.ndarray,
         w.log_paths(side, name, frames, _seconds(run, frames), uv, ok)
 
 
+def _log_counterfactuals(w: RecordingWriter, run: Run, model: str, values: np.ndarray,
+                         modes: Sequence[str], behavioral: np.ndarray, stride: int) -> None:
+    """A model's path under every mode it knows at every frame, into both camera images; each
+    mode's path is wide where it is the frame's recorded (effective) mode."""
+    from multinet.counterfactual import mode_paths
+
+    n = len(run)
+    if np.asarray(values).shape != (n, len(modes), 2 * N_STEPS):
+        raise ValueError(f"counterfactuals of {model!r} must be ({n}, {len(modes)}, "
+                         f"{2 * N_STEPS}) for {run.path.name}, got {np.asarray(values).shape}")
+    geo = run_geometry(run, stride)
+    paths = mode_paths(values, geo)  # (N, M, 11, 2) metres
+    recorded = np.asarray(run.behavioral_names)[np.asarray(behavioral)]  # (N,) mode names
+    frames = np.arange(n)
+    w.log_counterfactual_style(model, modes)
+    for side in CAMERAS:
+        for k, mode in enumerate(modes):
+            uv, ok = image_strips(paths[:, k], geo.camera, side)  # (N, 11, 2), (N, 11)
+            w.log_counterfactual_paths(side, model, mode, frames, _seconds(run, frames), uv, ok,
+                                       recorded == mode)
+
+
 def _log_modes(w: RecordingWriter, run: Run, behavioral: np.ndarray) -> None:
-    """Behavioral and operation modes, and corrections, as lanes that change at segment starts."""
-    w.log_lanes(run.behavioral_names, run.operation_names)
+    """Behavioral and operation modes, and corrections, as lanes that change at segment starts.
+
+    `behavioral` is what a person last labelled; where it differs from the recording, the
+    recorded modes get their own lane (`modes/recorded`), so both travel in the file.
+    """
+    relabelled = bool((np.asarray(behavioral) != np.asarray(run.behavioral)).any())
+    w.log_lanes(run.behavioral_names, run.operation_names, recorded=relabelled)
+    if relabelled:
+        segments = to_segments(np.asarray(run.behavioral))
+        frames = np.array([s.start for s in segments], dtype=np.int64)
+        w.log_states("recorded", frames, _seconds(run, frames),
+                     [run.behavioral_names[s.value] for s in segments])
     for lane, values, names in (("behavioral", behavioral, run.behavioral_names),
                                 ("operation", run.operation, run.operation_names)):
         segments = to_segments(values)
@@ -153,6 +194,25 @@ def _log_modes(w: RecordingWriter, run: Run, behavioral: np.ndarray) -> None:
     frames = np.array([s.start for s in segments], dtype=np.int64)
     states = [CORRECTION if s.value else "" for s in segments]  # "" ends a lane segment
     w.log_states("correction", frames, _seconds(run, frames), states)
+
+
+def _log_labels(rec: rr.RecordingStream, run: Run, behavioral: np.ndarray) -> None:
+    """The label edits themselves (the sidecar's version and edits), as a recording property.
+
+    The lanes show their effect; this keeps which frames a person set to which mode, so a
+    recording opened later says how its labels came to be.
+    """
+    try:
+        labels = load_labels(run)
+    except LabelFormatError:  # a shown run's modes came in `behavioral`; they still draw
+        return
+    if not labels.version:
+        return
+    data = labels.to_json()
+    rec.send_property("labels", rr.AnyValues(
+        version=labels.version, edits=json.dumps(data["edits"]),
+        folded=json.dumps(data.get("base", [])),
+        relabelled_frames=int((np.asarray(behavioral) != np.asarray(run.behavioral)).sum())))
 
 
 def _check_inputs(run: Run, predictions: Predictions | None,
@@ -176,22 +236,29 @@ def _check_inputs(run: Run, predictions: Predictions | None,
 def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions | None = None,
             behavioral: np.ndarray | None = None,
             progress: Callable[[float], None] | None = None, stride: int = STRIDE,
-            colors: Mapping[str, str] | None = None) -> None:
+            colors: Mapping[str, str] | None = None,
+            saliency: SaliencyLayers | None = None,
+            counterfactuals: Counterfactuals | None = None) -> None:
     """Log a whole run, and (N, 20) predictions per model (NaN rows: no moment), to `rec`.
+
+    `counterfactuals`: model -> ((N, M, 20) predictions under each of its M modes, the mode
+    names), drawn as every mode's path (`camera/<side>/counterfactual/<model>/<mode>`).
 
     `behavioral` is the effective per-frame behavioral modes (labels applied); None reads the
     run's labels. `stride` is the frames between a moment's values (the models' training
     stride). `colors`: model -> palette colour (the workspace's `model_colors`); models not in
     it get `palette.model_colors` of the given names. Sends the blueprint too, so whatever sink
     `rec` has shows the intended layout. `progress` gets the fraction done, as the images (most
-    of the work) are sent.
+    of the work) are sent. `saliency`: model -> (frames, maps) logged as image layers over
+    the frames at t (`_log_saliency`).
     """
     with Run(run_path) as run:
         preds, behavioral = _check_inputs(run, predictions, behavioral)
-        w = RecordingWriter(rec)
+        w = RecordingWriter(rec, epoch=clock_is_epoch(run.timestamps))
         w.log_layout(Path(run_path).stem, run.width, run.height)
         rec.send_property("run", rr.AnyValues(run_id=run.run_id, file=Path(run_path).name,
                                               frames=len(run), models=",".join(preds)))
+        _log_labels(rec, run, behavioral)
         _log_modes(w, run, behavioral)
         w.log_series_style(GROUND_TRUTH, palette.GROUND_TRUTH)
         _log_controls(w, run)
@@ -205,7 +272,22 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
             moments = np.flatnonzero(np.isfinite(pred).all(axis=1))
             p_steer, p_motor = split_prediction(pred[moments])  # (F, 10) each
             _log_paths(w, run, name, moments, p_steer, p_motor, stride)
+        for name, (frames, heat) in (saliency or {}).items():
+            _log_saliency(w, run, name, frames, heat)
+        for name, (values, modes) in (counterfactuals or {}).items():
+            _log_counterfactuals(w, run, name, values, modes, behavioral, stride)
         _log_images(w, run, progress)
+
+
+def _log_saliency(w: RecordingWriter, run: Run, name: str, frames: np.ndarray,
+                  heat: np.ndarray) -> None:
+    """A model's saliency maps of the images at t, over the left and right frames."""
+    frames = np.asarray(frames, dtype=np.int64)
+    if heat.shape[:2] != (len(frames), 4) or (len(frames) and frames.max() >= len(run)):
+        raise ValueError(f"saliency of {name!r}: maps {heat.shape} do not fit frames "
+                         f"{len(frames)} of a run of {len(run)}")
+    for side, image in SALIENCY_IMAGES.items():
+        w.log_saliency(side, name, frames, _seconds(run, frames), heat[:, image])
 
 
 # ----------------------------------------------------------------------------------- export
@@ -214,7 +296,9 @@ def log_run(run_path: Path, rec: rr.RecordingStream, *, predictions: Predictions
 def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | None = None,
                behavioral: np.ndarray | None = None,
                progress: Callable[[float], None] | None = None, overwrite: bool = False,
-               stride: int = STRIDE, colors: Mapping[str, str] | None = None) -> Path:
+               stride: int = STRIDE, colors: Mapping[str, str] | None = None,
+               saliency: SaliencyLayers | None = None,
+               counterfactuals: Counterfactuals | None = None) -> Path:
     """Write a run (and predictions) to an .rrd file; returns its path.
 
     The file is written under a hidden temporary name in the same folder, flushed, closed (which
@@ -231,7 +315,8 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
     try:
         rec.set_sinks(rr.FileSink(tmp))
         log_run(run_path, rec, predictions=predictions, behavioral=behavioral, progress=progress,
-                stride=stride, colors=colors)
+                stride=stride, colors=colors, saliency=saliency,
+                counterfactuals=counterfactuals)
         rec.flush()
         rec.disconnect()
         with open(tmp, "rb+") as fh:
@@ -251,6 +336,16 @@ def export_rrd(run_path: Path, out_path: Path, *, predictions: Predictions | Non
         release_closed_recordings()
     fsync_dir(out.parent)
     return out
+
+
+def export(request: ExportRequest) -> Path:
+    """`multinet-view export rrd`: one run (and its predictions) as an .rrd, atomically."""
+    run_path = one_run(request, "an .rrd recording")
+    if Path(request.out).suffix != ".rrd":
+        raise ExportError(f"--out must be an .rrd file, not {request.out}")
+    return export_rrd(run_path, Path(request.out), predictions=request.predictions,
+                      progress=request.progress, overwrite=request.overwrite,
+                      stride=request.stride, colors=request.colors, saliency=request.saliency)
 
 
 # ---------------------------------------------------------------------------- the service
@@ -339,15 +434,16 @@ class RerunService:
 
     def show_run(self, run_path: Path, *, predictions: Predictions | None = None,
                  behavioral: np.ndarray | None = None, stride: int = STRIDE,
-                 colors: Mapping[str, str] | None = None) -> None:
-        """Replace what the viewer shows with this run (and predictions)."""
+                 colors: Mapping[str, str] | None = None,
+                 counterfactuals: Counterfactuals | None = None) -> None:
+        """Replace what the viewer shows with this run (and predictions, counterfactuals)."""
         folder = self._need_folder()
         with self._lock:
             generation = self.generation + 1
         out = folder / f"{generation}.rrd"
         # exported first: the previous run stays on show meanwhile
         export_rrd(run_path, out, predictions=predictions, behavioral=behavioral,
-                   stride=stride, colors=colors, overwrite=True)
+                   stride=stride, colors=colors, overwrite=True, counterfactuals=counterfactuals)
         now = time.monotonic()
         with self._lock:
             if self._files:
@@ -412,6 +508,7 @@ __all__ = [
     "PortInUseError",
     "RerunService",
     "RerunViewError",
+    "export",
     "export_rrd",
     "log_run",
     "make_blueprint",

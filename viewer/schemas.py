@@ -255,6 +255,7 @@ class PalettePublic(BaseModel):
     operation: dict[str, str]
     fallback: str
     excluded: str = Field(description="the hatch over excluded frames on the timeline")
+    saliency: str  # saliency maps are drawn in this colour, alpha = how much a pixel mattered
 
 
 class PathPublic(BaseModel):
@@ -303,6 +304,8 @@ class RecordingPublic(BaseModel):
 class RecordingIn(BaseModel):
     run: str = Field(min_length=1, max_length=128)
     models: list[str] = Field(default_factory=list, max_length=8)
+    saliency: str | None = Field(None, min_length=1, max_length=128,
+                                 description="add this model's saliency maps as an image layer")
 
 
 class ResultFilePublic(BaseModel):
@@ -327,6 +330,7 @@ class SelectionPublic(BaseModel):
     run: str
     frame: int
     models: list[str]
+    counterfactual: bool = False
 
 
 class ViewsPublic(BaseModel):
@@ -339,6 +343,7 @@ class ViewSelectIn(BaseModel):
     run: str = Field(min_length=1, max_length=128)
     frame: int = Field(ge=0, le=MAX_FRAME)
     models: list[str] = Field(default_factory=list, max_length=8)
+    counterfactual: bool = Field(False, description="also the first model under every mode")
 
 
 # ---------------------------------------------------------------------------- live drives
@@ -359,6 +364,13 @@ class DriveStartIn(BaseModel):
     unattended_s: float = Field(
         30.0, ge=0.5, le=3600,
         description="the drive ends after this long with no tab steering or watching it")
+    second_model: str | None = Field(
+        None, max_length=128, description="a model asked about every moment the driving model "
+        "sees; their disagreement is the gauge (null: no gauge)")
+    cue_threshold: float | None = Field(
+        None, gt=0, le=10, description="the cue is on while the disagreement is at least this")
+    cue_window_s: float = Field(
+        2.0, gt=0, le=60, description="a takeover this soon after a cue counts as prompted")
 
 
 class DriveModeIn(BaseModel):

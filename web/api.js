@@ -172,6 +172,16 @@ export const getPalette = () => getJson('/palette');
 export const getTrajectories = (run, frame, models, signal) =>
   getJson(`/runs/${enc(run)}/trajectories/${frame}?models=${enc(models.join(','))}`, { signal });
 
+/** A model's paths under every behavioral mode at one frame (web/counterfactual.js). */
+export const getCounterfactual = (run, frame, model, signal) =>
+  getJson(`/runs/${enc(run)}/counterfactuals/${frame}?model=${enc(model)}`, { signal });
+
+/** A run's mode-sensitivity lane for a model: 202 with progress while it computes, then 200. */
+export function getSensitivity(run, model, { onProgress, signal, everyMs = 400 } = {}) {
+  const path = `/runs/${enc(run)}/sensitivity?model=${enc(model)}`;
+  return poll(path, { signal, everyMs, onProgress: onProgress && ((d) => onProgress(Number(d && d.progress) || 0)) });
+}
+
 export const listJobs = () => getJson('/jobs');
 export const getJob = (id) => getJson(`/jobs/${enc(id)}`);
 export const startJob = (kind, params) => postJson('/jobs', { kind, params });
@@ -196,7 +206,7 @@ export const jobLog = async (id) => {
 export const jobEventsUrl = (id) => `${API}/jobs/${enc(id)}/events`;
 
 export const listRecordings = () => getJson('/recordings');
-export const startExport = (run, models) => postJson('/recordings', { run, models });
+export const startExport = (run, models, saliency = null) => postJson('/recordings', { run, models, saliency });
 export const recordingUrl = (file) => `${API}/recordings/${enc(file)}`;
 
 export const listResults = () => getJson('/results');
@@ -209,3 +219,17 @@ export async function getResultText(name, file) {
 
 export const getViews = () => getJson('/views');
 export const selectView = (selection) => postJson('/views/select', selection);
+
+/** Saliency maps of one moment (gradient x input) for `modes` and `outputs` of one model. */
+export const getSaliency = (run, frame, model, { modes = [], outputs = [], signal } = {}) =>
+  getJson(`/runs/${enc(run)}/saliency/${frame}?model=${enc(model)}&modes=${enc(modes.join(','))}`
+    + `&outputs=${enc(outputs.join(','))}`, { signal });
+
+/** A page of the correct-next queue; 202 while predictions compute: `onProgress({model: p})`. */
+export function getReviewQueue(run, models, { by = 'disagreement', offset = 0, limit = 20, onProgress, signal } = {}) {
+  const path = `/runs/${enc(run)}/review-queue?models=${enc(models.join(','))}&by=${enc(by)}`
+    + `&offset=${offset}&limit=${limit}&split=all`;
+  return poll(path, { signal, onProgress: onProgress && ((d) => onProgress((d && d.progress) || {})) });
+}
+
+export const markReviewed = (run, mark) => postJson(`/runs/${enc(run)}/labels/reviews`, mark);

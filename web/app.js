@@ -4,6 +4,7 @@
 import { getHealth, getLabels, getPalette, getRun, getSignals, onReconnect } from './api.js';
 import { guarded, installGlobalHandlers, showError, toast } from './errors.js';
 import { defaultChoice, initCompare, refreshModels } from './compare.js';
+import { initCounterfactual } from './counterfactual.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
 import { initHealth } from './health.js';
@@ -13,6 +14,7 @@ import { paletteCss, setPalette } from './modes.js';
 import { initPlayback } from './playback.js';
 import { initPlots } from './plots.js';
 import { initPredictions, reloadPredictions } from './predictions.js';
+import { initReviewQueue } from './review-queue.js';
 import { initRuns, refreshRuns } from './runs.js';
 import { initTabs } from './tabs.js';
 import { initTimeline } from './timeline.js';
@@ -91,6 +93,7 @@ async function start() {
   initRuns($('#runs'), (name) => openRun(name, 0));
   initTimeline($('#timeline'));
   initMoment($('#moment'));
+  initCounterfactual($('#moment'));
   initPlots($('#plots'));
   initPredictions();
   initLabels($('#tab-labels'));
@@ -99,6 +102,7 @@ async function start() {
   initEvaluate($('#tab-evaluate'));
   initExport($('#tab-export'));
   initHealth($('#tab-health'), openRun);
+  initReviewQueue($('#tab-queue'));
   initViews($('#views'));
   initPlayback($('button[data-play]'));
   initTransport($('#timeline'));

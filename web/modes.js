@@ -11,6 +11,7 @@ const FALLBACK = {
   operation: { expert: '#c9ced6', autonomous: '#8fb3e8', correctional: '#e5484d' },
   fallback: '#888888',
   excluded: '#1b1f24',
+  saliency: '#ff2a00',
 };
 
 const HEX = /^#[0-9a-fA-F]{6}$/;
@@ -51,6 +52,7 @@ export function setPalette(p) {
     fallback: colour(p.fallback, 'fallback'),
     // a server from before exclusions sends none: keep the page's own
     excluded: p.excluded === undefined ? FALLBACK.excluded : colour(p.excluded, 'excluded'),
+    saliency: p.saliency === undefined ? FALLBACK.saliency : colour(p.saliency, 'saliency'),
   };
   palette = next;
   fromServer = true;
@@ -80,6 +82,7 @@ export const paletteFromServer = () => fromServer;
 export const groundTruthColor = () => palette.ground_truth;
 export const fallbackColor = () => palette.fallback;
 export const excludedColor = () => palette.excluded;
+export const saliencyColor = () => palette.saliency;
 export const modeColor = (name) => palette.behavioral[name] || palette.fallback;
 export const operationColor = (name) => palette.operation[name] || palette.fallback;
 

@@ -11,6 +11,7 @@ import { FrameCache } from './frames.js';
 import { groundTruthColor, modelColor } from './modes.js';
 import { forecastAt } from './predictions.js';
 import { addPainter, invalidate } from './render.js';
+import { drawSaliency, initSaliency, saliencyStamp } from './saliency.js';
 import { state, subscribe } from './state.js';
 
 const VIEWS = [
@@ -96,7 +97,8 @@ function nearestPaths(frame) {
   return null;
 }
 
-function drawPath(g, pixels, sx, sy, color, width) {
+/** One path of pixels [u, v] (null: behind the camera) in image pixels scaled by sx, sy. */
+export function drawPath(g, pixels, sx, sy, color, width) {
   g.strokeStyle = color;
   g.lineWidth = width;
   g.beginPath();
@@ -135,6 +137,14 @@ function drawTrajectories(g, w, h) {
 }
 
 const shown = new Map(); // view id -> what its canvas shows now (skip redrawing the same)
+let extraOverlay = null; // {current(frame) -> data | null, draw(g, data, sx, sy)}: counterfactual.js
+
+/** Another layer on the left camera image at t (one at a time): drawn after the paths. */
+export function setOverlay(overlay) {
+  extraOverlay = overlay;
+  shown.clear();
+  invalidate();
+}
 
 function paint() {
   if (!state.run || !state.frames) return;
@@ -145,10 +155,13 @@ function paint() {
     const hit = frames.nearest(index, view.camera);
     if (!hit || hit.index !== index) exact = false;
     const overlay = view.id === 'left-now' ? nearestPaths(state.frame) : null;
+    const extra = view.id === 'left-now' && extraOverlay ? extraOverlay.current(state.frame) : null;
     const what = hit ? hit.bitmap : null;
     const last = shown.get(view.id);
-    if (last && last.what === what && last.overlay === overlay && last.size === c.width) continue;
-    shown.set(view.id, { what, overlay, size: c.width });
+    const sal = saliencyStamp();
+    if (last && last.what === what && last.overlay === overlay && last.extra === extra
+        && last.size === c.width && last.sal === sal) continue;
+    shown.set(view.id, { what, overlay, extra, size: c.width, sal });
     const g = c.getContext('2d');
     if (!hit) {
       g.fillStyle = '#2a2f36';
@@ -156,9 +169,13 @@ function paint() {
       continue;
     }
     g.drawImage(hit.bitmap, 0, 0, c.width, c.height);
+    drawSaliency(g, view.id, c.width, c.height);
     if (view.id === 'left-now') {
       const drawn = drawTrajectories(g, c.width, c.height);
       root.dataset.paths = drawn ? 'drawn' : 'none';
+      if (extra && state.detail) {
+        extraOverlay.draw(g, extra, c.width / state.detail.width, c.height / state.detail.height);
+      }
     }
   }
   root.dataset.shownFrame = String(state.frame);
@@ -239,6 +256,7 @@ export function initMoment(el) {
   });
   addPainter(paint);
   buildLegend();
+  initSaliency(root.querySelector('[data-saliency]'));
 }
 
 /** A new run is open: forget its predecessor's frames and paths. */

@@ -1,12 +1,18 @@
-"""ROS1 bags and ROS2 bags (sqlite3 or mcap storage) -> runs, through the pure-Python `rosbags`.
+"""ROS1 bags, ROS2 bags (sqlite3 or mcap storage) and bare `.mcap` files -> runs.
+
+Bags and ros2-profile `.mcap` files are read through the pure-Python `rosbags`; ros1-profile
+`.mcap` files through the `mcap` library's reader and rosbags' ROS1 typestore
+(`multinet.importers.mcap_ros1`), so every message is decoded by the same code.
 
 A topic map says which topic is the left image, the right image, steer, motor, the behavioral
 and the operation mode; topics not named are found by their names and types (see `_AUTO`).
-Images are sensor_msgs Image (rgb8, bgr8, rgba8, bgra8, mono8) or CompressedImage (JPEG, PNG);
-signals are std_msgs Float32, Float64, Int32 or String (numeric text), mapped linearly onto
-[0, 1]; modes are Int32 indices or String names. Each stream keeps its own timestamps, the
-header stamp (capture time) when the messages carry one, else the bag's receive time, and
-`multinet.ingest` brings them onto the left camera's frames.
+Images are sensor_msgs Image (rgb8, bgr8, rgba8, bgra8, mono8) or CompressedImage (JPEG, PNG),
+or foxglove_msgs CompressedImage; signals are std_msgs Float32, Float64, Int32 or String
+(numeric text), or the `steer`/`motor` fields of `multinet_msgs/msg/Controls` (what
+`export mcap` writes), mapped linearly onto [0, 1]; modes are Int32 indices or String names.
+Each stream keeps its own timestamps, the header stamp (capture time) when the messages carry
+one, else the bag's receive time, and `multinet.ingest` brings them onto the left camera's
+frames.
 
 `rosbags` is the optional extra `import`; without it, a SourceError says how to install it.
 """
@@ -27,15 +33,23 @@ from multinet.importers.sources import inside_source, read_image
 from multinet.ingest import FrameStream, IngestReport, ModeStream, SignalStream, ingest
 from multinet.runs import Encoding
 
-IMAGE = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+IMAGE = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage",
+         "foxglove_msgs/msg/CompressedImage")
+# steer and motor in one message (float fields named steer and motor): what `export mcap` writes
+CONTROLS = "multinet_msgs/msg/Controls"
 SIGNAL = ("std_msgs/msg/Float32", "std_msgs/msg/Float64", "std_msgs/msg/Int32",
-          "std_msgs/msg/String")
+          "std_msgs/msg/String", CONTROLS)
 MODE = ("std_msgs/msg/Int32", "std_msgs/msg/String")
 ROLES: dict[str, tuple[str, ...]] = {"left": IMAGE, "right": IMAGE, "steer": SIGNAL,
                                      "motor": SIGNAL, "behavioral": MODE, "operation": MODE}
 # Topic names that a role is found by when the map does not name it.
 _AUTO = {"steer": r"steer|angle", "motor": r"motor|throttle", "behavioral": r"behavio",
-         "operation": r"operation|drive_?mode"}
+         "operation": r"operation|drive_?mode|pilot_?mode|user_?mode|autonomy"}
+# A mode topic with a generic name (`/mode`, `mode`, `/car/state`, `*/mode_status`): its role
+# comes from what its String messages hold (behavioral or operation names); an Int32 one named
+# like this is the operation mode (who drives is what cars publish as a bare `mode`).
+_GENERIC_MODE = r"(^|/)(mode|modes|state|status|mode_status)$|(^|/)mode[^/]*$"
+MODE_SAMPLES = 50  # String messages read per candidate topic to tell its role by content
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
 TimeSource = Literal["header", "bag"]
 
@@ -85,7 +99,7 @@ class RosbagOptions:
 
 
 def _anyreader(path: Path) -> Any:
-    """An unopened rosbags AnyReader for one bag.
+    """An unopened reader for one bag: rosbags' AnyReader, or ours for a ros1-profile .mcap.
 
     ROS2 bags before Iron do not carry their message definitions, so the standard ones
     (std_msgs, sensor_msgs: unchanged across distributions) come from rosbags' Humble store.
@@ -96,18 +110,29 @@ def _anyreader(path: Path) -> Any:
     except ImportError:
         raise SourceError("reading ROS bags needs the rosbags library: "
                           "pip install 'multinet-view[import]'") from None
+    if path.is_file() and path.suffix == ".mcap":
+        from multinet.importers.mcap_ros1 import McapRos1Reader, mcap_profile
+
+        profile = mcap_profile(path)
+        if profile == "ros1":
+            return McapRos1Reader(path)
+        if profile != "ros2":
+            raise SourceError(f"{path}: MCAP profile {profile!r} is not ros1 or ros2; only ROS "
+                              "messages can be imported")
     return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
 def bag_path(path: str | Path) -> Path:
-    """The path rosbags opens: a ROS1 .bag file, or a ROS2 bag folder (also from its .db3/.mcap)."""
+    """The path a reader opens: a ROS1 .bag, a ROS2 bag folder (also from its .db3/.mcap), or a
+    bare .mcap file (no metadata.yaml beside it: what Foxglove and the MCAP CLI write)."""
     p = Path(path)
     if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
         return p.parent
     if not p.exists():
         raise SourceError(f"{p}: no such bag")
-    if p.is_file() and p.suffix != ".bag":
-        raise SourceError(f"{p}: a ROS1 bag ends in .bag, a ROS2 bag is a folder")
+    if p.is_file() and p.suffix not in (".bag", ".mcap"):
+        raise SourceError(f"{p}: a ROS1 bag ends in .bag, an MCAP file in .mcap, a ROS2 bag is "
+                          "a folder")
     if p.is_dir():  # metadata.yaml and the storage files it names: none may lead out
         for entry in p.iterdir():
             inside_source(p, entry, str(p))
@@ -134,13 +159,27 @@ class _Bag:
     def messages(self, topics: set[str]) -> Iterator[tuple[str, int, Any]]:
         """(topic, bag time ns, message) in bag order; a message that fails names its topic."""
         conns = [c for c in self.reader.connections if c.topic in topics]
-        for conn, t_ns, raw in self.reader.messages(connections=conns):
+        for conn, t_ns, raw in self._raw(conns):
             try:
                 msg = self.reader.deserialize(raw, conn.msgtype)
             except Exception as e:
                 raise SourceError(f"{self.path}: topic {conn.topic}: a message at bag time "
                                   f"{t_ns / 1e9:.3f} s cannot be decoded ({e})") from None
             yield conn.topic, t_ns, msg
+
+    def _raw(self, conns: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
+        """The reader's raw messages; a damaged chunk (checksum, compression, a record that
+        names no channel) is a SourceError naming the bag, not the reader's own exception."""
+        it = iter(self.reader.messages(connections=conns))
+        while True:
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            except Exception as e:  # rosbags and mcap raise many types for damaged data
+                raise SourceError(f"{self.path}: the recording is damaged ({type(e).__name__}: "
+                                  f"{e})") from None
+            yield item
 
     def close(self) -> None:
         self.reader.close()
@@ -155,8 +194,17 @@ def list_topics(bag: str | Path) -> list[TopicInfo]:
         b.close()
 
 
-def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag") -> dict:
-    """role -> topic name (or None for an absent optional role), checked against the bag."""
+def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag", *,
+                   samples: Mapping[str, list[Any]] | None = None,
+                   modes: tuple[ModeNames, ModeNames] | None = None,
+                   why: dict[str, str] | None = None) -> dict:
+    """role -> topic name (or None for an absent optional role), checked against the bag.
+
+    A mode role not named and not found by its name (`_AUTO`) is looked for among the topics
+    with a generic mode name and the String topics, by the values in `samples` (topic -> its
+    first messages' values, `mode_samples`), read as names by `modes` (behavioral, operation;
+    the maps given). `why`, when given, gets role -> how a role found automatically was found.
+    """
     by_name = {t.name: t for t in topics}
     roles: dict[str, str | None] = {}
     for role, types in ROLES.items():
@@ -179,11 +227,21 @@ def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag")
                                        and t.msgtype in IMAGE], "right", where)
     if given.mono:
         roles["right"] = None
+    controls = [t for t in free if t.msgtype == CONTROLS and t.name not in roles.values()]
+    if len(controls) == 1:  # one message holds both; a role named on the command line stays
+        for role in ("steer", "motor"):
+            roles.setdefault(role, controls[0].name)
     for role, pattern in _AUTO.items():
         if role not in roles:
             found = [t for t in free if t.msgtype in ROLES[role] and t.name not in roles.values()
                      and re.search(pattern, t.name, re.IGNORECASE)]
             roles[role] = _one_of(found, role, where) if len(found) != 1 else found[0].name
+            if roles[role] is not None and why is not None:
+                why[role] = f"by name ({pattern})"
+    for role, (topic, reason) in _modes_by_content(free, roles, samples or {}, modes).items():
+        roles[role] = topic
+        if why is not None:
+            why[role] = reason
     for role in ("left", "steer", "motor"):
         if roles.get(role) is None:
             raise SourceError(
@@ -191,6 +249,86 @@ def resolve_topics(topics: list[TopicInfo], given: TopicMap, where: str = "bag")
                 f"{_AUTO.get(role, 'image topics')} of type {' or '.join(ROLES[role])}); "
                 f"name it with --{role} TOPIC (--list shows the topics)")
     return roles
+
+
+def _content_role(values: list[Any], modes: tuple[ModeNames, ModeNames]) -> str | None:
+    """'behavioral' or 'operation' when every text value is a name (or alias) of one kind only."""
+    texts = [v for v in values if isinstance(v, str)]
+    if not texts or len(texts) != len(values):
+        return None
+    fits = [all(names.index(v) is not None for v in texts) for names in modes]
+    if fits == [True, False]:
+        return "behavioral"
+    if fits == [False, True]:
+        return "operation"
+    return None
+
+
+def _modes_by_content(free: list[TopicInfo], roles: dict, samples: Mapping[str, list[Any]],
+                      modes: tuple[ModeNames, ModeNames] | None) -> dict[str, tuple[str, str]]:
+    """Mode roles still open -> (topic, why): a String topic whose sampled values are all mode
+    names of one kind, or an Int32 topic with a generic mode name (the operation mode)."""
+    modes = modes or (ModeNames.behavioral(), ModeNames.operation())
+    found: dict[str, list[tuple[str, str]]] = {"behavioral": [], "operation": []}
+    taken = {t for t in roles.values() if t}
+    for t in free:
+        if t.name in taken or t.msgtype not in MODE:
+            continue
+        generic = re.search(_GENERIC_MODE, t.name, re.IGNORECASE) is not None
+        if t.msgtype == "std_msgs/msg/String" and t.name in samples:
+            role = _content_role(samples[t.name], modes)
+            if role is not None:
+                shown = ", ".join(sorted({str(v) for v in samples[t.name]})[:4])
+                found[role].append((t.name, f"by content ({shown})"))
+        elif t.msgtype == "std_msgs/msg/Int32" and generic:
+            found["operation"].append((t.name, "by name: an Int32 mode topic is the operation"))
+    out: dict[str, tuple[str, str]] = {}
+    for role, hits in found.items():
+        if roles.get(role) is None and len(hits) == 1:
+            out[role] = hits[0]
+    return out
+
+
+def mode_samples(bag: _Bag, topics: list[TopicInfo],
+                 limit: int = MODE_SAMPLES) -> dict[str, list[Any]]:
+    """The first `limit` values of each String topic: what tells a mode topic by its content."""
+    wanted = {t.name for t in topics if t.msgtype == "std_msgs/msg/String" and t.count > 0}
+    out: dict[str, list[Any]] = {name: [] for name in wanted}
+    open_ = set(wanted)
+    if not open_:
+        return out
+    for topic, _, msg in bag.messages(wanted):
+        if topic in open_:
+            out[topic].append(str(msg.data).strip())
+            if len(out[topic]) >= limit:
+                open_.discard(topic)
+                if not open_:
+                    break
+    return out
+
+
+def suggest_topics(bag: str | Path, given: TopicMap | None = None,
+                   options: RosbagOptions | None = None) -> tuple[list[TopicInfo], dict, dict]:
+    """(topics, role -> topic, role -> how it was found): what `--list` shows and import uses.
+
+    Raises SourceError when a required role cannot be found (the message says which).
+    """
+    opts = options or RosbagOptions()
+    path = bag_path(bag)
+    b = _Bag(path)
+    try:
+        topics = b.topics()
+        samples = mode_samples(b, topics)
+    finally:
+        b.close()
+    why: dict[str, str] = {}
+    roles = resolve_topics(topics, given or TopicMap(), str(path), samples=samples,
+                           modes=_mode_names(opts), why=why)
+    return topics, roles, why
+
+
+def _mode_names(opts: RosbagOptions) -> tuple[ModeNames, ModeNames]:
+    return ModeNames.behavioral(opts.behavioral_map), ModeNames.operation(opts.operation_map)
 
 
 def _one_of(found: list[TopicInfo], role: str, where: str) -> str | None:
@@ -242,10 +380,12 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
 
 
 def _stamp(msg: Any) -> int | None:
+    """The capture time: a ROS header's stamp, or Foxglove's `timestamp` field."""
     header = getattr(msg, "header", None)
-    if header is None:
+    stamp = header.stamp if header is not None else getattr(msg, "timestamp", None)
+    if stamp is None:
         return None
-    ns = int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
+    ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
     return ns or None
 
 
@@ -269,7 +409,7 @@ class _Stream:
 def _value(role: str, topic: str, k: int, msg: Any, modes: dict[str, ModeNames]) -> Any:
     if role in ("left", "right"):
         return None  # frames are read again, lazily, when the run is written
-    data = msg.data
+    data = getattr(msg, role) if not hasattr(msg, "data") and hasattr(msg, role) else msg.data
     if role in modes:
         index = modes[role].index(data)
         if index is None:
@@ -359,13 +499,17 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
     out = run_path(Path(runs_dir), run_name(name or path.resolve().stem))
     b = _Bag(path)
     try:
-        roles = resolve_topics(b.topics(), topics or TopicMap(), str(path))
+        found = b.topics()
+        roles = resolve_topics(found, topics or TopicMap(), str(path),
+                               samples=mode_samples(b, found), modes=_mode_names(opts))
         try:
             streams = _read_streams(b, roles, opts)
         except SourceError as e:
             raise SourceError(str(e) if str(e).startswith(str(path)) else f"{path}: {e}") \
                 from None
         ros = 2 if b.reader.is2 else 1
+        kind = f"MCAP file, ros{ros} profile" if path.is_file() and path.suffix == ".mcap" \
+            else f"ROS{ros} bag"
     finally:
         b.close()
     notes: list[str] = []
@@ -397,14 +541,14 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
                 steer=steer, motor=motor, behavioral=modes.get("behavioral"),
                 operation=modes.get("operation"), default_behavioral=opts.default_behavioral,
                 default_operation=opts.default_operation, size=opts.size,
-                gap_factor=opts.gap_factor, source=f"ROS{ros} bag: {path.name}", attrs=attrs,
+                gap_factor=opts.gap_factor, source=f"{kind}: {path.name}", attrs=attrs,
                 progress=progress, encoding=opts.encoding,
             )
         finally:
             for c in cursors:
                 c.close()
 
-    return PlannedRun(out, f"{path} (ROS{ros} bag)", int(left_t.size), write, notes)
+    return PlannedRun(out, f"{path} ({kind})", int(left_t.size), write, notes)
 
 
 __all__ = [
@@ -415,5 +559,7 @@ __all__ = [
     "decode_image",
     "list_topics",
     "plan_rosbag",
+    "mode_samples",
     "resolve_topics",
+    "suggest_topics",
 ]

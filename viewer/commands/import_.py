@@ -1,4 +1,4 @@
-"""`multinet-view import donkeycar|rosbag SOURCE... --out WORKSPACE`: peers' recordings -> runs.
+"""`multinet-view import donkeycar|rosbag|lerobot SOURCE... --out WORKSPACE`: sources -> runs.
 
 Every source is read and checked before any run is written, so a damaged third tub stops the
 import before the first two are written; each run is then written atomically (see
@@ -14,7 +14,7 @@ from typing import Any
 from viewer.commands import CommandError
 from viewer.names import SanitizedFileName
 
-HELP = "import DonkeyCar tubs or ROS bags into a workspace as runs"
+HELP = "import DonkeyCar tubs, ROS bags or LeRobot datasets into a workspace as runs"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,10 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                          "e.g. Left_Lane=direct,Right_Lane=follow")
     dk.set_defaults(_import=_import_donkeycar)
 
-    rb = sub.add_parser("rosbag", help="ROS1 bags or ROS2 bags (sqlite3, mcap)",
-                        description="Import ROS1 bags or ROS2 bag folders (sqlite3 or mcap); "
-                                    "one run per bag. Topics not named are found by name.")
-    rb.add_argument("bags", nargs="+", type=Path, metavar="BAG", help=".bag files or ROS2 folders")
+    rb = sub.add_parser("rosbag", help="ROS1 bags, ROS2 bags (sqlite3, mcap), bare .mcap files",
+                        description="Import ROS1 bags, ROS2 bag folders (sqlite3 or mcap) or "
+                                    "bare .mcap files (ros1 or ros2 profile); one run per bag. "
+                                    "Topics not named are found by name, mode topics also by "
+                                    "their content (docs/IMPORT.md).")
+    rb.add_argument("bags", nargs="+", type=Path, metavar="BAG",
+                    help=".bag files, ROS2 folders or .mcap files")
     rb.add_argument("--list", action="store_true",
                     help="print the topics with types and counts, and the topic map, then stop")
     _common(rb, out_required=False)
@@ -58,6 +61,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                     choices=("expert", "autonomous", "correctional"),
                     help="operation mode where the bag has none (default expert)")
     rb.set_defaults(_import=_import_rosbag)
+
+    from viewer.commands import import_lerobot
+
+    import_lerobot.add_parser(sub, _common, _sources, _write_all)
 
 
 def _common(p: argparse.ArgumentParser, out_required: bool = True) -> None:
@@ -144,20 +151,26 @@ def _import_rosbag(args: argparse.Namespace) -> int:
 
 def _print_topics(bag: Path, given: Any) -> None:
     from multinet.importers.common import SourceError
-    from multinet.importers.rosbag import list_topics, resolve_topics
+    from multinet.importers.rosbag import list_topics, suggest_topics
 
-    topics = list_topics(bag)
+    try:
+        topics, roles, why = suggest_topics(bag, given)
+        problem = None
+    except SourceError as e:
+        topics, roles, why, problem = list_topics(bag), {}, {}, e
     width = max([len(t.name) for t in topics] + [5])
     twidth = max([len(t.msgtype) for t in topics] + [4])
     print(f"{bag}")
     print(f"  {'TOPIC':<{width}}  {'TYPE':<{twidth}}  COUNT")
     for t in topics:
         print(f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count}")
-    try:
-        roles = resolve_topics(topics, given, str(bag))
-        print("  map: " + ", ".join(f"{r}={t or '-'}" for r, t in roles.items()))
-    except SourceError as e:
-        print(f"  map: incomplete: {e}")
+    if problem is not None:
+        print(f"  map: incomplete: {problem}")
+        return
+    print("  map: " + ", ".join(f"{r}={t or '-'}" for r, t in roles.items()))
+    for role, reason in why.items():
+        if role in ("behavioral", "operation") and roles.get(role):
+            print(f"    {role}: {roles[role]} found {reason}")
 
 
 def _write_all(plans: list[Any]) -> int:

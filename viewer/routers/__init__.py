@@ -1,6 +1,7 @@
 """One router per resource of the API; `viewer.app` mounts them all under /api/v1."""
 
 from viewer.routers import (
+    counterfactual,
     drive,
     health,
     health_report,
@@ -10,7 +11,9 @@ from viewer.routers import (
     predictions,
     recordings,
     results,
+    review_queue,
     runs,
+    saliency,
     views,
 )
 
@@ -22,11 +25,15 @@ ROUTERS = (
     models.router,
     models.palette_router,
     predictions.router,
+    counterfactual.router,
+    counterfactual.model_router,
     jobs.router,
     recordings.router,
     results.router,
     views.router,
     drive.router,
+    saliency.router,
+    review_queue.router,
 )
 
 __all__ = ["ROUTERS"]

@@ -44,14 +44,18 @@ def create_recording(
 ) -> JobPublic:
     """Export a run (with these models' predictions) to recordings/<run>.rrd as a job."""
     open_run(store, body.run)  # 404 for an unknown run before a job starts
-    for model in body.models:
+    for model in [*body.models, *([body.saliency] if body.saliency else [])]:
         try:
             live.info(model)
         except ModelNotFound as e:
             raise HTTPException(404, str(e)) from None
-    params: dict = {"run": body.run}  # export finds runs by name, and writes recordings/<run>.rrd
+    # export finds runs by name, and writes recordings/<run>.rrd; the format is named, so a run
+    # called like a format (`mcap`) is still the run
+    params: dict = {"run": ["rrd", body.run]}
     if body.models:
         params["models"] = list(body.models)
+    if body.saliency:
+        params["saliency"] = body.saliency
     return job_public(submit(jobs, "export", params))
 
 
