@@ -54,6 +54,8 @@ class RunPublic(BaseModel):
     run_id: str
     source: str
     error: str | None = None
+    condition: str = ""  # the root attribute `condition` (day, night-wet, ...), if recorded
+    created: str = ""  # the root attribute `created`, ISO 8601 UTC
 
 
 class RunDetailPublic(RunPublic):
@@ -170,6 +172,9 @@ class ModelPublic(BaseModel):
     error: str | None = None
     color: str | None = None  # viewer.palette.model_colors over the workspace's model names
     engine: EnginePublic | None = None  # which path predicts (int8 or fp32) and why
+    provenance: dict[str, Any] | None = None  # the labels it trained on (multinet.provenance)
+    labels_changed: bool | None = None  # null: trained before models recorded provenance
+    changed_runs: list[str] = []  # runs whose labels differ now (or that are gone)
 
 
 class PredictionWindowPublic(BaseModel):
@@ -401,3 +406,49 @@ class DriveRetrainIn(BaseModel):
     fine_tune: bool = Field(
         True, description="start from the weights of the model that drove (the paper's DAgger); "
                           "false: train a fresh model of its kind")
+
+
+class FindingPublic(BaseModel):
+    """One finding of the health report: frames [start, stop) of `run`, their mode, and why."""
+
+    kind: Literal["still", "jerk", "gap", "flicker", "lead", "speed"]
+    start: int
+    stop: int
+    mode: str
+    message: str
+
+
+class ModeHealthPublic(BaseModel):
+    mode: str
+    seconds: float
+    usable_moments: int
+    correction_seconds: float
+    findings: int
+
+
+class RunHealthPublic(BaseModel):
+    run: str
+    frames: int
+    seconds: float
+    usable_moments: int
+    corrections: int
+    corrections_per_minute: float
+    correction_seconds: float
+    excluded_frames: int
+    modes: list[ModeHealthPublic]
+    findings: list[FindingPublic]
+
+
+class UnreadablePublic(BaseModel):
+    run: str
+    error: str
+
+
+class HealthReportPublic(BaseModel):
+    """The workspace's health: every run's report, totals per mode, findings per kind."""
+
+    runs: list[RunHealthPublic]
+    modes: list[ModeHealthPublic]
+    counts: dict[str, int]
+    unreadable: list[UnreadablePublic]
+    thresholds: dict[str, float]

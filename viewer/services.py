@@ -5,13 +5,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from viewer.counterfactuals import LiveCounterfactuals
+from viewer.health_reports import HealthReports
 from viewer.jobs import JobManager
 from viewer.live import LiveModels
 from viewer.live_drive import LiveConfig
 from viewer.live_sessions import LiveSessions
+from viewer.run_list import RunList
 from viewer.saliency_cache import SaliencyCache
 from viewer.settings import Settings
 from viewer.store import RunStore
+from viewer.thumbnails import Thumbnails
 from viewer.viewers import ViewServices
 from viewer.workspace import Workspace
 
@@ -31,12 +34,17 @@ class Services:
     jobs: JobManager
     views: ViewServices
     drives: LiveSessions = field(init=False)  # the live drive, its views and who steers it
+    health: HealthReports = field(init=False)  # the dataset health report, cached per run
+    thumbnails: Thumbnails = field(default_factory=Thumbnails)  # the runs list's pictures
+    run_list: RunList = field(init=False)  # the runs list's summaries, kept per file version
     counterfactuals: LiveCounterfactuals = field(init=False)  # every mode's predictions of runs
     drive_autostart: LiveConfig | None = None  # `multinet-view drive`: starts with the server
     saliency: SaliencyCache = field(init=False)  # moments' saliency maps, made on request
 
     def __post_init__(self) -> None:
         self.drives = LiveSessions(self)
+        self.health = HealthReports(self.store)
+        self.run_list = RunList(self.store)
         self.saliency = SaliencyCache(self.live)
         self.counterfactuals = LiveCounterfactuals(self.live)
         self.views.counterfactuals = self.counterfactuals  # the viewers draw them too
@@ -57,6 +65,7 @@ class Services:
         return Services(settings, workspace, store, live, jobs, views)
 
     def start(self) -> None:
+        self.run_list.warm()
         self.jobs.start()
         self.views.start()
         self.drives.recover()

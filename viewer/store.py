@@ -9,7 +9,6 @@ reason until it changes, so a hostile file is examined once, not on every list r
 
 from __future__ import annotations
 
-import hashlib
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from multinet.labels import Labels, labels_path, load_labels
+from multinet.provenance import excluded_frames, labels_digest
 from multinet.runs import Run, RunFormatError, RunSummary
 from viewer.workspace import Workspace
 
@@ -41,8 +41,8 @@ class LabelState:
 
     labels: Labels
     behavioral: np.ndarray  # (N,) uint8, effective
-    digest: str  # of the effective modes and exclusions: a key that changes when they do
-    modes_digest: str  # of the effective modes alone: what a model's predictions depend on
+    digest: str  # multinet.provenance.labels_digest of the effective modes and exclusions
+    modes_digest: str  # the same of the effective modes alone: what predictions depend on
     summary: RunSummary
 
 
@@ -57,7 +57,7 @@ class OpenRun:
 
     def label_state(self) -> LabelState:
         """Labels, effective modes and summary, recomputed only when the sidecar changed."""
-        stamp = _stamp(labels_path(self.path))
+        stamp = stamp_of(labels_path(self.path))
         with self._lock:
             if self._labels is not None and self._labels[0] == stamp:
                 return self._labels[1]
@@ -66,25 +66,16 @@ class OpenRun:
             state = LabelState(
                 labels,
                 behavioral,
-                _digest(behavioral, labels.exclusions()),
-                _digest(behavioral, []),
+                labels_digest(behavioral, excluded_frames(labels, len(self.run))),
+                labels_digest(behavioral, np.zeros(len(self.run), dtype=bool)),
                 self.run.summary(behavioral),
             )
             self._labels = (stamp, state)
             return state
 
 
-def _digest(behavioral: np.ndarray, exclusions: list[tuple[int, int, str]]) -> str:
-    """What a prediction's scores depend on in the labels: the effective modes, and the
-    excluded ranges (they leave the split); reviews and reasons do not enter. Without
-    exclusions the digest is the modes' alone, as before, so cached predictions stay valid."""
-    h = hashlib.sha1(behavioral.tobytes())
-    if exclusions:
-        h.update(np.array([(a, b) for a, b, _ in exclusions], dtype=np.int64).tobytes())
-    return h.hexdigest()[:16]
-
-
-def _stamp(path: Path) -> tuple[int, int] | None:
+def stamp_of(path: Path) -> tuple[int, int] | None:
+    """(inode, mtime in ns) of a file, or None when it is absent: has it changed?"""
     try:
         st = path.stat()
     except FileNotFoundError:
@@ -138,7 +129,7 @@ class RunStore:
             if entry is not None:
                 return entry
             path = self.path_of(name)
-            stamp = _stamp(path)
+            stamp = stamp_of(path)
             if stamp is None:
                 raise RunNotFound(name)
             entry = OpenRun(name, path, self._open_run(path, stamp), stamp)
@@ -158,7 +149,7 @@ class RunStore:
             entry = self._open.get(name)
             if entry is not None:
                 self._open.move_to_end(name)
-        if entry is not None and _stamp(entry.path) == entry.stamp:
+        if entry is not None and stamp_of(entry.path) == entry.stamp:
             return entry
         return None
 

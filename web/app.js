@@ -7,6 +7,7 @@ import { defaultChoice, initCompare, refreshModels } from './compare.js';
 import { initCounterfactual } from './counterfactual.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
+import { initHealth } from './health.js';
 import { initLabels } from './labels.js';
 import { forgetPaths, initMoment, openMoment } from './moment.js';
 import { paletteCss, setPalette } from './modes.js';
@@ -100,6 +101,7 @@ async function start() {
   initTrain($('#tab-train'));
   initEvaluate($('#tab-evaluate'));
   initExport($('#tab-export'));
+  initHealth($('#tab-health'), openRun);
   initReviewQueue($('#tab-queue'));
   initViews($('#views'));
   initPlayback($('button[data-play]'));

@@ -31,7 +31,7 @@ def server(workspace_template, tmp_path_factory) -> Iterator[Server]:  # noqa: A
 
 def select_range(page, start_frac: float, stop_frac: float) -> tuple[int, int]:  # noqa: ANN001
     """Drag on the timeline's range strip; the selected frames [start, stop)."""
-    box = page.locator("#timeline canvas").bounding_box()
+    box = page.locator("#timeline canvas.timeline-canvas").bounding_box()
     y = box["y"] + 60
     page.mouse.move(box["x"] + box["width"] * start_frac, y)
     page.mouse.down()
@@ -45,7 +45,7 @@ def select_range(page, start_frac: float, stop_frac: float) -> tuple[int, int]: 
 
 
 PATCH_SPREAD = """([x, y, w, h]) => {
-  const c = document.querySelector('#timeline canvas');
+  const c = document.querySelector('#timeline canvas.timeline-canvas');
   const d = window.devicePixelRatio || 1;
   const px = c.getContext('2d').getImageData(x * d, y * d, w * d, h * d).data;
   const values = [];
@@ -58,7 +58,7 @@ PATCH_SPREAD = """([x, y, w, h]) => {
 def band_spread(page, frac: float) -> float:  # noqa: ANN001
     """How striped the behavioral band is (std of brightness) in a 12 x 20 px patch at `frac`
     of the run: a flat mode colour is about 0, the hatch's lines make it large."""
-    width = page.locator("#timeline canvas").bounding_box()["width"]
+    width = page.locator("#timeline canvas.timeline-canvas").bounding_box()["width"]
     return page.evaluate(PATCH_SPREAD, [width * frac - 6, 24, 12, 20])
 
 
@@ -70,7 +70,7 @@ def test_exclude_a_range_see_it_hatched_take_part_back_and_undo(page, server: Se
     page.press("[data-exclusion-reason]", "Enter")  # saves, and gives the keys back
     expect(page.locator("[data-labels-status]")).to_have_attribute("data-status", "saved")
     expect(page.locator("[data-labels-status]")).to_contain_text("excluded")
-    canvas = page.locator("#timeline canvas")
+    canvas = page.locator("#timeline canvas.timeline-canvas")
     expect(canvas).to_have_attribute("data-exclusions", f"{start}-{stop}")
     assert band_spread(page, 0.45) > 30  # hatched inside the range
     assert band_spread(page, 0.9) < 5  # and flat outside it

@@ -4,6 +4,7 @@ from viewer.routers import (
     counterfactual,
     drive,
     health,
+    health_report,
     jobs,
     labels,
     models,
@@ -18,6 +19,7 @@ from viewer.routers import (
 
 ROUTERS = (
     health.router,
+    health_report.router,
     runs.router,
     labels.router,
     models.router,
