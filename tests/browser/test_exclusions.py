@@ -1,8 +1,7 @@
 """Excluding frames in real Chromium against a real server: select a range, give a reason
 (Enter), see the hatched band on the timeline and the range in the Labels tab and the API; take a
-part back in with Shift+X; undo brings every frame back.
-
-The health panel (issue 15 part 2) is not on this branch: its check is wired at merge.
+part back in with Shift+X; undo brings every frame back. The health panel counts the excluded moments out of the
+usable ones.
 """
 
 from __future__ import annotations
@@ -62,8 +61,22 @@ def band_spread(page, frac: float) -> float:  # noqa: ANN001
     return page.evaluate(PATCH_SPREAD, [width * frac - 6, 24, 12, 20])
 
 
+USABLE = """() => [...document.querySelectorAll('#tab-health [data-health-modes] tr')].slice(1)
+  .reduce((n, tr) => n + Number(tr.children[2].textContent), 0)"""
+
+
+def usable_in_health_panel(page) -> int:  # noqa: ANN001
+    """The Health tab's usable moments over every mode, as the page shows them."""
+    page.click("[role=tab][data-tab='health']")
+    expect(page.locator("#tab-health")).to_have_attribute("data-loaded", "true", timeout=60_000)
+    usable = page.evaluate(USABLE)
+    page.click("[role=tab][data-tab='labels']")
+    return usable
+
+
 def test_exclude_a_range_see_it_hatched_take_part_back_and_undo(page, server: Server) -> None:
     open_page(page, server, f"?run={RUN}&frame=5")
+    before = usable_in_health_panel(page)
     assert band_spread(page, 0.45) < 5 and band_spread(page, 0.9) < 5  # flat mode colours
     start, stop = select_range(page, 0.35, 0.55)
     page.fill("[data-exclusion-reason]", "camera covered")
@@ -81,6 +94,13 @@ def test_exclude_a_range_see_it_hatched_take_part_back_and_undo(page, server: Se
     with server.api() as api:
         labels = api.get(f"/runs/{RUN}/labels").json()
     assert labels["exclusions"] == [{"start": start, "stop": stop, "reason": "camera covered"}]
+    with server.api() as api:
+        report = api.get("/health-report").json()
+    after = usable_in_health_panel(page)
+    assert after == sum(m["usable_moments"] for m in report["modes"])
+    # every moment that touches the range is out: at least the range's own frames, and fewer
+    # than the range plus a moment's 11 other frames on each side
+    assert stop - start <= before - after < stop - start + 2 * 11
 
     # Shift+X over a middle part takes it back in: two ranges are left
     mid_start, mid_stop = select_range(page, 0.43, 0.47)

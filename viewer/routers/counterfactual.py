@@ -25,9 +25,9 @@ from multinet.counterfactual import (
 from multinet.trajectory import image_strips
 from viewer.counterfactuals import RunCounterfactuals, effective_modes, geometry
 from viewer.deps import CounterfactualsDep, LiveDep, RunDep, StoreDep, open_run
-from viewer.live import Failed, ModelError, ModelNotFound, Pending
+from viewer.live import Failed, Pending
 from viewer.palette import behavioral_color
-from viewer.routers.predictions import _json, _numbers
+from viewer.routers.predictions import _json, _numbers, model_errors
 from viewer.routers.runs import NOT_FOUND
 from viewer.schemas import MAX_FRAME, ErrorPublic
 from viewer.store import OpenRun
@@ -45,15 +45,6 @@ COMPUTING = {202: {"description": "still computing: {status, progress, model, ru
              500: {"model": ErrorPublic, "description": "the computation failed (the reason)"}}
 
 
-def _call(fn, *args):
-    try:
-        return fn(*args)
-    except ModelNotFound as e:
-        raise HTTPException(404, str(e)) from None
-    except ModelError as e:
-        raise HTTPException(422, str(e)) from None
-
-
 def _frame(entry: OpenRun, frame: int, what: str = "frame") -> int:
     """A frame of the run, or 422 naming the run's frames (the run exists; the number is bad)."""
     n = len(entry.run)
@@ -65,7 +56,7 @@ def _frame(entry: OpenRun, frame: int, what: str = "frame") -> int:
 
 def _whole_run(cf: CounterfactualsDep, model: str, entry: OpenRun) -> RunCounterfactuals | Response:
     """The run's counterfactuals, or the 202 answer with progress; a failure is its status."""
-    result = _call(cf.run, model, entry)
+    result = model_errors(cf.run, model, entry)
     if isinstance(result, Failed):
         raise HTTPException(result.status, result.reason)
     if isinstance(result, Pending):
@@ -120,10 +111,11 @@ def read_counterfactual(entry: RunDep, frame: Frame, model: ModelName, live: Liv
     is not done): car frame (m) and left-camera pixels, each mode's colour, the recorded mode's
     path marked, and how far apart the modes end at the 10th step."""
     _frame(entry, frame)
-    values = _call(cf.moment, model, entry, frame)  # (M, 20)
-    modes = tuple(_call(live.info, model).modes)
-    recorded = _call(effective_modes, live, model, entry)[frame : frame + 1]
-    body = _call(_frames_body, values[None], modes, recorded, entry, _call(live.stride, model))
+    values = model_errors(cf.moment, model, entry, frame)  # (M, 20)
+    modes = tuple(model_errors(live.info, model).modes)
+    recorded = model_errors(effective_modes, live, model, entry)[frame : frame + 1]
+    stride = model_errors(live.stride, model)
+    body = model_errors(_frames_body, values[None], modes, recorded, entry, stride)
     moment = body.pop("moments")[0]
     return _json({"model": model, "run": entry.name, "frame": frame, **body, **moment})
 
@@ -148,8 +140,8 @@ def read_counterfactual_range(
     result = _whole_run(cf, model, entry)
     if isinstance(result, Response):
         return result
-    recorded = _call(effective_modes, live, model, entry)[start:stop]
-    body = _call(_frames_body, result.values[start:stop], result.modes, recorded, entry,
+    recorded = model_errors(effective_modes, live, model, entry)[start:stop]
+    body = model_errors(_frames_body, result.values[start:stop], result.modes, recorded, entry,
                  result.stride)
     return _json({"status": "ready", "model": model, "run": entry.name, "start": start,
                   "stop": stop, **body})
@@ -206,7 +198,7 @@ def read_model_sensitivity(
             if names:  # a run asked for by name: its 404 / 422
                 raise
             skipped[name] = str(e.detail)
-    results = {e.name: _call(cf.run, model, e) for e in entries}
+    results = {e.name: model_errors(cf.run, model, e) for e in entries}
     for name, r in results.items():
         if isinstance(r, Failed):
             raise HTTPException(r.status, f"{name}: {r.reason}")

@@ -39,7 +39,8 @@ ERRORS = {
 }
 
 
-def _model_errors(fn, *args):
+def model_errors(fn, *args):  # noqa: ANN001, ANN002, ANN201
+    """`fn(*args)` with the live model's errors as HTTP: unknown model 404, cannot predict 422."""
     try:
         return fn(*args)
     except ModelNotFound as e:
@@ -97,14 +98,14 @@ def read_predictions(
     """
     window = _window(entry, start, stop)
     focus = None if window is None else (window[0] + window[1]) // 2
-    result = _model_errors(live.run_predictions, model, entry, focus)
+    result = model_errors(live.run_predictions, model, entry, focus)
     if isinstance(result, Failed):
         raise HTTPException(result.status, result.reason)
     if isinstance(result, Pending):
         body = PredictionsComputing(
             status="computing", progress=result.progress, model=model, run=entry.name,
             window=None if window is None else _window_body(result, window,
-                                                           _model_errors(live.stride, model)),
+                                                           model_errors(live.stride, model)),
         )
         return Response(body.model_dump_json(), status_code=202, media_type="application/json")
     values = result.values  # (N, 20)
@@ -150,8 +151,8 @@ def read_moment_prediction(
 ) -> MomentPredictionPublic:
     """One moment's 10 steer and 10 motor values (from the cache, or computed now)."""
     _check_frame(entry, frame)
-    pred = _model_errors(live.moment, model, entry, frame)
-    stride = _model_errors(live.stride, model)
+    pred = model_errors(live.moment, model, entry, frame)
+    stride = model_errors(live.stride, model)
     names = entry.run.behavioral_names
     mode = int(entry.label_state().behavioral[frame])
     return MomentPredictionPublic(
@@ -184,7 +185,7 @@ def read_scores(
     results = all_ready(live, entry, names)
     if isinstance(results, Response):
         return results
-    kinds = {m: _model_errors(live.info, m).kind for m in names}
+    kinds = {m: model_errors(live.info, m).kind for m in names}
     colors = model_colors(info.name for info in live.models())
     body = run_scores(results, kinds, entry.run.behavioral_names, split)
     for name, score in body["models"].items():
@@ -198,7 +199,7 @@ def all_ready(live: LiveModels, entry: OpenRun, names: list[str]) -> dict[str, R
     some still compute; a model that failed is its status with its reason."""
     if not names:
         raise HTTPException(422, "models: name at least one model")
-    results = {m: _model_errors(live.run_predictions, m, entry) for m in names}
+    results = {m: model_errors(live.run_predictions, m, entry) for m in names}
     for m, r in results.items():
         if isinstance(r, Failed):
             raise HTTPException(r.status, f"{m}: {r.reason}")
@@ -247,8 +248,8 @@ def read_trajectories(
         frame=frame, dt=geometry.dt, ground_truth=_path(steer[0], motor[0], geometry), models={}
     )
     for model in _model_list(models):
-        pred = _model_errors(live.moment, model, entry, frame)  # (20,)
-        stride = _model_errors(live.stride, model)  # the model's steps may be longer
+        pred = model_errors(live.moment, model, entry, frame)  # (20,)
+        stride = model_errors(live.stride, model)  # the model's steps may be longer
         own = geometry if stride == geometry.stride else run_geometry(run, stride)
         out.models[model] = _path(pred[:10], pred[10:], own)
     return out

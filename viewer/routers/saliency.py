@@ -12,7 +12,7 @@ from pydantic import BaseModel
 
 from multinet.saliency import IMAGES, METHOD, OUTPUTS
 from viewer.deps import LiveDep, RunDep, SaliencyDep
-from viewer.routers.predictions import ERRORS, Frame, ModelName, _check_frame, _model_errors
+from viewer.routers.predictions import ERRORS, Frame, ModelName, _check_frame, model_errors
 
 router = APIRouter(prefix="/runs/{name}", tags=["saliency"])
 
@@ -62,10 +62,10 @@ def read_saliency(
     Computed on the first request (a fraction of a second on a CPU), then cached per moment.
     """
     _check_frame(entry, frame)
-    info = _model_errors(live.info, model)
+    info = model_errors(live.info, model)
     want_modes = _names(modes, info.modes, "modes")
     want_outputs = _names(outputs, OUTPUTS, "outputs")
-    maps = _model_errors(saliency.moment, model, entry, frame)
+    maps = model_errors(saliency.moment, model, entry, frame)
     names = entry.run.behavioral_names
     recorded = int(entry.label_state().behavioral[frame])
     body = {
