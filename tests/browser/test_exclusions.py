@@ -1,7 +1,7 @@
 """Excluding frames in real Chromium against a real server: select a range, give a reason
 (Enter), see the hatched band on the timeline and the range in the Labels tab and the API; take a
-part back in with Shift+X; undo brings every frame back. The health panel counts the excluded moments out of the
-usable ones.
+part back in with Shift+X; undo brings every frame back. The health panel counts the excluded
+moments out of the usable ones.
 """
 
 from __future__ import annotations

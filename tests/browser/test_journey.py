@@ -20,7 +20,7 @@ MIN_SCRUB_FPS = 30.0
 
 
 def frame_of(page) -> int:  # noqa: ANN001
-    return int(page.get_attribute("#timeline canvas.timeline-canvas", "data-frame"))
+    return int(page.get_attribute("#timeline .timeline-canvas", "data-frame"))
 
 
 def wait_frame(page, frame: int) -> None:  # noqa: ANN001
@@ -45,7 +45,7 @@ def test_open_shows_runs_and_the_first_moment(page, server: Server) -> None:
 # A drag driven from inside the page, one pointer move per display frame for 1.5 s, through the
 # same pointer listeners a mouse reaches: it measures the page, not the test driver's latency.
 DRAG_IN_PAGE = """async () => {
-  const c = document.querySelector('#timeline canvas.timeline-canvas');
+  const c = document.querySelector('#timeline .timeline-canvas');
   const r = c.getBoundingClientRect();
   const y = r.top + 30;
   const at = (x) => ({ clientX: r.left + x, clientY: y, pointerId: 1, button: 0, buttons: 1,
@@ -74,7 +74,7 @@ def test_pick_a_run_and_scrub_smoothly(page, server: Server) -> None:
     expect(page.locator("[data-run-title]")).to_have_text("sidewalk_001")
     page.wait_for_url(re.compile(r"run=sidewalk_001"))
     # a real mouse drag on the bands scrubs
-    box = page.locator("#timeline canvas.timeline-canvas").bounding_box()
+    box = page.locator("#timeline .timeline-canvas").bounding_box()
     y = box["y"] + 30
     page.mouse.move(box["x"] + 5, y)
     page.mouse.down()
@@ -86,7 +86,7 @@ def test_pick_a_run_and_scrub_smoothly(page, server: Server) -> None:
     wait_frame(page, frame)
     # and keeps up with a drag at display rate
     browser_fps = page.evaluate(DRAG_IN_PAGE)
-    canvas = page.locator("#timeline canvas.timeline-canvas")
+    canvas = page.locator("#timeline .timeline-canvas")
     fps = float(canvas.get_attribute("data-drag-fps"))
     moments = int(canvas.get_attribute("data-drag-moments"))
     paint_ms = float(page.get_attribute("body", "data-paint-ms"))
@@ -121,7 +121,7 @@ def test_keys_step_play_and_the_url_holds_the_moment(page, server: Server) -> No
     wait_frame(page, 0)
     page.keyboard.press("Space")
     page.wait_for_selector("button[data-play][data-playing='true']")
-    page.wait_for_function("Number(document.querySelector('#timeline canvas.timeline-canvas').dataset.frame) > 15")
+    page.wait_for_function("Number(document.querySelector('#timeline .timeline-canvas').dataset.frame) > 15")
     page.keyboard.press("Space")
     page.wait_for_selector("button[data-play][data-playing='false']")
     stopped = frame_of(page)
@@ -137,7 +137,7 @@ def test_keys_step_play_and_the_url_holds_the_moment(page, server: Server) -> No
 
 
 def select_range(page, start_frac: float, stop_frac: float) -> None:  # noqa: ANN001
-    box = page.locator("#timeline canvas.timeline-canvas").bounding_box()
+    box = page.locator("#timeline .timeline-canvas").bounding_box()
     y = box["y"] + 60  # the range strip under the bands
     page.mouse.move(box["x"] + box["width"] * start_frac, y)
     page.mouse.down()

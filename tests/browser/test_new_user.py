@@ -312,15 +312,15 @@ def test_plots_zoom_pan_and_read_out_and_playback_has_a_speed(ui, own: Server) -
     page.fill("form[data-jump] input", "999")
     page.press("form[data-jump] input", "Enter")
     expect(page.locator("[data-jump-error]")).to_contain_text("outside this run: frames 0–359")
-    assert page.get_attribute("#timeline canvas.timeline-canvas", "data-frame") == "135"
+    assert page.get_attribute("#timeline .timeline-canvas", "data-frame") == "135"
     # 4x plays 60 frames in half a second (1x: two seconds); the frame follows the clock
     page.select_option("select[data-speed]", "4")
     took = page.evaluate("""() => new Promise((done) => {
-      const start = Number(document.querySelector('#timeline canvas.timeline-canvas').dataset.frame);
+      const start = Number(document.querySelector('#timeline .timeline-canvas').dataset.frame);
       const t0 = performance.now();
       document.querySelector('button[data-play]').click();
       const check = () => {
-        if (Number(document.querySelector('#timeline canvas.timeline-canvas').dataset.frame) >= start + 60) {
+        if (Number(document.querySelector('#timeline .timeline-canvas').dataset.frame) >= start + 60) {
           document.querySelector('button[data-play]').click();
           done((performance.now() - t0) / 1000);
         } else requestAnimationFrame(check);
