@@ -220,6 +220,9 @@ function buildLegend() {
 
 export function initMoment(el) {
   root = el;
+  // the heading wraps when the card is narrow (label, toggles, legend): the images take what it leaves
+  const head = root.querySelector('.moment-head');
+  new ResizeObserver(() => root.style.setProperty('--head-h', `${head.offsetHeight}px`)).observe(head);
   const grid = root.querySelector('[data-images]');
   for (const view of VIEWS) {
     const figure = document.createElement('figure');

@@ -121,7 +121,8 @@ def test_keys_step_play_and_the_url_holds_the_moment(page, server: Server) -> No
     wait_frame(page, 0)
     page.keyboard.press("Space")
     page.wait_for_selector("button[data-play][data-playing='true']")
-    page.wait_for_function("Number(document.querySelector('#timeline .timeline-canvas').dataset.frame) > 15")
+    page.wait_for_function(
+        "Number(document.querySelector('#timeline .timeline-canvas').dataset.frame) > 15")
     page.keyboard.press("Space")
     page.wait_for_selector("button[data-play][data-playing='false']")
     stopped = frame_of(page)

@@ -320,7 +320,8 @@ def test_plots_zoom_pan_and_read_out_and_playback_has_a_speed(ui, own: Server) -
       const t0 = performance.now();
       document.querySelector('button[data-play]').click();
       const check = () => {
-        if (Number(document.querySelector('#timeline .timeline-canvas').dataset.frame) >= start + 60) {
+        const now = Number(document.querySelector('#timeline .timeline-canvas').dataset.frame);
+        if (now >= start + 60) {
           document.querySelector('button[data-play]').click();
           done((performance.now() - t0) / 1000);
         } else requestAnimationFrame(check);

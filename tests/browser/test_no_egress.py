@@ -91,7 +91,10 @@ def test_a_full_journey_stays_on_this_machine_with_one_time_cursor(page, server:
     while page_frame(page) == before:
         assert time.monotonic() < deadline, "a seek in Rerun did not move the page"
         page.wait_for_timeout(50)
-    assert page_frame(page) == viewer.evaluate(RERUN_TIME)
+    # the page follows each of the three steps as Rerun reports it: it ends where Rerun is
+    while (now := page_frame(page)) != (rerun := viewer.evaluate(RERUN_TIME)):
+        assert time.monotonic() < deadline, f"the page stayed at {now}, Rerun is at {rerun}"
+        page.wait_for_timeout(50)
     expect(page.locator("[data-view='viser']")).to_have_attribute("data-available", "true")
     for tab in ("compare", "train", "labels"):
         page.click(f"[role=tab][data-tab='{tab}']")

@@ -134,12 +134,17 @@ def start_server(
     timeout: float = 60,
     workspace_arg: bool = True,
     log_dir: Path | None = None,
+    int8: bool = False,
 ) -> Server:
     """`multinet-view serve WORKSPACE --port 0` in a child process; waits until it answers.
 
     Its output goes to `WORKSPACE/../serve-<n>.log` (a file, not a pipe nobody reads, which
-    would block the server once full).
+    would block the server once full). Without `int8` the server predicts in fp32
+    (`--no-int8`): each model's int8 gate costs about 23 s of CPU in the background, which
+    every server of the suite would pay on two cores; the tests of the int8 path ask for it.
     """
+    if not int8 and "--no-int8" not in extra:
+        extra = (*extra, "--no-int8")
     where = [str(workspace)] if workspace_arg else []
     cmd = [sys.executable, "-m", "viewer.cli", "serve", *where, "--port", "0", *extra]
     log_path = (log_dir or workspace.parent) / f"serve-{os.getpid()}-{time.monotonic_ns()}.log"

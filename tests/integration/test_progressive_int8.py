@@ -49,7 +49,7 @@ def _engine(api: httpx.Client, timeout: float) -> dict:
 
 @pytest.mark.slow
 def test_a_window_comes_first_and_the_sample_multinet_predicts_in_int8(sample_ws: Path) -> None:
-    server = start_server(sample_ws, "--no-rerun", "--no-viser")
+    server = start_server(sample_ws, "--no-rerun", "--no-viser", int8=True)
     try:
         with httpx.Client(base_url=f"{server.url}/api/v1", timeout=60) as api:
             assert api.get(f"/models/{MODEL}").json()["engine"]["path"] == "fp32"  # not checked
@@ -87,7 +87,8 @@ def test_a_window_comes_first_and_the_sample_multinet_predicts_in_int8(sample_ws
 @pytest.mark.slow
 def test_a_gate_the_model_cannot_meet_falls_back_to_fp32_with_its_reason(sample_ws: Path
                                                                          ) -> None:
-    server = start_server(sample_ws, "--no-rerun", "--no-viser", "--int8-max-abs", "0")
+    server = start_server(sample_ws, "--no-rerun", "--no-viser", "--int8-max-abs", "0",
+                          int8=True)
     try:
         with httpx.Client(base_url=f"{server.url}/api/v1", timeout=60) as api:
             r = api.get(f"/runs/{RUN}/predictions", params={"model": MODEL})
