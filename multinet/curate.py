@@ -29,7 +29,7 @@ import numpy as np
 from multinet.frame_marks import NOT_EXCLUDED, FoldedMarks, true_ranges
 from multinet.labels import AS_RECORDED, Labels, labels_path, load_labels, save_labels
 from multinet.modes import to_segments
-from multinet.runs import Run, RunWriter
+from multinet.runs import Run, RunWriter, too_short
 
 OWN_ATTRS = ("format", "format_version", "run_id", "created", "n_frames", "frame_rate", "source")
 
@@ -50,6 +50,9 @@ def check_keep(keep: Sequence[tuple[int, int]], n: int) -> list[tuple[int, int]]
             raise CurateError(f"keep {a}:{b} overlaps or comes before keep {out[-1][0]}:"
                               f"{out[-1][1]}; give the ranges in frame order, apart")
         out.append((a, b))
+    short = too_short(sum(b - a for a, b in out))
+    if short:
+        raise CurateError(f"the kept ranges hold {short}")
     return out
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from PIL import Image
 
 from multinet.modes import BEHAVIORAL_NAMES, OPERATION_NAMES
-from multinet.runs import Encoding, RunWriter
+from multinet.runs import MIN_RUN_FRAMES, Encoding, RunWriter
 
 INGEST_VERSION = 1
 RESIZE_METHOD = "centre crop to the target aspect ratio, then bilinear (antialiased) resize"
@@ -239,8 +239,9 @@ def synchronize(
     lt_all = _timestamps("left", left_t)
     left = _sort_unique_first(lt_all, notes)
     t = lt_all[left]
-    if t.size < 2:
-        raise IngestError("left: a run needs at least 2 frames with distinct timestamps")
+    if t.size < MIN_RUN_FRAMES:
+        raise IngestError(f"left: a run needs at least {MIN_RUN_FRAMES} frames with distinct "
+                          "timestamps")
     period = _period(t)
     gaps = _find_gaps(t, gap_factor * period)
     notes += _gap_notes("left: gap", gaps)

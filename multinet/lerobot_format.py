@@ -8,8 +8,8 @@ episode and task tables. v2.1 keeps one parquet and one mp4 per episode and list
 its stretch of each video (`videos/KEY/from_timestamp`..`to_timestamp`).
 
 What multinet writes into a dataset (and reads back first when it finds it): both steer and motor
-as `observation.state` and `action`, element names `steer` and `motor` in multinet's own units
-([0, 1]); the cameras as `observation.images.left` / `.right`; the behavioral mode as the task;
+as `observation.state` and `action`, element names `steer` and `motor` in the exports' [-1, 1],
+each feature's `info` stating it (`range`: element name -> [lo, hi]; `units`: in words); the cameras as `observation.images.left` / `.right`; the behavioral mode as the task;
 `intervention` (1 where a human corrected the network, LeRobot's HG-DAgger convention) and
 `operation_mode` (the operation mode's index, so expert and autonomous driving stay apart).
 """
@@ -43,7 +43,12 @@ INDEX_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_ind
 
 STATE, ACTION = "observation.state", "action"
 CAMERAS = {"left": "observation.images.left", "right": "observation.images.right"}
-CONTROL_NAMES = ("steer", "motor")  # element names of state and action, multinet units [0, 1]
+CONTROL_NAMES = ("steer", "motor")  # element names of state and action
+# A feature's `info` keys with its elements' units: {"range": {"steer": [-1, 1], ...}, "units":
+# {"steer": "-1 full left, ..."}}. multinet writes them; an importer takes a stated range as given.
+RANGE_KEY, UNITS_KEY = "range", "units"
+# What multinet wrote before it stated units (robot_type multinet_car): [0, 1], the run's own.
+LEGACY_ROBOT_TYPE, LEGACY_RANGE = "multinet_car", (0.0, 1.0)
 INTERVENTION = "intervention"
 OPERATION_MODE = "operation_mode"
 
@@ -56,7 +61,7 @@ __all__ = [
     "ACTION", "CAMERAS", "CHUNKS_SIZE", "CONTROL_NAMES", "DATA_FILES_SIZE_MB", "DATA_PATH",
     "DATA_PATH_V21", "VIDEO_PATH_V21",
     "EPISODES_GLOB", "EPISODES_JSONL", "EPISODES_PATH", "EPISODES_STATS_JSONL", "INDEX_COLUMNS",
-    "INFO", "INTERVENTION", "INTERVENTION_NAMES", "MOTOR_WORDS", "OPERATION_MODE", "STATE",
+    "INFO", "INTERVENTION", "LEGACY_RANGE", "LEGACY_ROBOT_TYPE", "RANGE_KEY", "UNITS_KEY", "INTERVENTION_NAMES", "MOTOR_WORDS", "OPERATION_MODE", "STATE",
     "STATS", "STEER_WORDS", "SUPPORTED_VERSIONS", "TASKS_JSONL", "TASKS_PARQUET",
     "VIDEO_FILES_SIZE_MB", "VIDEO_PATH", "WRITTEN_VERSION",
 ]

@@ -48,6 +48,16 @@ RUN_SUFFIX = ".h5"
 MAX_EXTRA_BYTES = 256 << 20  # an extra dataset (world geometry, GPS) loaded whole
 Encoding = Literal["jpeg", "raw"]
 Camera = Literal["left", "right"]
+# The shortest run: a frame rate, a period and every sync tolerance need two frames. One rule,
+# shared by import (a shorter episode is skipped), curate (a shorter cut is refused) and export.
+MIN_RUN_FRAMES = 2
+
+
+def too_short(frames: int) -> str | None:
+    """Why a run of `frames` frames cannot be a run, or None when it can."""
+    if frames >= MIN_RUN_FRAMES:
+        return None
+    return f"{frames} frame(s); a run needs at least {MIN_RUN_FRAMES}"
 
 # Units and meaning of every dataset, written as its `units` attribute so the file explains itself.
 UNITS = {

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 
@@ -42,9 +43,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def joined_values(argv: Sequence[str]) -> list[str]:
+    """`--steer-range -1,1` as `--steer-range=-1,1`: argparse takes a word that starts with '-'
+    and is not a plain negative number for an option, so a negative range (LO,HI) would be
+    refused as a missing argument; no option of ours is spelled like a number."""
+    out: list[str] = []
+    for word in argv:
+        prev = out[-1] if out else ""
+        if re.match(r"-\.?\d", word) and "," in word and prev.startswith("--") and "=" not in prev:
+            out[-1] = f"{prev}={word}"
+        else:
+            out.append(word)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(joined_values(sys.argv[1:] if argv is None else argv))
     try:
         check_file_names(args)  # names that become paths: one rule, before anything runs
         return int(args._run(args) or 0)

@@ -20,6 +20,23 @@ from multinet.atomic import fsync_dir
 from multinet.labels import effective_behavioral
 from multinet.runs import Run
 
+# One convention for the controls in every export: DonkeyCar's and ROS's [-1, 1] (steer -1 full
+# left, 1 full right; motor -1 full reverse, 0 stop, 1 full forward), not the run's [0, 1]. It is
+# what the peers' own tools read (a tub's user/angle, a ROS Float32, LeRobot's donkeycar
+# datasets), so an export works there without a conversion; each format also states it in its
+# metadata (CONTROL_UNITS), and our importers read that back.
+CONTROL_RANGE = (-1.0, 1.0)
+CONTROL_UNITS = {
+    "steer": "-1 full left, 0 straight, 1 full right (the run's steer s is 2 s - 1)",
+    "motor": "-1 full reverse, 0 stop, 1 full forward (the run's motor m is 2 m - 1)",
+}
+
+
+def to_peer(values: np.ndarray | float) -> np.ndarray:
+    """Run controls in [0, 1] -> the exports' [-1, 1] (CONTROL_RANGE), float64."""
+    lo, hi = CONTROL_RANGE
+    return lo + (hi - lo) * np.asarray(values, np.float64)
+
 
 class ExportError(ValueError):
     """A run cannot be exported as asked; the message names the run or file and why."""
@@ -43,6 +60,7 @@ class ExportRequest:
     saliency: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None  # rrd only
     progress: Callable[[float], None] | None = None
     overwrite: bool = True
+    codec: str | None = None  # lerobot: "av1" or "h264" (None: av1 where this PyAV has it)
 
     def tick(self, fraction: float) -> None:
         if self.progress is not None:
@@ -132,5 +150,5 @@ def one_run(request: ExportRequest, fmt: str) -> Path:
     return request.runs[0]
 
 
-__all__ = ["ExportError", "ExportRequest", "RunContent", "atomic_output", "one_run",
-           "temporary_beside"]
+__all__ = ["CONTROL_RANGE", "CONTROL_UNITS", "ExportError", "ExportRequest", "RunContent",
+           "atomic_output", "one_run", "temporary_beside", "to_peer"]

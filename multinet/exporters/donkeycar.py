@@ -30,11 +30,13 @@ from typing import Any
 import numpy as np
 
 from multinet.exporters.common import (
+    CONTROL_UNITS,
     ExportError,
     ExportRequest,
     RunContent,
     atomic_output,
     one_run,
+    to_peer,
 )
 from multinet.modes import OperationMode
 from multinet.runs import Run
@@ -63,8 +65,8 @@ def session_id(content: RunContent) -> str:
 def record(i: int, content: RunContent, ms: int, session: str) -> dict[str, Any]:
     """Record i as DonkeyCar's TubWriter would have written it."""
     op = OperationMode(int(content.operation[i]))
-    angle = float(2 * content.steer[i] - 1)
-    throttle = float(2 * content.motor[i] - 1)
+    angle = float(to_peer(content.steer[i]))
+    throttle = float(to_peer(content.motor[i]))
     rec: dict[str, Any] = {
         "_index": i, "_session_id": session, "_timestamp_ms": ms, IMAGE_KEY: image_name(i),
         "user/angle": angle, "user/throttle": throttle, "user/mode": USER_MODE[op],
@@ -114,7 +116,9 @@ def export(request: ExportRequest) -> Path:
             manifest = [
                 _line(INPUTS, sort=False), _line(TYPES, sort=False),
                 _line({"source": "multinet-view export", "run": content.name,
-                       "run_id": content.run_id}, sort=False),
+                       "run_id": content.run_id, "units": {
+                           "user/angle": CONTROL_UNITS["steer"],
+                           "user/throttle": CONTROL_UNITS["motor"]}}, sort=False),
                 _line({"created_at": created, "sessions": {
                     "all_full_ids": [session], "last_id": 0, "last_full_id": session}},
                     sort=False),

@@ -9,7 +9,9 @@ table with each episode's rows, video stretch and statistics, the task table and
 statistics.
 
 The translation, documented in docs/EXPORT.md:
-- `observation.state` and `action` are both [steer, motor] in multinet's units ([0, 1]);
+- `observation.state` and `action` are both [steer, motor] in the exports' one convention,
+  [-1, 1] (multinet/exporters/common.py), stated in each feature's `info` in meta/info.json
+  (`range`, `units`), which `import lerobot` reads back;
 - both cameras are video features (a mono run's left frame fills both, as in the run);
 - the behavioral mode (label edits applied) is the frame's task;
 - `intervention` is true on correctional frames; `operation_mode` keeps the operation mode's
@@ -33,13 +35,20 @@ import numpy as np
 
 from multinet import lerobot_format as fmt
 from multinet.atomic import fsync_dir
-from multinet.exporters.common import ExportError, ExportRequest
+from multinet.exporters.common import (
+    CONTROL_RANGE,
+    CONTROL_UNITS,
+    ExportError,
+    ExportRequest,
+    to_peer,
+)
 from multinet.labels import effective_behavioral
 from multinet.modes import OperationMode
-from multinet.runs import Run
+from multinet.runs import Run, too_short
 
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 ENCODERS = (("libsvtav1", "av1"), ("libaom-av1", "av1"), ("libx264", "h264"))  # first available
+CODECS = ("av1", "h264")  # av1: lerobot's own, smaller; h264: plays in every browser
 CRF, GOP = 18, 2  # GOP as lerobot; crf 18: 0.78x the loss of its 30 (benchmarks/lerobot_video_loss)
 ROBOT_TYPE = "multinet_car"
 
@@ -116,13 +125,16 @@ def _value_stats(values: Any) -> dict[str, Any]:
     return out
 
 
-def _encoder() -> tuple[str, str]:
+def _encoder(want: str | None = None) -> tuple[str, str]:
+    """(PyAV encoder, codec name): the first available of `want` (None: any, AV1 first)."""
     import av
 
+    if want is not None and want not in CODECS:
+        raise ExportError(f"codec {want!r} is not one of {', '.join(CODECS)}")
     for encoder, codec in ENCODERS:
-        if encoder in av.codecs_available:
+        if (want is None or codec == want) and encoder in av.codecs_available:
             return encoder, codec
-    raise ExportError("this PyAV has neither an AV1 nor an H.264 encoder")
+    raise ExportError(f"this PyAV has no {want or 'AV1 or H.264'} encoder")
 
 
 class _Video:
@@ -164,8 +176,9 @@ def _check_runs(runs: Sequence[Path]) -> tuple[int, tuple[int, int], list[str]]:
     rates, sizes, notes = {}, {}, []
     for path in runs:
         with Run(path) as run:
-            if len(run) < 1:
-                raise ExportError(f"{path}: the run has no frames")
+            short = too_short(len(run))
+            if short:
+                raise ExportError(f"{path}: {short}; nothing to export")
             rates[path.name] = run.frame_rate
             sizes[path.name] = run.frame(0).shape[:2]
     fps = {round(r) for r in rates.values()}
@@ -201,13 +214,15 @@ def _read_episode(path: Path, videos: dict[str, _Video],
                 videos[key].add(img)
                 stats[key].add(img)
             progress(1)
-        controls = np.stack([run.steer, run.motor], axis=1).astype(np.float32)
+        controls = to_peer(np.stack([run.steer, run.motor], axis=1)).astype(np.float32)
         return _Episode(path.stem, controls, [names[int(b)] for b in behavioral],
                         np.asarray(run.operation, np.int64), stats)
 
 
 def _features(height: int, width: int, fps: int, codec: str) -> dict[str, Any]:
-    controls = {"dtype": "float32", "shape": [2], "names": list(fmt.CONTROL_NAMES)}
+    controls = {"dtype": "float32", "shape": [2], "names": list(fmt.CONTROL_NAMES),
+                "info": {fmt.RANGE_KEY: {n: list(CONTROL_RANGE) for n in fmt.CONTROL_NAMES},
+                         fmt.UNITS_KEY: dict(CONTROL_UNITS)}}
     video = {"dtype": "video", "shape": [height, width, 3],
              "names": ["height", "width", "channels"],
              "info": {"video.height": height, "video.width": width, "video.codec": codec,
@@ -215,7 +230,7 @@ def _features(height: int, width: int, fps: int, codec: str) -> dict[str, Any]:
                       "video.channels": 3, "has_audio": False}}
     scalar = {"shape": [1], "names": None}
     return {
-        fmt.STATE: dict(controls), fmt.ACTION: dict(controls),
+        fmt.STATE: json.loads(json.dumps(controls)), fmt.ACTION: json.loads(json.dumps(controls)),
         **{key: json.loads(json.dumps(video)) for key in fmt.CAMERAS.values()},
         fmt.INTERVENTION: {"dtype": "bool", **scalar},
         fmt.OPERATION_MODE: {"dtype": "int64", **scalar},
@@ -376,11 +391,12 @@ def _publish(tmp: Path, out: Path) -> None:
 
 def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *,
                    progress: Callable[[int, int], None] | None = None,
-                   crf: int = CRF) -> ExportReport:
+                   crf: int = CRF, codec: str | None = None) -> ExportReport:
     """Write `runs` as one LeRobot v3.0 dataset at `out` (a new or empty folder).
 
     `progress(done, total)` counts frames; `crf` is the videos' quality (lower: better, larger;
-    benchmarks/lerobot_video_loss.py measures it). On any error nothing appears at `out`.
+    benchmarks/lerobot_video_loss.py measures it); `codec` "av1" or "h264" (None: AV1 where this
+    PyAV encodes it, else H.264). On any error nothing appears at `out`.
     """
     try:
         import av
@@ -395,7 +411,7 @@ def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLik
         raise ExportError(f"{out} exists and is not an empty folder; a dataset is never "
                           "written over another")
     fps, (height, width), notes = _check_runs(paths)
-    encoder, codec = _encoder()
+    encoder, codec = _encoder(codec)
     total = 0
     for p in paths:
         with Run(p) as run:
@@ -437,10 +453,9 @@ def export_lerobot(runs: Sequence[str | os.PathLike[str]], out: str | os.PathLik
     return ExportReport(out, len(episodes), offsets[-1], codec, notes)
 
 
-
 def export(request: ExportRequest) -> Path:
     """`multinet-view export lerobot RUN... --out DIR` (viewer/commands/export.py's table)."""
-    return export_lerobot(request.runs, request.out,
+    return export_lerobot(request.runs, request.out, codec=request.codec,
                           progress=lambda done, total: request.tick(done / max(total, 1))).path
 
 

@@ -26,11 +26,14 @@ from typing import Any
 import numpy as np
 
 from multinet.exporters.common import (
+    CONTROL_RANGE,
+    CONTROL_UNITS,
     ExportError,
     ExportRequest,
     RunContent,
     atomic_output,
     one_run,
+    to_peer,
 )
 from multinet.modes import to_segments
 from multinet.predict import split_prediction
@@ -108,6 +111,7 @@ def export(request: ExportRequest) -> Path:
     with Run(run_path) as run:
         content = RunContent.of(run)
         ns = content.nanoseconds(str(run_path))
+        steer, motor = to_peer(content.steer), to_peer(content.motor)
         paths = {name: _paths(run, np.asarray(p, np.float64), request.stride)
                  for name, p in request.predictions.items()}
         with atomic_output(out, overwrite=request.overwrite) as tmp, open(tmp, "wb") as f:
@@ -116,7 +120,8 @@ def export(request: ExportRequest) -> Path:
             w.add_metadata("multinet", {
                 "run": content.name, "run_id": content.run_id, "frames": str(len(run)),
                 "stereo": str(content.stereo).lower(),
-                "controls": "steer = 2 * run steer - 1, motor = 2 * run motor - 1",
+                "controls": json.dumps({"range": {k: list(CONTROL_RANGE) for k in CONTROL_UNITS},
+                                        "units": CONTROL_UNITS}),
                 "modes": json.dumps({"behavioral": list(content.behavioral_names),
                                      "operation": list(content.operation_names)}),
                 "models": ",".join(request.predictions)})
@@ -138,8 +143,8 @@ def export(request: ExportRequest) -> Path:
                         "timestamp": _time(t), "frame_id": f"camera_{side}",
                         "data": run.jpeg(i, side), "format": "jpeg"}, log_time=t, publish_time=t)
                 w.write_message(CONTROLS_TOPIC, schemas[CONTROLS], {
-                    "timestamp": _time(t), "steer": float(2 * content.steer[i] - 1),
-                    "motor": float(2 * content.motor[i] - 1)}, log_time=t, publish_time=t)
+                    "timestamp": _time(t), "steer": float(steer[i]),
+                    "motor": float(motor[i])}, log_time=t, publish_time=t)
                 if i % 64 == 0 or i == n - 1:
                     request.tick((i + 1) / n)
             w.finish()

@@ -7,6 +7,7 @@ translation (a signal's range onto [0, 1], a recorded mode's name onto ours), no
 from __future__ import annotations
 
 import re
+import shlex
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +60,60 @@ class LinearMap:
     def __str__(self) -> str:
         return f"{self.lo:g} -> 0, {self.hi:g} -> 1"
 
+    @property
+    def flag_text(self) -> str:
+        """The range as its flag takes it, e.g. '-1,1'."""
+        return f"{self.lo:g},{self.hi:g}"
+
+
+@dataclass(frozen=True)
+class ChosenRange:
+    """The range a signal is read with, and where it came from (for --list and the report).
+
+    `assumed` is True when no flag and no metadata gave it (a default): then a value outside it
+    means the assumption is wrong, and the import is refused (`refuse_outside`) rather than
+    clipping a whole recording to one end, as a [-1, 1] signal read as [0, 1] would be.
+    """
+
+    map: LinearMap
+    source: str  # e.g. "--steer-range", "meta/info.json", "default: DonkeyCar's -1,1"
+    assumed: bool
+
+    def __str__(self) -> str:
+        return f"{self.map.flag_text} ({self.source})"
+
+
+def refuse_outside(raw: np.ndarray, chosen: ChosenRange, what: str, flag: str) -> None:
+    """SourceError naming `what`, its observed min/max and `flag` when an assumed range is wrong.
+
+    Ranges given by a flag or stated by the recording are trusted: values outside them are
+    clipped and counted (LinearMap.apply). Values within float32 rounding of an end are inside.
+    """
+    if not chosen.assumed:
+        return
+    v = np.asarray(raw, np.float64)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return
+    lo, hi = sorted((chosen.map.lo, chosen.map.hi))
+    tol = 1e-6 * (hi - lo)
+    if v.min() < lo - tol or v.max() > hi + tol:
+        raise SourceError(
+            f"{what}: values span {v.min():g}..{v.max():g}, outside the assumed range "
+            f"{chosen.map.flag_text} ({chosen.source}); pass {flag} LO,HI with the range the "
+            f"recording uses (e.g. {flag} {v.min():g},{v.max():g})")
+
+
+def range_line(role: str, source: str, chosen: ChosenRange, lo: float, hi: float) -> str:
+    """What `--list` says of a signal: its source, range, observed values and, where an import
+    would be refused, the flag to pass."""
+    line = f"{role}: {source} read as {chosen}; values {lo:g}..{hi:g}"
+    try:
+        refuse_outside(np.array([lo, hi]), chosen, role, f"--{role}-range")
+    except SourceError:
+        line += f": outside it, the import stops; pass --{role}-range {lo:g},{hi:g}"
+    return line
+
 
 # Words other tools use for who drives; our own names are accepted too.
 OPERATION_ALIASES: dict[str, OperationMode] = {
@@ -109,9 +164,10 @@ class ModeNames:
         return None
 
     def unknown(self, value: object, where: str, flag: str) -> SourceError:
+        item = f"{str(value).strip() or 'VALUE'}={self.names[0]}"  # quoted: tasks have spaces
         return SourceError(
             f"{where}: {value!r} is not a {self.kind} mode ({', '.join(self.names)}); "
-            f"map it with {flag} {str(value).strip() or 'VALUE'}={self.names[0]}"
+            f"map it with {flag} {shlex.quote(item)}"
         )
 
 
@@ -135,6 +191,21 @@ def parse_mode_map(text: str | None) -> dict[str, str]:
             raise ValueError(f"map item {item!r} must be VALUE=MODE, e.g. Left_Lane=direct")
         out[key.strip()] = value.strip()
     return out
+
+
+def parse_index_list(text: str) -> frozenset[int]:
+    """'0,2-5' as {0, 2, 3, 4, 5}; ValueError naming a bad item."""
+    out: set[int] = set()
+    for item in text.split(","):
+        a, sep, b = item.strip().partition("-")
+        try:
+            lo, hi = int(a), int(b) if sep else int(a)
+        except ValueError:
+            raise ValueError(f"episode list item {item!r} must be N or A-B, e.g. 0,2-5") from None
+        if lo < 0 or hi < lo:
+            raise ValueError(f"episode list item {item!r}: A-B needs 0 <= A <= B")
+        out.update(range(lo, hi + 1))
+    return frozenset(out)
 
 
 def run_name(text: str) -> str:
@@ -161,13 +232,17 @@ def continuous_stretches(timestamps: np.ndarray, gap_factor: float) -> np.ndarra
 
 
 __all__ = [
+    "ChosenRange",
     "LinearMap",
     "ModeNames",
     "OPERATION_ALIASES",
     "RunExistsError",
     "SourceError",
     "continuous_stretches",
+    "parse_index_list",
     "parse_mode_map",
+    "range_line",
+    "refuse_outside",
     "run_name",
     "run_path",
 ]

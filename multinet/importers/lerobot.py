@@ -7,8 +7,11 @@ multinet/importers/lerobot_dataset.py. This module is the translation.
 The translation, documented in docs/IMPORT.md:
 - steer and motor are elements of float features named in `info.json` (`action` first, then
   `observation.state`, then any other), found by their element names or chosen with
-  `FEATURE:NAME` / `FEATURE:INDEX`; mapped linearly onto [0, 1] from `-1,1` (DonkeyCar's angle
-  and throttle), or from `0,1` when the element is named `steer` / `motor` (multinet's units);
+  `FEATURE:NAME` / `FEATURE:INDEX`; mapped linearly onto [0, 1] from the range the flag gives,
+  else the one the feature's `info.range` states (multinet's export), else `0,1` for what
+  multinet exported before it stated units, else `-1,1` (DonkeyCar's angle and throttle); an
+  assumed range the data leaves is refused, naming the observed min/max and the flag;
+- episodes shorter than a run (multinet.runs.MIN_RUN_FRAMES) are skipped with one line;
 - the left camera is the video or image feature whose name says left, else the first; the right
   one the feature that says right (none: mono, the left frame fills both sides);
 - the behavioral mode is the frame's task, by name or through a map (`mode_from`);
@@ -31,7 +34,15 @@ from typing import Any, Literal
 import numpy as np
 
 from multinet import lerobot_format as fmt
-from multinet.importers.common import LinearMap, ModeNames, SourceError, run_name, run_path
+from multinet.importers.common import (
+    ChosenRange,
+    LinearMap,
+    ModeNames,
+    SourceError,
+    refuse_outside,
+    run_name,
+    run_path,
+)
 from multinet.importers.lerobot_dataset import (
     Dataset,
     Episode,
@@ -43,7 +54,7 @@ from multinet.importers.lerobot_dataset import (
 from multinet.importers.plan import PlannedRun, Progress
 from multinet.ingest import IngestReport, ModeStream, SignalStream, ingest
 from multinet.modes import OperationMode
-from multinet.runs import Encoding
+from multinet.runs import Encoding, too_short
 
 ModeFrom = Literal["auto", "task", "none"]
 UNIT_RANGE, DONKEY_RANGE = LinearMap(0.0, 1.0), LinearMap(-1.0, 1.0)
@@ -92,8 +103,9 @@ class Roles:
 class LeRobotOptions:
     """How a dataset's values become a run's; the CLI flags of `import lerobot` map to these."""
 
-    steer_range: LinearMap | None = None  # None: 0,1 for elements named steer/motor, else -1,1
+    steer_range: LinearMap | None = None  # None: as info.json states, else assumed (`ranges`)
     motor_range: LinearMap | None = None
+    episodes: frozenset[int] | None = None  # None: every episode
     mode_from: ModeFrom = "auto"  # auto: the task when every task names a mode
     behavioral_map: Mapping[str, str] = field(default_factory=dict)  # task text -> mode
     default_behavioral: int = 0
@@ -197,10 +209,72 @@ def _mode_from(ds: Dataset, mode_from: ModeFrom, mapping: Mapping[str, str]) -> 
 
 # --- planning ------------------------------------------------------------------------------------
 
-def _range(given: LinearMap | None, signal: Signal) -> LinearMap:
+def chosen_range(ds: Dataset, signal: Signal, given: LinearMap | None, role: str) -> ChosenRange:
+    """The flag's range, else the one info.json states for the element, else an assumption."""
     if given is not None:
-        return given
-    return UNIT_RANGE if signal.name in fmt.CONTROL_NAMES else DONKEY_RANGE
+        return ChosenRange(given, f"--{role}-range", assumed=False)
+    stated = ds.features[signal.feature].ranges.get(signal.name)
+    if stated is not None:
+        return ChosenRange(LinearMap(*stated), f"{fmt.INFO} {signal.feature} info.range",
+                           assumed=False)
+    if ds.robot_type == fmt.LEGACY_ROBOT_TYPE and signal.name in fmt.CONTROL_NAMES:
+        return ChosenRange(UNIT_RANGE, f"robot_type {fmt.LEGACY_ROBOT_TYPE} without units: "
+                           "multinet's [0, 1]", assumed=True)
+    return ChosenRange(DONKEY_RANGE, "assumed: DonkeyCar's and ROS's units", assumed=True)
+
+
+def ranges(ds: Dataset, roles: Roles, opts: LeRobotOptions) -> dict[str, ChosenRange]:
+    """steer and motor -> the range each is read with (`chosen_range`)."""
+    return {"steer": chosen_range(ds, roles.steer, opts.steer_range, "steer"),
+            "motor": chosen_range(ds, roles.motor, opts.motor_range, "motor")}
+
+
+def signal_values(ds: Dataset, episodes: list[Episode], roles: Roles,
+                  files: dict[Path, Any]) -> dict[str, np.ndarray]:
+    """steer and motor -> their raw values over `episodes` (for the range check and --list)."""
+    out: dict[str, list[np.ndarray]] = {"steer": [], "motor": []}
+    for ep in episodes:
+        table = episode_rows(ds, ep, [roles.steer.feature, roles.motor.feature], files)
+        for role, sig in (("steer", roles.steer), ("motor", roles.motor)):
+            where = f"{ds.path}: episode {ep.index}"
+            out[role].append(column(table, sig.feature, ds.features[sig.feature].size,
+                                    where)[:, sig.element])
+    return {role: np.concatenate(v) if v else np.zeros(0) for role, v in out.items()}
+
+
+def chosen_episodes(ds: Dataset, wanted: frozenset[int] | None) -> tuple[list[Episode],
+                                                                          list[str]]:
+    """(the episodes to import, one note per episode skipped as shorter than a run)."""
+    if wanted is not None:
+        have = {ep.index for ep in ds.episodes}
+        missing = sorted(wanted - have)
+        if missing:
+            raise SourceError(f"{ds.path}: --episodes {missing[0]}: no such episode (episodes "
+                              f"{_spans(sorted(have))})")
+    keep, notes = [], []
+    for ep in ds.episodes:
+        if wanted is not None and ep.index not in wanted:
+            continue
+        short = too_short(ep.length)
+        if short:
+            notes.append(f"episode {ep.index} skipped: {short}")
+            continue
+        keep.append(ep)
+    if not keep:
+        raise SourceError(f"{ds.path}: no episode to import"
+                          + (f" ({'; '.join(notes)})" if notes else ""))
+    return keep, notes
+
+
+def _spans(values: list[int]) -> str:
+    """[0, 1, 2, 5] -> '0-2, 5'."""
+    out: list[str] = []
+    for v in values:
+        if out and out[-1].split("-")[-1] == str(v - 1):
+            out[-1] = f"{out[-1].split('-')[0]}-{v}"
+        else:
+            out.append(str(v))
+    return ", ".join(out)
 
 
 def _operation(table: Any, name: str | None, opts: LeRobotOptions, where: str) -> np.ndarray:
@@ -236,7 +310,8 @@ def _behavioral(ds: Dataset, table: Any, roles: Roles, opts: LeRobotOptions,
 
 
 def _plan_episode(ds: Dataset, ep: Episode, roles: Roles, path: Path,
-                  opts: LeRobotOptions, files: dict[Path, Any]) -> PlannedRun:
+                  opts: LeRobotOptions, files: dict[Path, Any],
+                  chosen: dict[str, ChosenRange]) -> PlannedRun:
     where = f"{ds.path}: episode {ep.index}"
     cams = [roles.left] + ([roles.right] if roles.right else [])
     columns = [roles.steer.feature, roles.motor.feature] + \
@@ -248,7 +323,7 @@ def _plan_episode(ds: Dataset, ep: Episode, roles: Roles, path: Path,
     controls = {}
     for role, sig in (("steer", roles.steer), ("motor", roles.motor)):
         raw = column(table, sig.feature, ds.features[sig.feature].size, where)[:, sig.element]
-        lin = _range(opts.steer_range if role == "steer" else opts.motor_range, sig)
+        lin = chosen[role].map
         controls[role], clipped = lin.apply(raw)
         notes += [f"{role}: {clipped} value(s) of {sig} outside {lin} clipped"] if clipped else []
     operation = _operation(table, roles.operation, opts, where)
@@ -260,8 +335,7 @@ def _plan_episode(ds: Dataset, ep: Episode, roles: Roles, path: Path,
         "importer": "lerobot", "codebase_version": ds.version, "dataset": ds.path.name,
         "episode": ep.index, "robot_type": ds.robot_type, "fps": ds.fps,
         "roles": roles.describe(),
-        "steer_range": str(_range(opts.steer_range, roles.steer)),
-        "motor_range": str(_range(opts.motor_range, roles.motor)),
+        "steer_range": str(chosen["steer"]), "motor_range": str(chosen["motor"]),
         "behavioral_map": dict(opts.behavioral_map),
     }}
     if ds.robot_type:
@@ -309,11 +383,21 @@ def plan_lerobot(dataset: str | Path, runs_dir: str | Path, *, name: str | None 
         ds = read_dataset(dataset)
         roles = resolve(ds, features or FeatureMap(), opts.mode_from, opts.behavioral_map)
         base = run_name(name or ds.path.resolve().name)
-        plans, files = [], {}  # data files read, shared by the episodes they hold
-        for ep in ds.episodes:
+        episodes, skipped = chosen_episodes(ds, opts.episodes)
+        files: dict[Path, Any] = {}  # data files read, shared by the episodes they hold
+        chosen = ranges(ds, roles, opts)
+        values = signal_values(ds, episodes, roles, {})  # two columns; the plans read more
+        for role, sig in (("steer", roles.steer), ("motor", roles.motor)):
+            refuse_outside(values[role], chosen[role], f"{ds.path}: {role} {sig}",
+                           f"--{role}-range")
+        plans = []
+        for ep in episodes:
             stem = base if len(ds.episodes) == 1 else f"{base}_episode{ep.index}"
             plans.append(_plan_episode(ds, ep, roles, run_path(Path(runs_dir), stem), opts,
-                                       files))
+                                       files, chosen))
+        signals = (("steer", roles.steer), ("motor", roles.motor))
+        plans[0].notes[:0] = skipped + [f"{role}: {sig} read as {chosen[role]}"
+                                        for role, sig in signals]
     except SourceError:
         raise
     except (ValueError, TypeError, KeyError, IndexError, AttributeError, RecursionError,
@@ -328,6 +412,6 @@ def plan_lerobot(dataset: str | Path, runs_dir: str | Path, *, name: str | None 
 
 
 __all__ = [
-    "Dataset", "Episode", "FeatureMap", "LeRobotOptions", "Roles", "Signal", "plan_lerobot",
-    "read_dataset", "resolve",
+    "Dataset", "Episode", "FeatureMap", "LeRobotOptions", "Roles", "Signal", "chosen_episodes",
+    "chosen_range", "plan_lerobot", "ranges", "read_dataset", "resolve", "signal_values",
 ]

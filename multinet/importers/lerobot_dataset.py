@@ -9,6 +9,7 @@ multinet/importers/lerobot.py; the layout is multinet/lerobot_format.py.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import string
 from collections.abc import Callable, Iterator, Mapping
@@ -31,6 +32,7 @@ from multinet.importers.sources import (
     read_text,
 )
 from multinet.ingest import FrameStream
+from multinet.runs import too_short
 
 MAX_EPISODES = 100_000
 _SPEC = re.compile(r"0?\d{0,2}d?")  # the format specs LeRobot's templates use, e.g. 03d, 06d
@@ -53,6 +55,8 @@ class Feature:
     dtype: str
     shape: tuple[int, ...]
     names: tuple[str, ...] | None
+    # element name -> (lo, hi) as the dataset states it (`info.range`, what multinet writes)
+    ranges: Mapping[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
     @property
     def is_camera(self) -> bool:
@@ -148,7 +152,24 @@ def _features(raw: Any, where: str) -> dict[str, Feature]:
         dtype = expect(spec.get("dtype"), str, f"{where}: feature {name!r} dtype")
         shape = tuple(int(finite_number(s, f"{where}: feature {name!r} shape"))
                       for s in expect(spec.get("shape", [1]), list, f"{where}: {name!r} shape"))
-        out[name] = Feature(name, dtype, shape, _names(spec.get("names")))
+        out[name] = Feature(name, dtype, shape, _names(spec.get("names")),
+                            _ranges(spec.get("info"), f"{where}: feature {name!r} info"))
+    return out
+
+
+def _ranges(info: Any, where: str) -> dict[str, tuple[float, float]]:
+    """A feature's stated element ranges, `info.range` {name: [lo, hi]}; {} when it has none."""
+    if not isinstance(info, dict) or fmt.RANGE_KEY not in info:
+        return {}
+    out = {}
+    for element, pair in expect(info[fmt.RANGE_KEY], dict, f"{where}: range").items():
+        pair = expect(pair, list, f"{where}: range {element!r}")
+        if len(pair) != 2:
+            raise SourceError(f"{where}: range {element!r} must be [lo, hi]")
+        lo, hi = (finite_number(v, f"{where}: range {element!r}") for v in pair)
+        if lo == hi:
+            raise SourceError(f"{where}: range {element!r} has equal ends")
+        out[str(element)] = (float(lo), float(hi))
     return out
 
 
@@ -350,9 +371,9 @@ def episode_rows(ds: Dataset, ep: Episode, columns: list[str],
     if table.num_rows != ep.length:
         raise SourceError(f"{ep.data}: {table.num_rows} rows of episode {ep.index}, but the "
                           f"episode list says {ep.length}")
-    if table.num_rows < 2:
-        raise SourceError(f"{ep.data}: episode {ep.index} has {table.num_rows} frame(s); a run "
-                          "needs at least 2")
+    short = too_short(table.num_rows)
+    if short:
+        raise SourceError(f"{ep.data}: episode {ep.index} has {short}")
     return table.sort_by("frame_index")
 
 

@@ -27,7 +27,15 @@ from typing import Any, Literal
 
 import numpy as np
 
-from multinet.importers.common import LinearMap, ModeNames, SourceError, run_name, run_path
+from multinet.importers.common import (
+    ChosenRange,
+    LinearMap,
+    ModeNames,
+    SourceError,
+    refuse_outside,
+    run_name,
+    run_path,
+)
 from multinet.importers.plan import PlannedRun, Progress
 from multinet.importers.sources import inside_source, read_image
 from multinet.ingest import FrameStream, IngestReport, ModeStream, SignalStream, ingest
@@ -78,8 +86,8 @@ class TopicMap:
 class RosbagOptions:
     """How a bag's values become a run's; the CLI flags of `import rosbag` map to these."""
 
-    steer_range: LinearMap = field(default_factory=LinearMap)  # raw LO -> 0, HI -> 1
-    motor_range: LinearMap = field(default_factory=LinearMap)
+    steer_range: LinearMap | None = None  # raw LO -> 0, HI -> 1; None: -1,1 assumed (checked)
+    motor_range: LinearMap | None = None
     time_source: TimeSource = "header"  # header stamps where messages carry them, else bag
     behavioral_map: Mapping[str, str] = field(default_factory=dict)  # recorded value -> mode
     operation_map: Mapping[str, str] = field(default_factory=dict)
@@ -385,8 +393,7 @@ def _stamp(msg: Any) -> int | None:
     stamp = header.stamp if header is not None else getattr(msg, "timestamp", None)
     if stamp is None:
         return None
-    ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
-    return ns or None
+    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
 
 
 @dataclass
@@ -397,11 +404,17 @@ class _Stream:
     values: list[Any] = field(default_factory=list)
 
     def times(self, source: TimeSource, notes: list[str]) -> np.ndarray:
-        """Seconds: header stamps when wanted and all present, else bag times (noted)."""
+        """Seconds: header stamps when wanted and all set, else bag times (noted).
+
+        A zero stamp is an unset header, except on the first message: a recording whose clock
+        starts at 0 (a simulated drive exported to MCAP) has its frame 0 at t = 0.
+        """
         stamps = self.header_ns
-        if source == "header" and stamps and all(s is not None for s in stamps):
+        none_set = all(not s for s in stamps)  # headers never filled in: no note either
+        unset = [none_set or s is None or (s == 0 and k > 0) for k, s in enumerate(stamps)]
+        if source == "header" and stamps and not any(unset):
             return np.asarray(stamps, np.int64) / 1e9
-        if source == "header" and any(s is not None for s in stamps):
+        if source == "header" and not all(unset):
             notes.append(f"{self.topic}: some header stamps are zero; bag times used")
         return np.asarray(self.bag_ns, np.int64) / 1e9
 
@@ -478,9 +491,36 @@ class _FrameCursor:
         self._bag, self._it, self._last = None, None, None
 
 
-def _signal(s: _Stream, rng: LinearMap, role: str, opts: RosbagOptions,
+def chosen_range(given: LinearMap | None, role: str) -> ChosenRange:
+    """The flag's range, else DonkeyCar's and ROS's -1,1, assumed (so checked against the data)."""
+    if given is not None:
+        return ChosenRange(given, f"--{role}-range", assumed=False)
+    return ChosenRange(LinearMap(), "assumed: DonkeyCar's and ROS's units", assumed=True)
+
+
+def signal_spans(bag: str | Path, roles: dict, options: RosbagOptions | None = None
+                 ) -> dict[str, tuple[ChosenRange, float, float]]:
+    """steer and motor -> (the range they are read with, observed min, max): for `--list`."""
+    opts = options or RosbagOptions()
+    b = _Bag(bag_path(bag))
+    try:
+        streams = _read_streams(b, {r: roles[r] for r in ("steer", "motor")}, opts)
+    finally:
+        b.close()
+    out = {}
+    for role, s in streams.items():
+        v = np.asarray(s.values, np.float64)
+        out[role] = (chosen_range(getattr(opts, f"{role}_range"), role), float(v.min()),
+                     float(v.max()))
+    return out
+
+
+def _signal(s: _Stream, chosen: ChosenRange, role: str, opts: RosbagOptions,
             notes: list[str]) -> SignalStream:
-    values, clipped = rng.apply(np.asarray(s.values, np.float64))
+    raw = np.asarray(s.values, np.float64)
+    refuse_outside(raw, chosen, f"topic {s.topic} ({role})", f"--{role}-range")
+    rng = chosen.map
+    values, clipped = rng.apply(raw)
     if clipped:
         notes.append(f"{s.topic}: {clipped} {role} value(s) outside the range {rng} clipped")
     return SignalStream(s.times(opts.time_source, notes), values)
@@ -500,8 +540,9 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
     b = _Bag(path)
     try:
         found = b.topics()
+        why: dict[str, str] = {}
         roles = resolve_topics(found, topics or TopicMap(), str(path),
-                               samples=mode_samples(b, found), modes=_mode_names(opts))
+                               samples=mode_samples(b, found), modes=_mode_names(opts), why=why)
         try:
             streams = _read_streams(b, roles, opts)
         except SourceError as e:
@@ -515,15 +556,24 @@ def plan_rosbag(bag: str | Path, runs_dir: str | Path, *, name: str | None = Non
     notes: list[str] = []
     left_t = streams["left"].times(opts.time_source, notes)
     right_t = streams["right"].times(opts.time_source, notes) if "right" in streams else None
-    steer = _signal(streams["steer"], opts.steer_range, "steer", opts, notes)
-    motor = _signal(streams["motor"], opts.motor_range, "motor", opts, notes)
+    ranges = {role: chosen_range(getattr(opts, f"{role}_range"), role)
+              for role in ("steer", "motor")}
+    try:
+        steer = _signal(streams["steer"], ranges["steer"], "steer", opts, notes)
+        motor = _signal(streams["motor"], ranges["motor"], "motor", opts, notes)
+    except SourceError as e:
+        raise SourceError(f"{path}: {e}") from None
+    notes[:0] = [f"{role}: {roles[role]} read as {ranges[role]}" for role in ranges]
+    notes += [f"{role}: {roles[role]} is the {role} mode (found {how})"
+              for role, how in why.items()
+              if role in ("behavioral", "operation") and roles.get(role)]
     modes = {role: ModeStream(streams[role].times(opts.time_source, notes),
                               np.asarray(streams[role].values, np.int64))
              for role in ("behavioral", "operation") if role in streams}
     attrs = {"import": {
         "importer": "rosbag", "bag": path.name, "ros_version": ros,
         "topics": {role: topic for role, topic in roles.items() if topic},
-        "steer_range": str(opts.steer_range), "motor_range": str(opts.motor_range),
+        "steer_range": str(ranges["steer"]), "motor_range": str(ranges["motor"]),
         "time_source": opts.time_source + " (header stamps where the messages carry them)",
         "behavioral_map": dict(opts.behavioral_map), "operation_map": dict(opts.operation_map),
     }}
@@ -558,8 +608,10 @@ __all__ = [
     "bag_path",
     "decode_image",
     "list_topics",
+    "chosen_range",
     "plan_rosbag",
     "mode_samples",
+    "signal_spans",
     "resolve_topics",
     "suggest_topics",
 ]

@@ -68,6 +68,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "to 0.3 s on a CPU")
     p.add_argument("--saliency-output", choices=("steer", "motor"), default="steer",
                    help="which output the maps explain: the 10th steer or motor (steer)")
+    p.add_argument("--codec", choices=("av1", "h264"), default=None,
+                   help="(lerobot) the videos' codec: av1 (lerobot's own, smaller; the default) "
+                        "or h264 (plays in every browser)")
 
 
 def split_format(words: list[str]) -> tuple[str, list[str]]:
@@ -172,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
 
     from multinet.exporters import ExportError, ExportRequest
     from multinet.labels import LabelFormatError
-    from multinet.runs import Run, RunFormatError
+    from multinet.runs import Run, RunFormatError, too_short
     from multinet.trajectory import ParamsError
 
     fmt_name, names = split_format(list(args.run))
@@ -187,15 +190,19 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"export {fmt_name} takes one RUN, not {len(names)}")
     if args.models and not fmt.models:
         raise CommandError(f"export {fmt_name} carries no predictions; leave out --models")
+    if args.codec and fmt_name != "lerobot":
+        raise CommandError(f"export {fmt_name} writes no video; leave out --codec")
     run_files = [_run_file(name, args.workspace) for name in names]
     if len({f.resolve() for f in run_files}) != len(run_files):
         raise CommandError(f"a run is named twice; export {fmt_name} takes each run once")
     for f in run_files:  # a damaged run is one line before any bar starts
         try:
-            with Run(f):
-                pass
+            with Run(f) as r:
+                short = too_short(len(r))
         except RunFormatError as e:
             raise CommandError(str(e)) from None
+        if short:  # the rule import applies: what no importer takes back is not written
+            raise CommandError(f"{f}: {short}; nothing to export")
     workspace = _workspace_of(run_files[0], args.workspace)
     out = _out_path(args.out, fmt_name, fmt, run_files[0], workspace)
     try:
@@ -209,7 +216,8 @@ def run(args: argparse.Namespace) -> int:
             request = ExportRequest(
                 tuple(run_files), out, predictions=predictions, stride=args.stride,
                 colors=_workspace_colors(workspace) if fmt_name == "rrd" else None,
-                saliency=saliency, progress=lambda f: bar.update(round(f * 100) - bar.n))
+                saliency=saliency, codec=args.codec,
+                progress=lambda f: bar.update(round(f * 100) - bar.n))
             path = module.export(request)
     except (RunFormatError, ExportError, LabelFormatError, ParamsError) as e:
         raise CommandError(str(e)) from None  # a damaged run, labels sidecar or car attributes

@@ -46,11 +46,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         rb.add_argument(f"--{role}", metavar="TOPIC", help=f"topic of the {what}")
     rb.add_argument("--mono", action="store_true",
                     help="ignore any right camera: the left image fills both sides")
-    rb.add_argument("--steer-range", default="-1,1", metavar="LO,HI",
-                    help="raw steer LO -> 0 (full left), HI -> 1 (full right); default -1,1; "
-                         "use 1,-1 where positive turns left (REP 103)")
-    rb.add_argument("--motor-range", default="-1,1", metavar="LO,HI",
-                    help="raw motor LO -> 0 (full reverse), HI -> 1; default -1,1")
+    rb.add_argument("--steer-range", default=None, metavar="LO,HI",
+                    help="raw steer LO -> 0 (full left), HI -> 1 (full right); default -1,1, "
+                         "checked: a value outside it stops the import; use 1,-1 where "
+                         "positive turns left (REP 103)")
+    rb.add_argument("--motor-range", default=None, metavar="LO,HI",
+                    help="raw motor LO -> 0 (full reverse), HI -> 1; default -1,1, checked")
     rb.add_argument("--time", choices=("header", "bag"), default="header",
                     help="header stamps where messages carry them (default), or bag times")
     rb.add_argument("--behavioral-map", default="", metavar="VALUE=MODE,...",
@@ -126,16 +127,11 @@ def _import_rosbag(args: argparse.Namespace) -> int:
     _sources(args, args.bags)
     topics = TopicMap(left=args.left, right=args.right, steer=args.steer, motor=args.motor,
                       behavioral=args.behavioral, operation=args.operation, mono=args.mono)
-    if args.list:
-        for bag in args.bags:
-            _print_topics(bag, topics)
-        return 0
-    if args.out is None:
-        raise CommandError("--out WORKSPACE is needed to import (or use --list)")
     try:
         opts = RosbagOptions(
-            steer_range=LinearMap.parse(args.steer_range),
-            motor_range=LinearMap.parse(args.motor_range), time_source=args.time,
+            steer_range=LinearMap.parse(args.steer_range) if args.steer_range else None,
+            motor_range=LinearMap.parse(args.motor_range) if args.motor_range else None,
+            time_source=args.time,
             behavioral_map=parse_mode_map(args.behavioral_map),
             operation_map=parse_mode_map(args.operation_map),
             default_behavioral=BEHAVIORAL_NAMES.index(args.default_behavioral),
@@ -144,17 +140,23 @@ def _import_rosbag(args: argparse.Namespace) -> int:
         )
     except ValueError as e:  # a malformed range or map
         raise CommandError(str(e)) from None
+    if args.list:
+        for bag in args.bags:
+            _print_topics(bag, topics, opts)
+        return 0
+    if args.out is None:
+        raise CommandError("--out WORKSPACE is needed to import (or use --list)")
     plans = [plan_rosbag(bag, args.out / "runs", name=args.name, topics=topics, options=opts)
              for bag in args.bags]
     return _write_all(plans)
 
 
-def _print_topics(bag: Path, given: Any) -> None:
-    from multinet.importers.common import SourceError
-    from multinet.importers.rosbag import list_topics, suggest_topics
+def _print_topics(bag: Path, given: Any, opts: Any) -> None:
+    from multinet.importers.common import SourceError, range_line
+    from multinet.importers.rosbag import list_topics, signal_spans, suggest_topics
 
     try:
-        topics, roles, why = suggest_topics(bag, given)
+        topics, roles, why = suggest_topics(bag, given, opts)
         problem = None
     except SourceError as e:
         topics, roles, why, problem = list_topics(bag), {}, {}, e
@@ -168,9 +170,15 @@ def _print_topics(bag: Path, given: Any) -> None:
         print(f"  map: incomplete: {problem}")
         return
     print("  map: " + ", ".join(f"{r}={t or '-'}" for r, t in roles.items()))
+    try:
+        for role, (chosen, lo, hi) in signal_spans(bag, roles, opts).items():
+            print(f"    {range_line(role, roles[role], chosen, lo, hi)}")
+    except SourceError as e:
+        print(f"    ranges: {e}")
     for role, reason in why.items():
         if role in ("behavioral", "operation") and roles.get(role):
             print(f"    {role}: {roles[role]} found {reason}")
+
 
 
 def _write_all(plans: list[Any]) -> int:

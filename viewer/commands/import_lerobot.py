@@ -39,10 +39,14 @@ def add_parser(sub: Any, common: Any, sources: Any, write_all: Any) -> None:
     p.add_argument("--intervention", metavar="FEATURE",
                    help="the intervention flag (default: intervention or is_intervention)")
     p.add_argument("--steer-range", metavar="LO,HI",
-                   help="raw steer LO -> 0 (full left), HI -> 1; default 0,1 for an element "
-                        "named steer (multinet's units), else -1,1")
+                   help="raw steer LO -> 0 (full left), HI -> 1; default: the range info.json "
+                        "states (multinet's export), else -1,1, checked: a value outside it "
+                        "stops the import")
     p.add_argument("--motor-range", metavar="LO,HI",
-                   help="raw motor LO -> 0, HI -> 1; default 0,1 for motor, else -1,1")
+                   help="raw motor LO -> 0, HI -> 1; default as --steer-range")
+    p.add_argument("--episodes", metavar="LIST",
+                   help="the episodes to import, e.g. 0,2-5 (default: all; episodes shorter "
+                        "than a run, 2 frames, are skipped with a line)")
     p.add_argument("--mode-from", choices=("auto", "task", "none"), default="auto",
                    help="behavioral modes from each frame's task (task), never (none), or from "
                         "the task when every task names a mode (auto, the default)")
@@ -62,7 +66,7 @@ def _features(args: argparse.Namespace) -> Any:
 
 
 def _options(args: argparse.Namespace) -> Any:
-    from multinet.importers.common import LinearMap, parse_mode_map
+    from multinet.importers.common import LinearMap, parse_index_list, parse_mode_map
     from multinet.importers.lerobot import LeRobotOptions
     from multinet.modes import BEHAVIORAL_NAMES, OPERATION_NAMES
 
@@ -74,15 +78,23 @@ def _options(args: argparse.Namespace) -> Any:
             default_behavioral=BEHAVIORAL_NAMES.index(args.default_behavioral),
             default_operation=OPERATION_NAMES.index(args.default_operation),
             gap_factor=args.gap_factor, encoding=args.encoding,
+            episodes=parse_index_list(args.episodes) if args.episodes else None,
         )
-    except ValueError as e:  # a malformed range or map
+    except ValueError as e:  # a malformed range, map or episode list
         raise CommandError(str(e)) from None
 
 
-def print_features(path: Path, given: Any, mode_from: str, behavioral_map: dict) -> None:
-    """What `--list` shows: the dataset's features, episodes and tasks, and the map it would use."""
-    from multinet.importers.common import SourceError
-    from multinet.importers.lerobot import read_dataset, resolve
+def print_features(path: Path, given: Any, opts: Any) -> None:
+    """What `--list` shows: the dataset's features, episodes and tasks, and the map it would use
+    with each signal's range (and where it came from) and the values the episodes hold."""
+    from multinet.importers.common import SourceError, range_line
+    from multinet.importers.lerobot import (
+        chosen_episodes,
+        ranges,
+        read_dataset,
+        resolve,
+        signal_values,
+    )
 
     ds = read_dataset(path)
     frames = sum(e.length for e in ds.episodes)
@@ -93,27 +105,30 @@ def print_features(path: Path, given: Any, mode_from: str, behavioral_map: dict)
         print(f"  {name:<{width}}  {f.describe()}")
     print("  tasks: " + "; ".join(f"{i}={t}" for i, t in sorted(ds.tasks.items())))
     try:
-        roles = resolve(ds, given, mode_from, behavioral_map)
+        roles = resolve(ds, given, opts.mode_from, opts.behavioral_map)
         print("  map: " + ", ".join(f"{r}={v}" for r, v in roles.describe().items()))
+        episodes, skipped = chosen_episodes(ds, opts.episodes)
+        values = signal_values(ds, episodes, roles, {})
+        for role, chosen in ranges(ds, roles, opts).items():
+            v = values[role]
+            print(f"    {range_line(role, str(getattr(roles, role)), chosen, v.min(), v.max())}")
+        for line in skipped:
+            print(f"    {line}")
     except SourceError as e:
         print(f"  map: incomplete: {e}")
 
 
 def run_import(args: argparse.Namespace) -> int:
-    from multinet.importers.common import parse_mode_map
     from multinet.importers.lerobot import plan_lerobot
+
     args._sources(args, args.datasets)
+    opts = _options(args)
     if args.list:
-        try:
-            mapping = parse_mode_map(args.behavioral_map)
-        except ValueError as e:
-            raise CommandError(str(e)) from None
         for path in args.datasets:
-            print_features(path, _features(args), args.mode_from, mapping)
+            print_features(path, _features(args), opts)
         return 0
     if args.out is None:
         raise CommandError("--out WORKSPACE is needed to import (or use --list)")
-    opts = _options(args)
     plans = [p for path in args.datasets
              for p in plan_lerobot(path, args.out / "runs", name=args.name,
                                    features=_features(args), options=opts)]

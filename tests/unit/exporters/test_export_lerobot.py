@@ -27,6 +27,7 @@ EPISODES = "meta/episodes/chunk-000/file-000.parquet"
 # (benchmarks/lerobot_video_loss.py).
 VIDEO_MEAN = 5.0
 OURS_ONLY = "operation_mode"  # the one feature lerobot's fixture has no counterpart of
+CONTROLS = ("action", "observation.state")
 
 
 @pytest.fixture(scope="module")
@@ -108,9 +109,11 @@ def test_info_matches_lerobots(exported) -> None:
     assert set(ours["features"]) - set(theirs["features"]) == {OURS_ONLY}
     for name, spec in theirs["features"].items():
         mine = ours["features"][name]
-        assert set(mine) == set(spec), name
+        # the one key added: the controls state their units (lerobot reads dtype/shape/names)
+        assert set(mine) - set(spec) == ({"info"} if name in CONTROLS else set()), name
+        assert set(spec) <= set(mine), name
         assert mine["dtype"] == spec["dtype"] and len(mine["shape"]) == len(spec["shape"]), name
-        if "info" in spec:
+        if "info" in spec and name not in CONTROLS:
             assert set(mine["info"]) == set(spec["info"]), name
             assert {k: v for k, v in mine["info"].items() if k not in
                     ("video.height", "video.width", "video.fps")} == \
@@ -118,6 +121,39 @@ def test_info_matches_lerobots(exported) -> None:
                  ("video.height", "video.width", "video.fps")}
     assert ours["features"]["action"]["names"] == ["steer", "motor"]
     assert ours["features"]["observation.images.left"]["shape"] == [94, 168, 3]
+
+
+def test_controls_are_in_the_exports_one_convention(sim_runs, exported) -> None:
+    """[-1, 1] as MCAP and the tub write them, stated in info.json, read back as stated."""
+    info = _json(exported, "meta/info.json")
+    for name in CONTROLS:
+        assert info["features"][name]["info"]["range"] == {"steer": [-1.0, 1.0],
+                                                           "motor": [-1.0, 1.0]}
+        assert "full left" in info["features"][name]["info"]["units"]["steer"]
+    action = np.asarray(pq.read_table(exported / DATA)["action"].to_pylist())
+    with Run(sim_runs[0]) as run:
+        n = len(run)
+        np.testing.assert_allclose(action[:n, 0], 2 * np.asarray(run.steer, np.float64) - 1,
+                                   atol=1e-7)
+        np.testing.assert_allclose(action[:n, 1], 2 * np.asarray(run.motor, np.float64) - 1,
+                                   atol=1e-7)
+    plan = plan_lerobot(exported, exported.parent / "list")[0]
+    assert any("read as -1,1 (meta/info.json" in note for note in plan.notes)
+
+
+def test_a_stated_range_is_taken_as_given(exported, tmp_path: Path) -> None:
+    """A dataset that says its steer spans [0, 2] is read from [0, 2], not assumed -1,1."""
+    import shutil
+
+    ds = tmp_path / "ds"
+    shutil.copytree(exported, ds)
+    info = _json(ds, "meta/info.json")
+    info["features"]["action"]["info"]["range"]["steer"] = [-3.0, 1.0]
+    (ds / "meta/info.json").write_text(json.dumps(info))
+    runs = [p.write(None).path for p in plan_lerobot(ds, tmp_path / "runs")]
+    action = np.asarray(pq.read_table(ds / DATA)["action"].to_pylist())
+    with Run(runs[0]) as run:
+        np.testing.assert_allclose(run.steer, (action[:len(run), 0] + 3) / 4, atol=1e-7)
 
 
 def test_data_file_matches_lerobots(exported) -> None:
