@@ -159,3 +159,43 @@ def test_refuse_outside_trusts_given_ranges_and_float32_ends() -> None:
     with pytest.raises(SourceError, match=r"x: values span -1\.5\.\.1, .*--x LO,HI"):
         refuse_outside(np.array([-1.5, 1.0]), assumed, "x", "--x")
     refuse_outside(np.array([-1.5]), ChosenRange(LinearMap(), "--x", assumed=False), "x", "--x")
+
+
+# --- the smaller points of issue 26 --------------------------------------------------------------
+
+def test_the_suggested_task_map_is_shell_quoted(tmp_path: Path) -> None:
+    ds = _copy(tmp_path, "lerobot_v21")
+    (ds / "meta/tasks.jsonl").write_text("".join(
+        json.dumps({"task_index": i, "task": t}) + "\n"
+        for i, t in enumerate(["Keep left", "Follow the car", "Sneak"])))
+    with pytest.raises(SourceError, match="map it with --behavioral-map 'Keep left=direct'$"):
+        plan_lerobot(ds, tmp_path / "c", options=LeRobotOptions(mode_from="task"))
+
+
+def test_the_report_says_which_topic_became_the_operation_mode(tmp_path: Path, capsys) -> None:
+    capsys.readouterr()
+    assert main(["import", "rosbag", str(FIXTURES / "car_ros2.mcap"),
+                 "--out", str(tmp_path / "ws")]) == 0
+    out = capsys.readouterr().out
+    assert "operation: /mode is the operation mode (found by content" in out, out
+    assert "behavioral: /car/state is the behavioral mode (found by content" in out, out
+    assert "steer: /steering read as -1,1 (assumed" in out, out
+
+
+def test_our_mcap_of_a_sim_run_reimports_without_stamp_notes(tmp_path: Path, capsys) -> None:
+    """A simulated drive's clock starts at 0: frame 0 stamped t = 0 is a stamp, not unset."""
+    from multinet.sim.drive import drive_expert
+    from multinet.sim.world import World
+
+    run = drive_expert(World.generate(0), 0, seconds=0.5, out_path=tmp_path / "sim.h5", seed=1)
+    with Run(run) as r:
+        assert r.timestamps[0] == 0.0
+    assert main(["export", "mcap", str(run), "--out", str(tmp_path / "sim.mcap")]) == 0
+    capsys.readouterr()
+    assert main(["import", "rosbag", str(tmp_path / "sim.mcap"), "--out",
+                 str(tmp_path / "ws")]) == 0
+    out = capsys.readouterr().out
+    assert "header stamps are zero" not in out, out
+    with Run(run) as a, Run(tmp_path / "ws/runs/sim.h5") as b:
+        assert len(a) == len(b)
+        np.testing.assert_allclose(b.timestamps, a.timestamps, atol=1e-9)
