@@ -79,7 +79,9 @@ def test_mcap_export_is_read_by_the_mcap_reader_and_rosbags(workspace, tmp_path,
     assert str(out) in capsys.readouterr().out
     msgs = _mcap_messages(out)
     assert set(msgs) == {"/camera/left/image/compressed", "/camera/right/image/compressed",
-                         "/controls", "/mode/behavioral", "/mode/operation"}
+                         "/controls", "/mode/behavioral", "/mode/operation",
+                         "/camera/left/calibration", "/camera/right/calibration",
+                         "/transform/car", "/transform/cameras"}
     left = msgs["/camera/left/image/compressed"]
     assert len(left) == N and {s for s, _, _ in left} == {"foxglove_msgs/msg/CompressedImage"}
     with Run(workspace / "runs" / "drive.h5") as run:
