@@ -6,7 +6,8 @@ Makes the textured JPEG run of export_bench.py, then in this one process times:
   baseline   reading every stored JPEG frame of both cameras (`Run.jpeg`);
   rrd        `export_rrd` with `--models` models' (N, 20) predictions;
   mcap       `multinet.exporters.mcap.export` with the same predictions (paths as PosesInFrame);
-  donkeycar  `multinet.exporters.donkeycar.export` (left frames, no predictions).
+  donkeycar  `multinet.exporters.donkeycar.export` (left frames, no predictions);
+  lerobot    `multinet.exporters.lerobot.export_lerobot`, each codec (both cameras as video).
 Prints seconds and each ratio against the baseline.
 """
 
@@ -27,6 +28,7 @@ from export_bench import bench_inputs, read_frames  # noqa: E402
 from multinet.exporters import ExportRequest  # noqa: E402
 from multinet.exporters import donkeycar as donkeycar_export  # noqa: E402
 from multinet.exporters import mcap as mcap_export  # noqa: E402
+from multinet.exporters.lerobot import CODECS, export_lerobot  # noqa: E402
 from viewer.rerun_view import export_rrd  # noqa: E402
 
 
@@ -34,6 +36,10 @@ def timed(fn) -> float:  # noqa: ANN001 - a thunk
     t = time.perf_counter()
     fn()
     return time.perf_counter() - t
+
+
+def _size(folder: Path) -> int:
+    return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
 
 
 def main() -> None:
@@ -53,13 +59,18 @@ def main() -> None:
     mcap = timed(lambda: mcap_export.export(ExportRequest(
         (run_path,), folder / "bench.mcap", predictions=preds)))
     donkey = timed(lambda: donkeycar_export.export(ExportRequest((run_path,), tub)))
-    size = sum(f.stat().st_size for f in tub.rglob("*") if f.is_file())
+    rows = [("rrd", rrd, (folder / "bench.rrd").stat().st_size / 1e6),
+            ("mcap", mcap, (folder / "bench.mcap").stat().st_size / 1e6),
+            ("donkeycar", donkey, _size(tub) / 1e6)]
+    for codec in CODECS:
+        ds = folder / f"bench_lerobot_{codec}"
+        shutil.rmtree(ds, ignore_errors=True)
+        secs = timed(lambda ds=ds, codec=codec: export_lerobot([run_path], ds, codec=codec))
+        rows.append((f"lerobot {codec}", secs, _size(ds) / 1e6))
     print(f"frames {args.frames}, models {args.models}")
     print(f"baseline (read all frames)  {baseline:6.2f} s")
-    for name, secs, mb in (("rrd", rrd, (folder / "bench.rrd").stat().st_size / 1e6),
-                           ("mcap", mcap, (folder / "bench.mcap").stat().st_size / 1e6),
-                           ("donkeycar", donkey, size / 1e6)):
-        print(f"{name:<10} {secs:6.2f} s  {mb:6.1f} MB   {secs / baseline:6.1f}x baseline, "
+    for name, secs, mb in rows:
+        print(f"{name:<12} {secs:6.2f} s  {mb:6.1f} MB   {secs / baseline:6.1f}x baseline, "
               f"{secs / rrd:5.2f}x rrd")
 
 

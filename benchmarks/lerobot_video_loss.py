@@ -6,7 +6,8 @@ Records a simulated drive (94x168 stereo, JPEG q90), exports it as a LeRobot dat
 lerobot's crf 30 (the baseline) and at `--crf`, imports each back (multinet.importers.lerobot)
 and prints, per crf: the per-frame mean absolute error against the original run's frames
 (levels of 0-255; mean and worst frame, both cameras), the video bytes per frame, and the
-ratios ours / baseline.
+ratios ours / baseline; then the same at our crf for each `--codec` of `export lerobot` (av1,
+h264: what browsers play).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multinet.exporters.lerobot import export_lerobot
+from multinet.exporters.lerobot import CODECS, export_lerobot
 from multinet.importers.lerobot import plan_lerobot
 from multinet.modes import BehavioralMode
 from multinet.runs import Run
@@ -27,10 +28,11 @@ from multinet.sim.world import World
 LEROBOT_CRF = 30
 
 
-def measure(run: Path, crf: int, tmp: Path) -> tuple[float, float, float]:
-    """(mean error, worst frame's error, video bytes per frame) at this crf."""
-    ds = export_lerobot([run], tmp / f"crf{crf}", crf=crf)
-    back = plan_lerobot(ds.path, tmp / f"runs{crf}")[0].write(None).path
+def measure(run: Path, crf: int, tmp: Path, codec: str | None = None
+            ) -> tuple[float, float, float]:
+    """(mean error, worst frame's error, video bytes per frame) at this crf and codec."""
+    ds = export_lerobot([run], tmp / f"crf{crf}{codec}", crf=crf, codec=codec)
+    back = plan_lerobot(ds.path, tmp / f"runs{crf}{codec}")[0].write(None).path
     size = sum(p.stat().st_size for p in (ds.path / "videos").rglob("*.mp4"))
     errors = []
     with Run(run) as a, Run(back) as b:
@@ -53,12 +55,16 @@ def main() -> None:
         jpeg = (run.stat().st_size) / (2 * args.seconds * 30)
         base = measure(run, LEROBOT_CRF, tmp)
         ours = measure(run, args.crf, tmp)
+        codecs = {codec: measure(run, args.crf, tmp, codec) for codec in CODECS}
     for name, crf, (mean, worst, size) in (("baseline", LEROBOT_CRF, base),
                                           ("ours", args.crf, ours)):
         print(f"{name:8s} crf {crf:2d}: error {mean:.2f} levels (worst frame {worst:.2f}), "
               f"{size:.0f} bytes/frame")
     print(f"ratio ours/baseline: error {ours[0] / base[0]:.2f}, size {ours[2] / base[2]:.2f}; "
           f"the run's JPEG: {jpeg:.0f} bytes/frame")
+    for codec, (mean, worst, size) in codecs.items():
+        print(f"--codec {codec:4s} crf {args.crf}: error {mean:.2f} levels (worst frame "
+              f"{worst:.2f}), {size:.0f} bytes/frame")
 
 
 if __name__ == "__main__":

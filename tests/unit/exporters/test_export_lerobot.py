@@ -242,3 +242,26 @@ def test_cli(sim_runs, tmp_path: Path, capsys) -> None:
         err = [ln for ln in capsys.readouterr().err.splitlines()
                if ln.startswith("multinet-view")]
         assert len(err) == 1 and err[0].startswith("multinet-view export: "), err
+
+
+def test_codec_h264_plays_everywhere_and_imports_back(sim_runs, tmp_path: Path,
+                                                      capsys) -> None:
+    """`--codec h264`: the videos are H.264 (what every browser plays), info.json says so, and
+    the frames come back within the same bound as AV1's."""
+    out = tmp_path / "h264"
+    assert main(["export", "lerobot", str(sim_runs[1]), "--out", str(out), "--codec",
+                 "h264"]) == 0
+    info = _json(out, "meta/info.json")
+    assert {info["features"][k]["info"]["video.codec"] for k in
+            ("observation.images.left", "observation.images.right")} == {"h264"}
+    with av.open(str(out / "videos/observation.images.left/chunk-000/file-000.mp4")) as c:
+        assert c.streams.video[0].codec_context.name == "h264"
+    back = plan_lerobot(out, tmp_path / "runs")[0].write(None).path
+    with Run(sim_runs[1]) as a, Run(back) as b:
+        for k in range(len(a)):
+            err = np.abs(a.frame(k, "left").astype(int) - b.frame(k, "left")).mean()
+            assert err < VIDEO_MEAN, (k, err)
+    capsys.readouterr()
+    assert main(["export", "mcap", str(sim_runs[1]), "--out", str(tmp_path / "x.mcap"),
+                 "--codec", "h264"]) == 2
+    assert "export mcap writes no video; leave out --codec" in capsys.readouterr().err
