@@ -152,6 +152,12 @@ def _import_rosbag(args: argparse.Namespace) -> int:
 
 
 def _print_topics(bag: Path, given: Any, opts: Any) -> None:
+    print("\n".join(topic_lines(bag, given, opts)[0]))
+
+
+def topic_lines(bag: Path, given: Any, opts: Any) -> tuple[list[str], dict[str, str]]:
+    """What `--list` shows of a bag (topics with types and counts, the topic map, each signal's
+    range and values, how each mode topic was found), and the map itself: also the page's."""
     from multinet.importers.common import SourceError, range_line
     from multinet.importers.rosbag import list_topics, signal_spans, suggest_topics
 
@@ -162,23 +168,20 @@ def _print_topics(bag: Path, given: Any, opts: Any) -> None:
         topics, roles, why, problem = list_topics(bag), {}, {}, e
     width = max([len(t.name) for t in topics] + [5])
     twidth = max([len(t.msgtype) for t in topics] + [4])
-    print(f"{bag}")
-    print(f"  {'TOPIC':<{width}}  {'TYPE':<{twidth}}  COUNT")
-    for t in topics:
-        print(f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count}")
+    lines = [f"{bag}", f"  {'TOPIC':<{width}}  {'TYPE':<{twidth}}  COUNT"]
+    lines += [f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count}" for t in topics]
     if problem is not None:
-        print(f"  map: incomplete: {problem}")
-        return
-    print("  map: " + ", ".join(f"{r}={t or '-'}" for r, t in roles.items()))
+        return [*lines, f"  map: incomplete: {problem}"], {}
+    lines.append("  map: " + ", ".join(f"{r}={t or '-'}" for r, t in roles.items()))
     try:
         for role, (chosen, lo, hi) in signal_spans(bag, roles, opts).items():
-            print(f"    {range_line(role, roles[role], chosen, lo, hi)}")
+            lines.append(f"    {range_line(role, roles[role], chosen, lo, hi)}")
     except SourceError as e:
-        print(f"    ranges: {e}")
+        lines.append(f"    ranges: {e}")
     for role, reason in why.items():
         if role in ("behavioral", "operation") and roles.get(role):
-            print(f"    {role}: {roles[role]} found {reason}")
-
+            lines.append(f"    {role}: {roles[role]} found {reason}")
+    return lines, {r: t or "" for r, t in roles.items()}
 
 
 def _write_all(plans: list[Any]) -> int:

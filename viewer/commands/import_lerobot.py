@@ -85,8 +85,13 @@ def _options(args: argparse.Namespace) -> Any:
 
 
 def print_features(path: Path, given: Any, opts: Any) -> None:
+    print("\n".join(feature_lines(path, given, opts)[0]))
+
+
+def feature_lines(path: Path, given: Any, opts: Any) -> tuple[list[str], dict[str, str]]:
     """What `--list` shows: the dataset's features, episodes and tasks, and the map it would use
-    with each signal's range (and where it came from) and the values the episodes hold."""
+    with each signal's range (and where it came from) and the values the episodes hold; and the
+    map itself (role -> feature), which the page shows to change."""
     from multinet.importers.common import SourceError, range_line
     from multinet.importers.lerobot import (
         chosen_episodes,
@@ -98,24 +103,25 @@ def print_features(path: Path, given: Any, opts: Any) -> None:
 
     ds = read_dataset(path)
     frames = sum(e.length for e in ds.episodes)
-    print(f"{path}: LeRobot {ds.version}, {ds.fps:g} fps, robot {ds.robot_type or '-'}, "
-          f"{len(ds.episodes)} episode(s), {frames} frames")
+    lines = [f"{path}: LeRobot {ds.version}, {ds.fps:g} fps, robot {ds.robot_type or '-'}, "
+             f"{len(ds.episodes)} episode(s), {frames} frames"]
     width = max(len(n) for n in ds.features)
-    for name, f in ds.features.items():
-        print(f"  {name:<{width}}  {f.describe()}")
-    print("  tasks: " + "; ".join(f"{i}={t}" for i, t in sorted(ds.tasks.items())))
+    lines += [f"  {name:<{width}}  {f.describe()}" for name, f in ds.features.items()]
+    lines.append("  tasks: " + "; ".join(f"{i}={t}" for i, t in sorted(ds.tasks.items())))
     try:
         roles = resolve(ds, given, opts.mode_from, opts.behavioral_map)
-        print("  map: " + ", ".join(f"{r}={v}" for r, v in roles.describe().items()))
+        described = roles.describe()
+        lines.append("  map: " + ", ".join(f"{r}={v}" for r, v in described.items()))
         episodes, skipped = chosen_episodes(ds, opts.episodes)
         values = signal_values(ds, episodes, roles, {})
         for role, chosen in ranges(ds, roles, opts).items():
             v = values[role]
-            print(f"    {range_line(role, str(getattr(roles, role)), chosen, v.min(), v.max())}")
-        for line in skipped:
-            print(f"    {line}")
+            line = range_line(role, str(getattr(roles, role)), chosen, v.min(), v.max())
+            lines.append(f"    {line}")
+        lines += [f"    {line}" for line in skipped]
     except SourceError as e:
-        print(f"  map: incomplete: {e}")
+        return [*lines, f"  map: incomplete: {e}"], {}
+    return lines, {r: ("" if v == "-" else v) for r, v in described.items()}
 
 
 def run_import(args: argparse.Namespace) -> int:
