@@ -24,9 +24,9 @@ COMMANDS: dict[str, str] = {
     "drive": "viewer.commands.drive",
     "sensitivity": "viewer.commands.sensitivity",
 }
-# commands a server job may run: never one that serves (serve, drive) or reads sources from
-# outside the workspace (import)
+# commands a server job may run: never one that serves (serve, drive); import reads its source
+# from under the user's home only, by its own rule (viewer/import_job.py)
 JOB_COMMANDS = ("sample", "train", "experiment", "evaluate", "export", "validate", "dagger",
-                "export-model")
+                "export-model", "import")
 
 __all__ = ["COMMANDS", "JOB_COMMANDS"]

@@ -25,6 +25,8 @@ KIND_DEFAULTS: dict[str, dict[str, Any]] = {"sample": {"out": "."}}
 PATHLIKE: dict[str, tuple[str, ...]] = {"export": ("run", "models", "saliency"),
                                         "evaluate": ("models",)}
 Scalar = str | int | float | bool | None
+# kinds whose sources lie outside the workspace build their argv under their own rule
+OWN_ARGV: dict[str, str] = {"import": "viewer.import_job"}
 
 
 class JobParamsError(ValueError):
@@ -91,6 +93,8 @@ def _option(action: argparse.Action, value: Any) -> list[str]:
 
 def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[str]:
     """The command line (after `multinet-view <kind>`) for these params, validated."""
+    if kind in OWN_ARGV:
+        return importlib.import_module(OWN_ARGV[kind]).job_argv(params, workspace)
     parser = command_parser(kind)
     positional, optional = _actions(parser)
     params = {k.replace("-", "_"): v for k, v in params.items()}

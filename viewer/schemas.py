@@ -12,7 +12,7 @@ from pydantic import BaseModel, Field
 from multinet.frame_marks import MAX_REASON_CHARS
 
 JobKind = Literal["sample", "train", "experiment", "evaluate", "export", "validate", "dagger",
-                  "export-model"]
+                  "export-model", "import"]
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Camera = Literal["left", "right"]
 MAX_FRAME = 2**31 - 1  # larger indices are refused as 422 before any lookup
@@ -322,6 +322,40 @@ class RecordingIn(BaseModel):
     models: list[str] = Field(default_factory=list, max_length=8)
     saliency: str | None = Field(None, min_length=1, max_length=128,
                                  description="add this model's saliency maps as an image layer")
+
+
+class ExportIn(BaseModel):
+    run: str = Field(min_length=1, max_length=128)
+    format: Literal["rrd", "mcap", "donkeycar", "lerobot"]
+    models: list[str] = Field(default_factory=list, max_length=8,
+                              description="rrd, mcap: these models' predictions")
+    codec: Literal["av1", "h264"] | None = Field(None, description="lerobot: the videos' codec")
+
+
+class ExportPublic(BaseModel):
+    name: str  # in exports/: a file (.rrd, .mcap) or a folder (a tub, a LeRobot dataset)
+    folder: bool
+    size: int
+    modified: str
+
+
+class ImportEntryPublic(BaseModel):
+    name: str
+    path: str  # as the path box shows it, from ~
+    folder: bool
+    source: str | None  # the importer that reads it, if any
+
+
+class ImportBrowsePublic(BaseModel):
+    folder: str
+    entries: list[ImportEntryPublic]
+
+
+class ImportPreviewPublic(BaseModel):
+    source: str
+    path: str
+    map: dict[str, str]  # role -> topic or feature the import would use
+    lines: list[str]  # `import SOURCE --list`'s output
 
 
 class ResultFilePublic(BaseModel):
