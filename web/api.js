@@ -215,6 +215,11 @@ export const jobEventsUrl = (id) => `${API}/jobs/${enc(id)}/events`;
 export const listRecordings = () => getJson('/recordings');
 export const startExport = (run, models, saliency = null) => postJson('/recordings', { run, models, saliency });
 export const recordingUrl = (file) => `${API}/recordings/${enc(file)}`;
+export const listExports = () => getJson('/exports');
+export const startFormatExport = (body) => postJson('/exports', body);
+export const exportUrl = (name) => `${API}/exports/${enc(name)}`;
+export const browseImport = (path) => getJson(`/import/browse?path=${enc(path)}`);
+export const previewImport = (path) => getJson(`/import/preview?path=${enc(path)}`);
 
 export const listResults = () => getJson('/results');
 export const resultUrl = (name, file) => `${API}/results/${enc(name)}/${enc(file)}`;

@@ -7,6 +7,7 @@ import { defaultChoice, initCompare, refreshModels } from './compare.js';
 import { initCounterfactual } from './counterfactual.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
+import { initImport } from './import.js';
 import { initHealth } from './health.js';
 import { initLabels } from './labels.js';
 import { forgetPaths, initMoment, openMoment } from './moment.js';
@@ -101,6 +102,7 @@ async function start() {
   initTrain($('#tab-train'));
   initEvaluate($('#tab-evaluate'));
   initExport($('#tab-export'));
+  initImport($('#tab-import'));
   initHealth($('#tab-health'), openRun);
   initReviewQueue($('#tab-queue'));
   initViews($('#views'));

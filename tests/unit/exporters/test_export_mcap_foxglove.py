@@ -54,7 +54,7 @@ def with_model(sim_runs, tmp_path_factory) -> tuple[Any, list]:
 
 
 def test_no_empty_channel_and_no_unused_schema(plain, with_model) -> None:
-    for summary, messages in (plain, with_model):
+    for summary, _messages in (plain, with_model):
         counts = summary.statistics.channel_message_counts
         assert all(counts.get(c, 0) > 0 for c in summary.channels), counts
         used = {summary.channels[c].schema_id for c in summary.channels}
