@@ -29,7 +29,10 @@ def test_imported_tubs_and_bags_open_in_the_server(tmp_path: Path) -> None:
     ws = tmp_path / "ws"
     _import("donkeycar", str(FIXTURES / "tub_v2"), str(FIXTURES / "tub_v1"), "--out", str(ws))
     _import("rosbag", str(FIXTURES / "car_ros1.bag"), str(FIXTURES / "car_ros2_mcap"),
-            str(FIXTURES / "car_ros2_sqlite"), "--out", str(ws))
+            "--out", str(ws))
+    # servo pulse widths: the assumed -1,1 is refused (issue 26), so the range is given
+    _import("rosbag", str(FIXTURES / "car_ros2_sqlite"), "--steer-range", "1000,2000",
+            "--motor-range", "1000,2000", "--out", str(ws))
     _import("lerobot", str(FIXTURES / "lerobot_v30_video"), str(FIXTURES / "lerobot_v21"),
             str(FIXTURES / "lerobot_v30_images"), "--out", str(ws))
     files = list_runs(ws / "runs")
