@@ -82,7 +82,9 @@ def test_lerobot_loads_our_export(sim_runs, tmp_path: Path) -> None:  # noqa: F8
             assert sum(r["episode_index"] == e for r in loaded["rows"]) == len(run)
             for i in range(len(run)):
                 row = loaded["rows"][k]
-                want = [float(run.steer[i]), float(run.motor[i])]
+                # the exports' one convention, [-1, 1], as float32 (docs/EXPORT.md)
+                want = [float(np.float32(2 * float(run.steer[i]) - 1)),
+                        float(np.float32(2 * float(run.motor[i]) - 1))]
                 assert row["action"] == want and row["observation.state"] == want
                 assert row["operation_mode"] == int(run.operation[i])
                 assert row["intervention"] == (int(run.operation[i]) == 2)
