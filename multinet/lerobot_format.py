@@ -9,7 +9,8 @@ its stretch of each video (`videos/KEY/from_timestamp`..`to_timestamp`).
 
 What multinet writes into a dataset (and reads back first when it finds it): both steer and motor
 as `observation.state` and `action`, element names `steer` and `motor` in the exports' [-1, 1],
-each feature's `info` stating it (`range`: element name -> [lo, hi]; `units`: in words); the cameras as `observation.images.left` / `.right`; the behavioral mode as the task;
+each feature's `info` stating it (`range`: element name -> [lo, hi]; `units`: in words); the
+cameras as `observation.images.left` / `.right`; the behavioral mode as the task;
 `intervention` (1 where a human corrected the network, LeRobot's HG-DAgger convention) and
 `operation_mode` (the operation mode's index, so expert and autonomous driving stay apart).
 """
@@ -61,7 +62,8 @@ __all__ = [
     "ACTION", "CAMERAS", "CHUNKS_SIZE", "CONTROL_NAMES", "DATA_FILES_SIZE_MB", "DATA_PATH",
     "DATA_PATH_V21", "VIDEO_PATH_V21",
     "EPISODES_GLOB", "EPISODES_JSONL", "EPISODES_PATH", "EPISODES_STATS_JSONL", "INDEX_COLUMNS",
-    "INFO", "INTERVENTION", "LEGACY_RANGE", "LEGACY_ROBOT_TYPE", "RANGE_KEY", "UNITS_KEY", "INTERVENTION_NAMES", "MOTOR_WORDS", "OPERATION_MODE", "STATE",
+    "INFO", "INTERVENTION", "INTERVENTION_NAMES", "LEGACY_RANGE", "LEGACY_ROBOT_TYPE",
+    "MOTOR_WORDS", "OPERATION_MODE", "RANGE_KEY", "STATE", "UNITS_KEY",
     "STATS", "STEER_WORDS", "SUPPORTED_VERSIONS", "TASKS_JSONL", "TASKS_PARQUET",
     "VIDEO_FILES_SIZE_MB", "VIDEO_PATH", "WRITTEN_VERSION",
 ]
