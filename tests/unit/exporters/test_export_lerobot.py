@@ -265,3 +265,21 @@ def test_codec_h264_plays_everywhere_and_imports_back(sim_runs, tmp_path: Path,
     assert main(["export", "mcap", str(sim_runs[1]), "--out", str(tmp_path / "x.mcap"),
                  "--codec", "h264"]) == 2
     assert "export mcap writes no video; leave out --codec" in capsys.readouterr().err
+
+
+def test_an_export_without_stated_units_is_multinets_old_unit_range(exported,
+                                                                    tmp_path: Path) -> None:
+    """A multinet_car dataset that states no units is what `export lerobot` wrote before: read
+    as [0, 1], and checked, so [-1, 1] values without their `info` are refused, not clipped."""
+    import shutil
+
+    from multinet.importers.common import SourceError
+
+    ds = tmp_path / "ds"
+    shutil.copytree(exported, ds)
+    info = _json(ds, "meta/info.json")
+    for name in CONTROLS:
+        del info["features"][name]["info"]
+    (ds / "meta/info.json").write_text(json.dumps(info))
+    with pytest.raises(SourceError, match="robot_type multinet_car without units.*--steer-range"):
+        plan_lerobot(ds, tmp_path / "runs")
