@@ -31,6 +31,7 @@ from multinet.importers.sources import (
     read_text,
 )
 from multinet.ingest import FrameStream
+from multinet.video_files import Mp4, VideoFileError
 
 MAX_EPISODES = 100_000
 _SPEC = re.compile(r"0?\d{0,2}d?")  # the format specs LeRobot's templates use, e.g. 03d, 06d
@@ -366,6 +367,7 @@ class VideoFrames:
     def __init__(self, part: VideoPart, times: np.ndarray, fps: float, where: str) -> None:
         self.part, self.times, self.where = part, part.from_s + times, where
         self.tol = 0.5 / fps
+        self._mp4: Mp4 | None = None
         self._container: Any = None
         self._frames: Iterator[Any] | None = None
         self._last: tuple[float, np.ndarray] | None = None
@@ -375,9 +377,12 @@ class VideoFrames:
         import av
 
         self.close()
-        try:
-            self._container = av.open(str(self.part.path))
+        try:  # MP4 only, from this file only: a playlist or concat list would read others
+            self._mp4 = Mp4(self.part.path)
+            self._container = self._mp4.container
             stream = self._container.streams.video[0]
+        except VideoFileError as e:
+            raise SourceError(str(e)) from None
         except (av.error.FFmpegError, IndexError, OSError) as e:
             raise SourceError(f"{self.part.path}: not a readable video ({e})") from None
         if stream.width * stream.height > MAX_SOURCE_PIXELS:
@@ -420,9 +425,9 @@ class VideoFrames:
         return self._last[1]
 
     def close(self) -> None:
-        if self._container is not None:
-            self._container.close()
-            self._container = None
+        if self._mp4 is not None:
+            self._mp4.close()
+        self._mp4 = self._container = None
 
 
 def _image_frames(ds: Dataset, table: Any, key: str,

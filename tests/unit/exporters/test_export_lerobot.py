@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import av
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -15,6 +14,7 @@ from multinet.exporters.lerobot import ExportError, export_lerobot
 from multinet.importers.lerobot import FeatureMap, plan_lerobot
 from multinet.modes import OperationMode
 from multinet.runs import Run, RunWriter
+from multinet.video_files import Mp4
 from tests.unit.exporters.conftest import OPERATION_0
 from viewer.cli import main
 
@@ -158,7 +158,7 @@ def test_tasks_and_stats_match_lerobots(exported) -> None:
 
 def test_videos_match_lerobots(exported) -> None:
     for ds in (exported, LEROBOT):
-        with av.open(str(ds / "videos/observation.images.left/chunk-000/file-000.mp4")) as c:
+        with Mp4(ds / "videos/observation.images.left/chunk-000/file-000.mp4") as c:
             s = c.streams.video[0]
             frames = sum(1 for _ in c.decode(s))
             assert s.codec_context.name in ("libdav1d", "av1", "libaom-av1")

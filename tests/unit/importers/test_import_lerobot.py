@@ -7,7 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-import av
 import numpy as np
 import pytest
 
@@ -16,6 +15,7 @@ from multinet.importers.lerobot import FeatureMap, LeRobotOptions, plan_lerobot,
 from multinet.ingest import fit_frame
 from multinet.modes import BEHAVIORAL_NAMES, OperationMode
 from multinet.runs import Run
+from multinet.video_files import Mp4
 from viewer.cli import main
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
@@ -43,7 +43,7 @@ def imported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Path]]:
 
 
 def _decoded(path: Path) -> list[np.ndarray]:
-    with av.open(str(path)) as c:
+    with Mp4(path) as c:
         return [f.to_ndarray(format="rgb24") for f in c.decode(c.streams.video[0])]
 
 

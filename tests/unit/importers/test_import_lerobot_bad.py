@@ -211,3 +211,39 @@ def test_list_says_what_the_map_lacks(tmp_path: Path, capsys) -> None:
     assert main(["import", "lerobot", "--list", str(ds)]) == 0
     out = capsys.readouterr().out
     assert "map: incomplete" in out and "--steer FEATURE:NAME" in out and "[yaw, pitch]" in out
+
+
+def _playlist(kind: str, entry: str) -> str:
+    """An HLS playlist or an ffconcat list naming one part: FFmpeg's demuxers that open others."""
+    if kind == "m3u8":
+        return ("#EXTM3U\n#EXT-X-VERSION:3\n#EXT-X-TARGETDURATION:10\n#EXTINF:10.0,\n"
+                f"{entry}\n#EXT-X-ENDLIST\n")
+    return f"ffconcat version 1.0\nfile {entry}\n"
+
+
+@pytest.mark.parametrize(("kind", "absolute"), [("m3u8", True), ("m3u8", False),
+                                                 ("ffconcat", True), ("ffconcat", False),
+                                                 ("mp4", True)])
+def test_a_playlist_never_reads_a_video_outside(tmp_path: Path, capsys, kind: str,
+                                                absolute: bool) -> None:
+    """Issue 25: `video_path` ending in .m3u8 whose entry is `file:///abs/outside.mp4` or
+    `../../outside.mp4` imported the outside video's frames with exit 0. Now every video is
+    opened as MP4 from its own file: exit 2, one line naming it, no run. ("mp4": the same
+    playlist under the layout's own .mp4 name.)"""
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    outside = tmp_path / "outside.mp4"
+    shutil.copy(ds / V3_LEFT, outside)
+    if kind != "mp4":
+        info = json.loads((ds / "meta/info.json").read_text())
+        _edit_info(ds, video_path=info["video_path"].replace(".mp4", f".{kind}"))
+    for cam in ("left", "right"):
+        video = ds / V3_LEFT.replace("left", cam)
+        video.unlink()
+        depth = len(video.relative_to(tmp_path).parts) - 1
+        entry = (f"file://{outside}" if kind == "m3u8" else str(outside)) if absolute \
+            else "../" * depth + "outside.mp4"
+        assert (video.parent / entry).resolve() == outside or absolute
+        video.with_suffix(f".{kind}").write_text(_playlist("m3u8" if kind == "mp4" else kind,
+                                                           entry))
+    line = _fails(tmp_path, ds, capsys, f"file-000.{kind}", "not an MP4 video")
+    assert str(outside) not in line
