@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from multinet.importers.bag_chunks import check_bag_chunks
 from multinet.importers.common import LinearMap, ModeNames, SourceError, run_name, run_path
 from multinet.importers.plan import PlannedRun, Progress
 from multinet.importers.sources import inside_source, read_image
@@ -136,6 +137,7 @@ def bag_path(path: str | Path) -> Path:
     if p.is_dir():  # metadata.yaml and the storage files it names: none may lead out
         for entry in p.iterdir():
             inside_source(p, entry, str(p))
+    check_bag_chunks(p)  # before any reader decompresses a chunk whole
     return p
 
 
