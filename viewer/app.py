@@ -7,6 +7,7 @@ answers with their message as the reason; the API never answers 500 to bad input
 
 from __future__ import annotations
 
+import math
 import reprlib
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -169,9 +170,12 @@ def brief(value: Any) -> Any:
     reprlib bounds the work by depth and length, so a megabyte of nested lists costs no more
     than a small one.
     """
-    if value is None or isinstance(value, (bool, int, float)) and len(_ECHO.repr(value)) < 40:
-        return value
     text = _ECHO.repr(value)
+    if isinstance(value, float) and not math.isfinite(value) or \
+            not isinstance(value, str) and ("nan" in text or "inf" in text):
+        return text  # NaN and infinity are not JSON: echoed as text, never a 500
+    if value is None or isinstance(value, (bool, int, float)) and len(text) < 40:
+        return value
     if isinstance(value, str):
         return value if len(value) <= MAX_ECHO else f"{value[:MAX_ECHO]}... ({len(value)} chars)"
     return value if "..." not in text and len(text) <= MAX_ECHO else text[: MAX_ECHO + 20]

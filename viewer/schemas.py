@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from multinet.frame_marks import MAX_REASON_CHARS
 
@@ -16,6 +16,18 @@ JobKind = Literal["sample", "train", "experiment", "evaluate", "export", "valida
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Camera = Literal["left", "right"]
 MAX_FRAME = 2**31 - 1  # larger indices are refused as 422 before any lookup
+
+
+class BodyIn(BaseModel):
+    """What every request body is built on: numbers are finite.
+
+    Python's JSON parser reads `NaN`, `Infinity` and `1e400` (inf) as floats; a float field
+    would take them into a label edit, a job's parameters or a drive, and an int field's
+    refusal echoed them into a 422 that JSON cannot encode (a 500, issue 25). Here a float field
+    refuses them as a 422 with its reason, whatever model it is in.
+    """
+
+    model_config = ConfigDict(allow_inf_nan=False)
 
 
 class ErrorPublic(BaseModel):
@@ -124,7 +136,7 @@ class LabelsPublic(BaseModel):
     )
 
 
-class LabelEditIn(BaseModel):
+class LabelEditIn(BodyIn):
     """Frames [start, stop) become `mode`; `version` is the labels version the edit was made on."""
 
     start: int = Field(ge=0, le=MAX_FRAME)
@@ -133,11 +145,11 @@ class LabelEditIn(BaseModel):
     version: int = Field(ge=0, le=MAX_FRAME)
 
 
-class LabelUndoIn(BaseModel):
+class LabelUndoIn(BodyIn):
     version: int = Field(ge=0, le=MAX_FRAME)
 
 
-class ExclusionIn(BaseModel):
+class ExclusionIn(BodyIn):
     """Exclude frames [start, stop) from the data (or with `include`, take them back)."""
 
     start: int = Field(ge=0, le=MAX_FRAME)
@@ -147,7 +159,7 @@ class ExclusionIn(BaseModel):
     version: int = Field(ge=0, le=MAX_FRAME)
 
 
-class ReviewIn(BaseModel):
+class ReviewIn(BodyIn):
     """Mark moments [start, stop) reviewed (or, with reviewed false, not reviewed)."""
 
     start: int = Field(ge=0, le=MAX_FRAME)
@@ -288,7 +300,7 @@ class TrajectoriesPublic(BaseModel):
     models: dict[str, PathPublic]
 
 
-class JobIn(BaseModel):
+class JobIn(BodyIn):
     kind: JobKind
     params: dict[str, str | int | float | bool | None | list[str | int | float]] = Field(
         default_factory=dict, examples=[{"epochs": 2, "seed": 0}]
@@ -317,7 +329,7 @@ class RecordingPublic(BaseModel):
     modified: str
 
 
-class RecordingIn(BaseModel):
+class RecordingIn(BodyIn):
     run: str = Field(min_length=1, max_length=128)
     models: list[str] = Field(default_factory=list, max_length=8)
     saliency: str | None = Field(None, min_length=1, max_length=128,
@@ -355,7 +367,7 @@ class ViewsPublic(BaseModel):
     selection: SelectionPublic | None
 
 
-class ViewSelectIn(BaseModel):
+class ViewSelectIn(BodyIn):
     run: str = Field(min_length=1, max_length=128)
     frame: int = Field(ge=0, le=MAX_FRAME)
     models: list[str] = Field(default_factory=list, max_length=8)
@@ -367,7 +379,7 @@ class ViewSelectIn(BaseModel):
 DriveModeName = Literal["direct", "follow", "furtive"]
 
 
-class DriveStartIn(BaseModel):
+class DriveStartIn(BodyIn):
     model: str | None = Field(None, max_length=128,
                               description="a model from GET /models; null: the person drives")
     mode: DriveModeName = "direct"
@@ -389,16 +401,16 @@ class DriveStartIn(BaseModel):
         2.0, gt=0, le=60, description="a takeover this soon after a cue counts as prompted")
 
 
-class DriveModeIn(BaseModel):
+class DriveModeIn(BodyIn):
     mode: DriveModeName
     token: str = Field(max_length=64)
 
 
-class DriveStopIn(BaseModel):
+class DriveStopIn(BodyIn):
     token: str = Field(max_length=64)
 
 
-class DriveRetrainIn(BaseModel):
+class DriveRetrainIn(BodyIn):
     model: str = Field(max_length=128, description="the model that drove (its kind is kept)")
     epochs: int = Field(2, ge=1, le=100)
     moments_per_epoch: int | None = Field(None, ge=1, le=10_000_000)
