@@ -55,13 +55,18 @@ from multinet.h5_safety import UnsafeFileError, parse_json
 from multinet.links import LinkError, open_lock, refuse_link
 from multinet.modes import to_segments
 from multinet.runs import Run
+from multinet.safe_open import read_regular
 
 LABELS_FORMAT = "multinet-labels"
 LABELS_VERSION = 3  # 3: frame marks present; 2: edits folded into `base`; else 1, as before
 READS = (1, 2, 3)
 LABELS_SUFFIX = ".labels.json"
 UNDO_DEPTH = 100  # edits always undoable; up to twice as many are kept between folds
-MAX_SIDECAR_CHARS = 64 << 20  # a sidecar is a few KB; a larger one is not ours
+# A sidecar we write holds at most 2 * UNDO_DEPTH edits plus run-length segments: a few KB, and
+# under 2 MB for a run of 100,000 frames whose every other frame was relabelled. A larger one is
+# not ours, and parsing it would hold the interpreter: 56 MB of 600,000 edits took 24.6 s and
+# stalled /health past 1 s (issue 25). It is refused, by its size, before it is parsed.
+MAX_SIDECAR_BYTES = 8 << 20
 AS_RECORDED = 255  # a frame no folded edit changed (modes are uint8 indices below 255)
 
 
@@ -225,10 +230,15 @@ def load_labels(run: Run) -> Labels:
     if not path.exists():
         return Labels(run.run_id, len(run))
     try:
-        with open(path, encoding="utf-8", errors="replace") as fh:
-            text = fh.read(MAX_SIDECAR_CHARS + 1)  # never more than the limit into memory
+        # a regular file, opened without waiting: a FIFO here held a server thread forever
+        raw = read_regular(path, MAX_SIDECAR_BYTES, "labels sidecar")
+        if len(raw) > MAX_SIDECAR_BYTES:
+            raise LabelFormatError(f"{path}: the labels file is over {MAX_SIDECAR_BYTES >> 20} MB, "
+                                   "larger than any this program writes; it is not read (move "
+                                   "it away)")
+        text = raw.decode("utf-8", errors="replace")
         # no depth scan: `_parse` accepts only its flat shape, and a bomb is a RecursionError
-        data = parse_json(text, what="the labels", max_chars=MAX_SIDECAR_CHARS, max_depth=None)
+        data = parse_json(text, what="the labels", max_chars=MAX_SIDECAR_BYTES, max_depth=None)
     except (OSError, UnsafeFileError) as e:
         raise LabelFormatError(f"{path}: unreadable labels file ({e})") from None
     labels = _parse(data, path)

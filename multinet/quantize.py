@@ -36,10 +36,12 @@ from multinet.export_model import (
 )
 from multinet.moments import MomentConfig, MomentDataset
 from multinet.predict import MOTOR_10, STEER_10, ModeLosses, ModeMap, Predict, squared_errors
+from multinet.safe_open import read_regular
 
 CALIBRATION_MOMENTS = 256  # train-split moments the activation ranges are measured on
 GATE_MOMENTS = 512  # validation moments the gate compares, spread evenly (all when fewer)
 BATCH = 32  # moments per forward pass while calibrating and gating
+MAX_GATE_BYTES = 1 << 20  # a gate result is a few hundred bytes of JSON
 
 
 class QuantizeError(ExportError):
@@ -332,7 +334,7 @@ def export_int8(info: ModelInfo, out: Path, runs: Sequence[Path], *,
 def read_gate(path: Path) -> GateResult | None:
     """A gate result written by `write_gate`; None when missing or unreadable (recompute)."""
     try:
-        return GateResult.from_dict(json.loads(Path(path).read_text()))
+        return GateResult.from_dict(json.loads(read_regular(path, MAX_GATE_BYTES, "int8 gate")))
     except (OSError, ValueError, TypeError, KeyError):
         return None
 

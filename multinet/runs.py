@@ -43,6 +43,7 @@ from multinet.run_layout import (
     max_jpeg_bytes,
     offset_problems,
 )
+from multinet.safe_open import check_regular
 
 RUN_SUFFIX = ".h5"
 MAX_EXTRA_BYTES = 256 << 20  # an extra dataset (world geometry, GPS) loaded whole
@@ -441,6 +442,7 @@ class Run:
     def _file(self) -> h5py.File:
         if self._f is None or self._pid != os.getpid():
             try:
+                check_regular(self.path, "run file")  # h5py opens by path: a FIFO would block
                 self._f = h5py.File(self.path, "r")
             except OSError as e:
                 raise RunFormatError(f"{self.path}: not a readable HDF5 file ({e})") from None

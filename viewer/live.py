@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from multinet.predict import RunPrediction
+from multinet.safe_open import open_regular
 from viewer.int8_gate import Engine, Int8Gates
 from viewer.prediction_queue import CHUNK, PredictionQueue, RunJob
 from viewer.store import OpenRun, RunStore
@@ -406,7 +407,8 @@ def _device(name: str) -> str:
 def load_npy(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
     """A cached array of this shape, or None (absent, unreadable, or of another shape)."""
     try:
-        values = np.load(path, allow_pickle=False)
+        with open_regular(path, "prediction cache") as fh:  # a FIFO would block the worker
+            values = np.load(fh, allow_pickle=False)
     except (OSError, ValueError):
         return None
     return values if values.shape == shape else None
