@@ -19,6 +19,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from multinet.importers.common import SourceError
+from multinet.safe_open import check_regular, open_regular
 
 # A car camera's frame is far smaller (DonkeyCar: 160x120); larger is a decompression bomb.
 MAX_SOURCE_PIXELS = 4096 * 4096
@@ -55,7 +56,8 @@ def check_member_name(name: object, where: str) -> str:
 def read_text(path: Path, what: str) -> str:
     """A source's text file as UTF-8; SourceError when missing or not text."""
     try:
-        return path.read_text(encoding="utf-8")
+        with open_regular(path, what) as fh:  # a FIFO in a tub or dataset would hang the import
+            return fh.read().decode("utf-8")
     except FileNotFoundError:
         raise SourceError(f"{path}: missing ({what})") from None
     except UnicodeDecodeError as e:
@@ -93,7 +95,10 @@ def finite_number(value: Any, where: str) -> float:
 
 
 def _open(source: Path | bytes) -> Any:
-    return Image.open(io.BytesIO(source) if isinstance(source, bytes) else source)
+    if isinstance(source, bytes):
+        return Image.open(io.BytesIO(source))
+    check_regular(source, "image")  # PIL opens by path: a FIFO would block
+    return Image.open(source)
 
 
 def _check_size(img: Any, where: str) -> None:

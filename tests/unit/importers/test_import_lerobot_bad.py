@@ -4,6 +4,7 @@ run left behind; foreign task texts fall back to the default mode unless mapped.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -247,3 +248,14 @@ def test_a_playlist_never_reads_a_video_outside(tmp_path: Path, capsys, kind: st
                                                            entry))
     line = _fails(tmp_path, ds, capsys, f"file-000.{kind}", "not an MP4 video")
     assert str(outside) not in line
+
+
+@pytest.mark.parametrize(("member", "why"), [("meta/info.json", "named pipe"),
+                                             (V3_LEFT, "missing")])  # not a regular file
+def test_a_fifo_in_the_dataset_is_refused_at_once(tmp_path: Path, capsys, member: str,
+                                                  why: str) -> None:
+    """A named pipe where a file is expected (a tar archive carries them): one line, no wait."""
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    (ds / member).unlink()
+    os.mkfifo(ds / member)
+    _fails(tmp_path, ds, capsys, member, why)
