@@ -233,9 +233,9 @@ def load_labels(run: Run) -> Labels:
         # a regular file, opened without waiting: a FIFO here held a server thread forever
         raw = read_regular(path, MAX_SIDECAR_BYTES, "labels sidecar")
         if len(raw) > MAX_SIDECAR_BYTES:
-            raise LabelFormatError(f"{path}: the labels file is over {MAX_SIDECAR_BYTES >> 20} MB, "
-                                   "larger than any this program writes; it is not read (move "
-                                   "it away)")
+            raise LabelFormatError(f"{path}: the labels file is over {MAX_SIDECAR_BYTES >> 20} "
+                                   "MiB, larger than any this program writes; it is not read "
+                                   "(move it away)")
         text = raw.decode("utf-8", errors="replace")
         # no depth scan: `_parse` accepts only its flat shape, and a bomb is a RecursionError
         data = parse_json(text, what="the labels", max_chars=MAX_SIDECAR_BYTES, max_depth=None)

@@ -171,14 +171,25 @@ def brief(value: Any) -> Any:
     than a small one.
     """
     text = _ECHO.repr(value)
-    if isinstance(value, float) and not math.isfinite(value) or \
-            not isinstance(value, str) and ("nan" in text or "inf" in text):
+    if isinstance(value, float) and not math.isfinite(value):
         return text  # NaN and infinity are not JSON: echoed as text, never a 500
     if value is None or isinstance(value, (bool, int, float)) and len(text) < 40:
         return value
     if isinstance(value, str):
         return value if len(value) <= MAX_ECHO else f"{value[:MAX_ECHO]}... ({len(value)} chars)"
-    return value if "..." not in text and len(text) <= MAX_ECHO else text[: MAX_ECHO + 20]
+    small = "..." not in text and len(text) <= MAX_ECHO
+    return value if small and _finite(value) else text[: MAX_ECHO + 20]
+
+
+def _finite(value: Any) -> bool:
+    """No NaN or infinity anywhere in a small JSON value (JSON cannot encode them)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_finite(v) for v in value)
+    return True
 
 
 def _use_one_error_shape(app: FastAPI) -> None:

@@ -20,12 +20,14 @@ ROUTES = [
     ("/api/v1/drive", '{"max_seconds": X}', "max_seconds"),
     ("/api/v1/drive/retrain", '{"model": "multinet_test", "epochs": X}', "epochs"),
     ("/api/v1/jobs", '{"kind": "sample", "params": {"minutes": X}}', "params.minutes"),
+    ("/api/v1/jobs", '{"kind": "sample", "params": {"minutes": [1, X]}}', "params.minutes"),
 ]
 NON_FINITE = ["NaN", "Infinity", "-Infinity", "1e400", "-1e400"]
 
 
 @pytest.mark.parametrize("number", NON_FINITE)
-@pytest.mark.parametrize(("route", "body", "field"), ROUTES, ids=[r[0] for r in ROUTES])
+@pytest.mark.parametrize(("route", "body", "field"), ROUTES,
+                         ids=[f"{r[0]}:{r[2]}{k}" for k, r in enumerate(ROUTES)])
 def test_a_non_finite_number_is_a_422_naming_its_field(client, route: str, body: str,
                                                        field: str, number: str) -> None:
     text = body.replace("X", number)

@@ -109,7 +109,7 @@ def test_a_sidecar_over_the_limit_is_refused_by_its_size(server: Server) -> None
     runs = _listed(server)
     with server.client() as c:
         r = c.get("/api/v1/runs/drive/labels")
-    limit = f"over {MAX_SIDECAR_BYTES >> 20} MB"
+    limit = f"over {MAX_SIDECAR_BYTES >> 20} MiB"
     assert limit in runs["drive"]["error"], runs["drive"]
     assert r.status_code == 422 and limit in r.json()["detail"], r.text
 
