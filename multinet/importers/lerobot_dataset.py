@@ -34,6 +34,8 @@ from multinet.ingest import FrameStream
 from multinet.video_files import Mp4, VideoFileError
 
 MAX_EPISODES = 100_000
+# one parquet file's columns, uncompressed: LeRobot writes data files of about 100 MB
+MAX_PARQUET_BYTES = 1 << 30
 _SPEC = re.compile(r"0?\d{0,2}d?")  # the format specs LeRobot's templates use, e.g. 03d, 06d
 
 
@@ -245,12 +247,37 @@ def _parquet(path: Path, columns: list[str] | None = None) -> Any:
             if missing:
                 raise SourceError(f"{path}: no column {missing[0]!r} (it has "
                                   f"{', '.join(sorted(present))[:300]})")
+        _check_parquet_size(pq, path, columns)
         return pq.read_table(path, columns=columns)
     except SourceError:
         raise
     except (pa.ArrowException, OSError, ValueError) as e:
         raise SourceError(f"{path}: not a readable parquet file "
                           f"({type(e).__name__}: {str(e)[:200]})") from None
+
+
+def _check_parquet_size(pq: Any, path: Path, columns: list[str] | None) -> None:
+    """SourceError when the columns read declare more than MAX_PARQUET_BYTES uncompressed.
+
+    pyarrow decompresses what is read whole (snappy, zstd): a small file of 2 GiB of zeros
+    would take that much memory. Its footer declares each column chunk's uncompressed size,
+    checked here before any page is read. (A page header that lies beyond its column chunk's
+    total is pyarrow's to catch.)
+    """
+    meta = pq.read_metadata(path)
+    wanted = None if columns is None else tuple(columns)
+    total = 0
+    for g in range(meta.num_row_groups):
+        group = meta.row_group(g)
+        for c in range(group.num_columns):
+            chunk = group.column(c)
+            name = chunk.path_in_schema
+            if wanted is None or any(name == w or name.startswith(w + ".") for w in wanted):
+                total += chunk.total_uncompressed_size
+    if total > MAX_PARQUET_BYTES:
+        raise SourceError(f"{path}: its columns declare {total:,} bytes uncompressed, more than "
+                          f"the {MAX_PARQUET_BYTES >> 20} MiB a data file is read with; it is "
+                          "not decompressed")
 
 
 def _tasks_v3(root: Path) -> dict[int, str]:

@@ -259,3 +259,23 @@ def test_a_fifo_in_the_dataset_is_refused_at_once(tmp_path: Path, capsys, member
     (ds / member).unlink()
     os.mkfifo(ds / member)
     _fails(tmp_path, ds, capsys, member, why)
+
+
+def test_a_parquet_bomb_is_refused_by_its_declared_size(tmp_path: Path, capsys) -> None:
+    """meta/tasks.parquet of a few hundred KB whose task column holds 1.1 GiB of one letter,
+    written in 64 MiB row groups (zstd): refused from the footer's sizes, before pyarrow
+    decompresses a page (it took the whole 1.1 GiB, and as much again for the Python text)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from multinet.importers.lerobot_dataset import MAX_PARQUET_BYTES
+
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    path = ds / "meta/tasks.parquet"
+    schema = pa.schema([("task_index", pa.int64()), ("task", pa.large_string())])
+    text = "a" * (64 << 20)
+    with pq.ParquetWriter(path, schema, compression="zstd") as w:
+        for k in range(MAX_PARQUET_BYTES // len(text) + 2):
+            w.write_table(pa.table({"task_index": [k], "task": [text]}, schema=schema))
+    assert path.stat().st_size < 2 << 20
+    _fails(tmp_path, ds, capsys, str(path), "declare", "not decompressed")
