@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from multinet.importers.common import SourceError
-from multinet.safe_open import open_regular
+from multinet.safe_open import NotRegularFile, check_regular, open_regular
 
 MAX_CHUNK_BYTES = 64 << 20  # one chunk decompressed; writers make about 1 MB (MCAP, ROS1)
 MARGIN = 1 << 20  # incompressible data grows a little when compressed
@@ -38,13 +38,18 @@ MAX_ROS1_HEADER = 16 << 20  # a record header (a connection's is its message def
 
 def check_bag_chunks(path: Path) -> None:
     """Raise SourceError for a chunk of the bag (file or ROS2 folder) over the bounds."""
-    if path.is_dir():
-        _refuse_rosbag2_compression(path)
-        for entry in sorted(path.iterdir()):
-            if entry.suffix == ".mcap":
-                check_file_chunks(entry)
-        return
-    check_file_chunks(path)
+    try:
+        if path.is_dir():
+            for entry in sorted(path.iterdir()):  # a FIFO as metadata or storage would block
+                check_regular(entry, "bag's file")
+            _refuse_rosbag2_compression(path)
+            for entry in sorted(path.iterdir()):
+                if entry.suffix == ".mcap":
+                    check_file_chunks(entry)
+            return
+        check_file_chunks(path)
+    except NotRegularFile as e:
+        raise SourceError(str(e)) from None
 
 
 def check_file_chunks(path: Path) -> None:

@@ -10,6 +10,7 @@ index) that the `mcap` library opens.
 from __future__ import annotations
 
 import io
+import os
 import struct
 import subprocess
 import sys
@@ -181,3 +182,22 @@ def test_a_compressed_rosbag2_is_refused_with_one_line(tmp_path: Path) -> None:
     errors = [ln for ln in done.stderr.splitlines() if ln.strip()]
     assert len(errors) == 1 and "compression_mode 'message'" in errors[0], errors
 
+
+
+@pytest.mark.parametrize("where", ["file", "folder"])
+def test_a_fifo_bag_is_refused_at_once(tmp_path: Path, where: str) -> None:
+    """A named pipe as the bag, or as a ROS2 bag's storage file: one line, no wait."""
+    import shutil
+
+    if where == "file":
+        bag = tmp_path / "pipe.mcap"
+        os.mkfifo(bag)
+    else:
+        bag = tmp_path / "car_ros2_sqlite"
+        shutil.copytree(FIXTURES / "car_ros2_sqlite", bag)
+        (bag / "car_ros2_sqlite.db3").unlink()
+        os.mkfifo(bag / "car_ros2_sqlite.db3")
+    done, _ = _cli_rss("import", "rosbag", bag, "--list")
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    errors = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert len(errors) == 1 and "named pipe (FIFO)" in errors[0], errors
