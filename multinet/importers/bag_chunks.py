@@ -2,8 +2,8 @@
 
 The readers we use (the `mcap` library, rosbags' ROS1 and MCAP readers) decompress a whole chunk
 in one call, before any size is checked: a 65 KB MCAP file whose one zstd chunk expands to 2 GiB
-took `import rosbag` past 4 GiB (issue 25). So before a reader opens a file, every chunk is
-checked here: its declared uncompressed size is at most MAX_CHUNK_BYTES, its compressed data
+took `import rosbag` past 4 GiB (issue 25). So before a reader opens a file, every compressed
+chunk is checked here: its declared uncompressed size is at most MAX_CHUNK_BYTES, its data
 at most that plus a margin, a frame header's own content size (zstd, lz4) no more than the
 chunk declares, and then the data is decompressed as a stream, a megabyte at a time, counting,
 and refused the moment it passes what the chunk declared. Nothing larger than one piece is ever
@@ -129,11 +129,11 @@ def _ros1_fields(header: bytes) -> dict[str, bytes]:
 def _check_chunk(fh: BinaryIO, path: Path, offset: int, compression: str, declared: int,
                  size: int) -> None:
     where = f"{path}: the chunk at byte {offset}"
+    if compression in ("", "none"):
+        return  # read as it is on disk: the file's own bytes bound it
     if declared > MAX_CHUNK_BYTES:
         raise SourceError(f"{where} declares {declared:,} bytes uncompressed, more than the "
                           f"{MAX_CHUNK_BYTES >> 20} MiB a chunk may hold; it is not decompressed")
-    if compression in ("", "none"):
-        return
     if size > MAX_CHUNK_BYTES + MARGIN:
         raise SourceError(f"{where} holds {size:,} compressed bytes, more than a chunk of at most "
                           f"{MAX_CHUNK_BYTES >> 20} MiB needs; it is not decompressed")
