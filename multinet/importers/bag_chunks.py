@@ -6,10 +6,10 @@ took `import rosbag` past 4 GiB (issue 25). So before a reader opens a file, eve
 chunk is checked here: its declared uncompressed size is at most MAX_CHUNK_BYTES, its data
 at most that plus a margin, a frame header's own content size (zstd, lz4) no more than the
 chunk declares, and then the data is decompressed as a stream, a megabyte at a time, counting,
-and refused the moment it passes what the chunk declared. Nothing larger than one piece is ever
-held, so the check costs a pass of decompression (zstd and lz4 run at hundreds of MB/s) and
-little memory. Once a file passed, a reader's whole-chunk decompression allocates at most the
-declared size, which is at most the cap.
+and refused the moment it passes what the chunk declared. No more than one piece of output is
+held (beside the compressed data, at most the cap), so the check costs a pass of decompression
+and little memory (zstd and lz4 run at hundreds of MB/s). Once a file passed, a reader's
+whole-chunk decompression allocates at most the declared size, which is at most the cap.
 
 ROS2 bags compressed by rosbag2 (`compression_mode: file` or `message`) are refused: rosbags
 decompresses them whole (a file into a temporary folder, a message in one call).
