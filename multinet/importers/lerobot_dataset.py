@@ -33,8 +33,11 @@ from multinet.importers.sources import (
 )
 from multinet.ingest import FrameStream
 from multinet.runs import too_short
+from multinet.video_files import Mp4, VideoFileError
 
 MAX_EPISODES = 100_000
+# one parquet file's columns, uncompressed: LeRobot writes data files of about 100 MB
+MAX_PARQUET_BYTES = 1 << 30
 _SPEC = re.compile(r"0?\d{0,2}d?")  # the format specs LeRobot's templates use, e.g. 03d, 06d
 
 
@@ -265,12 +268,37 @@ def _parquet(path: Path, columns: list[str] | None = None) -> Any:
             if missing:
                 raise SourceError(f"{path}: no column {missing[0]!r} (it has "
                                   f"{', '.join(sorted(present))[:300]})")
+        _check_parquet_size(pq, path, columns)
         return pq.read_table(path, columns=columns)
     except SourceError:
         raise
     except (pa.ArrowException, OSError, ValueError) as e:
         raise SourceError(f"{path}: not a readable parquet file "
                           f"({type(e).__name__}: {str(e)[:200]})") from None
+
+
+def _check_parquet_size(pq: Any, path: Path, columns: list[str] | None) -> None:
+    """SourceError when the columns read declare more than MAX_PARQUET_BYTES uncompressed.
+
+    pyarrow decompresses what is read whole (snappy, zstd): a small file of 2 GiB of zeros
+    would take that much memory. Its footer declares each column chunk's uncompressed size,
+    checked here before any page is read. (A page header that lies beyond its column chunk's
+    total is pyarrow's to catch.)
+    """
+    meta = pq.read_metadata(path)
+    wanted = None if columns is None else tuple(columns)
+    total = 0
+    for g in range(meta.num_row_groups):
+        group = meta.row_group(g)
+        for c in range(group.num_columns):
+            chunk = group.column(c)
+            name = chunk.path_in_schema
+            if wanted is None or any(name == w or name.startswith(w + ".") for w in wanted):
+                total += chunk.total_uncompressed_size
+    if total > MAX_PARQUET_BYTES:
+        raise SourceError(f"{path}: its columns declare {total:,} bytes uncompressed, more than "
+                          f"the {MAX_PARQUET_BYTES >> 20} MiB a data file is read with; it is "
+                          "not decompressed")
 
 
 def _tasks_v3(root: Path) -> dict[int, str]:
@@ -387,6 +415,7 @@ class VideoFrames:
     def __init__(self, part: VideoPart, times: np.ndarray, fps: float, where: str) -> None:
         self.part, self.times, self.where = part, part.from_s + times, where
         self.tol = 0.5 / fps
+        self._mp4: Mp4 | None = None
         self._container: Any = None
         self._frames: Iterator[Any] | None = None
         self._last: tuple[float, np.ndarray] | None = None
@@ -396,9 +425,12 @@ class VideoFrames:
         import av
 
         self.close()
-        try:
-            self._container = av.open(str(self.part.path))
+        try:  # MP4 only, from this file only: a playlist or concat list would read others
+            self._mp4 = Mp4(self.part.path)
+            self._container = self._mp4.container
             stream = self._container.streams.video[0]
+        except VideoFileError as e:
+            raise SourceError(str(e)) from None
         except (av.error.FFmpegError, IndexError, OSError) as e:
             raise SourceError(f"{self.part.path}: not a readable video ({e})") from None
         if stream.width * stream.height > MAX_SOURCE_PIXELS:
@@ -441,9 +473,9 @@ class VideoFrames:
         return self._last[1]
 
     def close(self) -> None:
-        if self._container is not None:
-            self._container.close()
-            self._container = None
+        if self._mp4 is not None:
+            self._mp4.close()
+        self._mp4 = self._container = None
 
 
 def _image_frames(ds: Dataset, table: Any, key: str,

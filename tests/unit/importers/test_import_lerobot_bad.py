@@ -4,6 +4,7 @@ run left behind; foreign task texts fall back to the default mode unless mapped.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -211,3 +212,70 @@ def test_list_says_what_the_map_lacks(tmp_path: Path, capsys) -> None:
     assert main(["import", "lerobot", "--list", str(ds)]) == 0
     out = capsys.readouterr().out
     assert "map: incomplete" in out and "--steer FEATURE:NAME" in out and "[yaw, pitch]" in out
+
+
+def _playlist(kind: str, entry: str) -> str:
+    """An HLS playlist or an ffconcat list naming one part: FFmpeg's demuxers that open others."""
+    if kind == "m3u8":
+        return ("#EXTM3U\n#EXT-X-VERSION:3\n#EXT-X-TARGETDURATION:10\n#EXTINF:10.0,\n"
+                f"{entry}\n#EXT-X-ENDLIST\n")
+    return f"ffconcat version 1.0\nfile {entry}\n"
+
+
+@pytest.mark.parametrize(("kind", "absolute"), [("m3u8", True), ("m3u8", False),
+                                                 ("ffconcat", True), ("ffconcat", False),
+                                                 ("mp4", True)])
+def test_a_playlist_never_reads_a_video_outside(tmp_path: Path, capsys, kind: str,
+                                                absolute: bool) -> None:
+    """Issue 25: `video_path` ending in .m3u8 whose entry is `file:///abs/outside.mp4` or
+    `../../outside.mp4` imported the outside video's frames with exit 0. Now every video is
+    opened as MP4 from its own file: exit 2, one line naming it, no run. ("mp4": the same
+    playlist under the layout's own .mp4 name.)"""
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    outside = tmp_path / "outside.mp4"
+    shutil.copy(ds / V3_LEFT, outside)
+    if kind != "mp4":
+        info = json.loads((ds / "meta/info.json").read_text())
+        _edit_info(ds, video_path=info["video_path"].replace(".mp4", f".{kind}"))
+    for cam in ("left", "right"):
+        video = ds / V3_LEFT.replace("left", cam)
+        video.unlink()
+        depth = len(video.relative_to(tmp_path).parts) - 1
+        entry = (f"file://{outside}" if kind == "m3u8" else str(outside)) if absolute \
+            else "../" * depth + "outside.mp4"
+        assert (video.parent / entry).resolve() == outside or absolute
+        video.with_suffix(f".{kind}").write_text(_playlist("m3u8" if kind == "mp4" else kind,
+                                                           entry))
+    line = _fails(tmp_path, ds, capsys, f"file-000.{kind}", "not an MP4 video")
+    assert str(outside) not in line
+
+
+@pytest.mark.parametrize(("member", "why"), [("meta/info.json", "named pipe"),
+                                             (V3_LEFT, "missing")])  # not a regular file
+def test_a_fifo_in_the_dataset_is_refused_at_once(tmp_path: Path, capsys, member: str,
+                                                  why: str) -> None:
+    """A named pipe where a file is expected (a tar archive carries them): one line, no wait."""
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    (ds / member).unlink()
+    os.mkfifo(ds / member)
+    _fails(tmp_path, ds, capsys, member, why)
+
+
+def test_a_parquet_bomb_is_refused_by_its_declared_size(tmp_path: Path, capsys) -> None:
+    """meta/tasks.parquet of a few hundred KB whose task column holds 1.1 GiB of one letter,
+    written in 64 MiB row groups (zstd): refused from the footer's sizes, before pyarrow
+    decompresses a page (it took the whole 1.1 GiB, and as much again for the Python text)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from multinet.importers.lerobot_dataset import MAX_PARQUET_BYTES
+
+    ds = _copy(tmp_path, "lerobot_v30_video")
+    path = ds / "meta/tasks.parquet"
+    schema = pa.schema([("task_index", pa.int64()), ("task", pa.large_string())])
+    text = "a" * (64 << 20)
+    with pq.ParquetWriter(path, schema, compression="zstd") as w:
+        for k in range(MAX_PARQUET_BYTES // len(text) + 2):
+            w.write_table(pa.table({"task_index": [k], "task": [text]}, schema=schema))
+    assert path.stat().st_size < 2 << 20
+    _fails(tmp_path, ds, capsys, str(path), "declare", "not decompressed")
