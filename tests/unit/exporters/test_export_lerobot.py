@@ -254,7 +254,7 @@ def test_codec_h264_plays_everywhere_and_imports_back(sim_runs, tmp_path: Path,
     info = _json(out, "meta/info.json")
     assert {info["features"][k]["info"]["video.codec"] for k in
             ("observation.images.left", "observation.images.right")} == {"h264"}
-    with av.open(str(out / "videos/observation.images.left/chunk-000/file-000.mp4")) as c:
+    with Mp4(out / "videos/observation.images.left/chunk-000/file-000.mp4") as c:
         assert c.streams.video[0].codec_context.name == "h264"
     back = plan_lerobot(out, tmp_path / "runs")[0].write(None).path
     with Run(sim_runs[1]) as a, Run(back) as b:
