@@ -35,6 +35,7 @@ from multinet.modes import (
     parse_behavioral,
 )
 from multinet.predict import ModeMap, ModeMapError
+from multinet.route_sets import Route, fingerprint, route_set
 from multinet.runs import Run, list_runs
 
 DRIVE_FOLDERS = ("drives", "dagger")  # under runs/: closed-loop drives, not recorded data
@@ -59,6 +60,8 @@ class DriveConfig:
     seed: int = 0  # drive seeds: lead car, experts' noise, safety driver
     jpeg_quality: int = 60  # as the sample workspace's runs
     confidence: float = 0.95
+    route_set: str | None = None  # a benchmark route set (multinet.route_sets): replaces
+    # routes, distance_m, seconds, world_seed and condition with the set's own
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "modes", tuple(self.modes))
@@ -72,30 +75,64 @@ class DriveConfig:
             raise ValueError(f"seconds must be positive, got {self.seconds}")
         if not 0 < self.confidence < 1:
             raise ValueError(f"confidence must be in (0, 1), got {self.confidence}")
+        if self.route_set is not None:
+            chosen = route_set(self.route_set)  # RouteSetError (a ValueError) naming the sets
+            object.__setattr__(self, "distance_m", None)
+            object.__setattr__(self, "seconds", chosen.seconds)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "modes": list(self.modes)}
-
-
-@dataclass(frozen=True)
-class Route:
-    """Where one drive starts and with which seed; every model and mode drives the same ones."""
-
-    index: int
-    world_seed: int
-    condition: str
-    start_s: float  # metres along the path
-    seed: int
-
-    @property
-    def name(self) -> str:
-        return f"r{self.index:02d}"
 
 
 def make_routes(config: DriveConfig, world_length: float) -> list[Route]:
     """config.routes start points evenly spaced around a loop of `world_length` metres."""
     return [Route(k, config.world_seed, config.condition, k * world_length / config.routes,
                   config.seed * 1000 + k) for k in range(config.routes)]
+
+
+@dataclass
+class RoutePlan:
+    """Every mode's routes, the worlds they drive (made once each) and the routes' fingerprint."""
+
+    routes: dict[str, list[Route]]
+    worlds: dict[tuple[int, str], object] = field(repr=False)
+    fingerprint: str
+    route_set: dict | None  # the set's name, version, label ... (None: --routes N)
+
+    def world(self, route: Route) -> object:
+        return self.worlds[(route.world_seed, route.condition)]
+
+    def describe(self) -> dict:
+        return {**(self.route_set or {"label": "routes"}), "fingerprint": self.fingerprint,
+                "routes": {m: [asdict(r) for r in rs] for m, rs in self.routes.items()}}
+
+
+def plan_routes(config: DriveConfig) -> RoutePlan:
+    """The routes of every mode in config.modes: the route set's, or `routes` evenly spaced."""
+    import hashlib
+
+    from multinet.sim import World
+
+    worlds: dict[tuple[int, str], object] = {}
+
+    def world(seed: int, condition: str) -> World:
+        key = (seed, condition)
+        if key not in worlds:
+            worlds[key] = World.generate(seed, condition)
+        return worlds[key]  # type: ignore[return-value]
+
+    if config.route_set is None:
+        length = world(config.world_seed, config.condition).length
+        routes = {m: make_routes(config, length) for m in config.modes}
+        described = None
+    else:
+        chosen = route_set(config.route_set)
+        routes = {m: chosen.for_mode(m, lambda s, c: world(s, c).length) for m in config.modes}
+        described = chosen.describe()
+    digests = {k: hashlib.sha256(w.centerline.tobytes() + w.shrub_edge.tobytes()  # type: ignore
+                                 + w.obstacles.tobytes()).hexdigest()[:16]
+               for k, w in worlds.items()}
+    return RoutePlan(routes, worlds, fingerprint(routes, digests), described)
 
 
 @dataclass
@@ -115,6 +152,8 @@ class DriveResult:
     finished: bool  # reached the route's distance (always True for timed drives)
     sim_s: float  # simulated seconds (frames / 30)
     wall_s: float  # wall-clock seconds the drive took
+    world: str = ""  # "world SEED CONDITION"
+    takeovers: list = field(default_factory=list)  # [{"frame", "reason"}] of the safety driver
 
 
 def autonomy_of_run(path: Path) -> dict:
@@ -124,6 +163,7 @@ def autonomy_of_run(path: Path) -> dict:
         op = np.array([OPERATION_NAMES.index(names[i]) for i in run.operation], dtype=np.int64)
         t = run.timestamps
         speed = run.dataset("sim/speed")
+        takeovers = list(run.attrs.get("takeovers") or [])
     dur = frame_durations(t)
     trial = (op == OperationMode.AUTONOMOUS) | (op == OperationMode.CORRECTIONAL)
     return {
@@ -133,6 +173,8 @@ def autonomy_of_run(path: Path) -> dict:
         "corrections": len(correction_segments(op)),
         "frames": int(op.size),
         "distance_m": float(np.abs(speed).sum() / 30.0) if speed is not None else math.nan,
+        "takeovers": [{"frame": int(d["frame"]), "reason": str(d["reason"])} for d in takeovers
+                      if isinstance(d, dict) and "frame" in d and "reason" in d],
     }
 
 
@@ -157,6 +199,7 @@ def drive_route(policy: Policy, name: str, kind: str, mode: str, route: Route, o
     from multinet.sim import World, drive_autonomous
 
     world = world or World.generate(route.world_seed, route.condition)
+    world_name = f"world {route.world_seed} {route.condition}"
     seconds = config.seconds
     t0 = time.perf_counter()
     drive_autonomous(world, policy, parse_behavioral(mode), seconds=seconds, out_path=out,
@@ -171,7 +214,7 @@ def drive_route(policy: Policy, name: str, kind: str, mode: str, route: Route, o
         autonomy=stats["autonomy"], elapsed_s=stats["elapsed_s"],
         corrected_s=stats["corrected_s"], corrections=stats["corrections"],
         distance_m=stats["distance_m"], finished=finished, sim_s=stats["frames"] / 30.0,
-        wall_s=wall)
+        wall_s=wall, world=world_name, takeovers=stats["takeovers"])
 
 
 @dataclass
@@ -184,6 +227,32 @@ class Driver:
     policy: Policy = field(repr=False)
 
 
+REFERENCES = ("constant", "expert")  # drivers that are not saved models, to calibrate against
+CONSTANT_SPEED_MPS = 1.5  # the constant reference: straight ahead at a walking pace
+
+
+def reference_drivers(names: Sequence[str]) -> list[Driver]:
+    """The calibration's ends: `constant` (straight ahead at CONSTANT_SPEED_MPS, whatever it
+    sees: what a network that learnt nothing does) and `expert` (the mode's own simulated
+    expert driving, privileged: it reads the car's state; the rules must leave it near 100 %).
+    """
+    from multinet.sim import ConstantPolicy, NoisyExpertPolicy
+    from multinet.trajectory import CarParams, speed_to_motor
+
+    out = []
+    for name in names:
+        if name == "constant":
+            motor = float(speed_to_motor(CONSTANT_SPEED_MPS, CarParams()))
+            policy: Policy = ConstantPolicy(0.5, motor)
+        elif name == "expert":
+            policy = NoisyExpertPolicy(drift=0.0, seed=0)
+        else:
+            raise ClosedLoopError(f"unknown reference driver {name!r}; choose from "
+                                  f"{', '.join(REFERENCES)}")
+        out.append(Driver(name, "reference", list(BEHAVIORAL_NAMES), policy))
+    return out
+
+
 def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
                  on_event: OnEvent | None = None) -> list[DriveResult]:
     """Every driver in every mode it knows over the same routes; runs go to out_dir.
@@ -191,11 +260,9 @@ def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
     Events: {"type": "drive", "done": k, "total": n, "result": {...}} after each drive
     (k = 0 with result None before the first, so progress shows from the start).
     """
-    from multinet.sim import World
-
-    world = World.generate(config.world_seed, config.condition)
-    routes = make_routes(config, world.length)
-    plan = [(d, m, r) for d in drivers for m in config.modes if m in d.modes for r in routes]
+    routes = plan_routes(config)
+    plan = [(d, m, r) for d in drivers for m in config.modes if m in d.modes
+            for r in routes.routes[m]]
     if not plan:
         raise ClosedLoopError(f"no model knows any of the modes {list(config.modes)}")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -204,7 +271,8 @@ def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
         on_event({"type": "drive", "done": 0, "total": len(plan), "result": None})
     for k, (d, mode, route) in enumerate(plan):
         out = out_dir / f"{d.name}-{mode}-{route.name}.h5"
-        result = drive_route(d.policy, d.name, d.kind, mode, route, out, config, world)
+        result = drive_route(d.policy, d.name, d.kind, mode, route, out, config,
+                             routes.world(route))
         results.append(result)
         if on_event is not None:
             on_event({"type": "drive", "done": k + 1, "total": len(plan),
@@ -271,12 +339,15 @@ def data_runs(workspace: Path) -> list[Path]:
 
 
 __all__ = [
+    "CONSTANT_SPEED_MPS",
     "DRIVE_FOLDERS",
+    "REFERENCES",
     "ClosedLoopError",
     "DriveConfig",
     "DriveResult",
     "Driver",
     "Route",
+    "RoutePlan",
     "autonomy_of_run",
     "data_runs",
     "delta_loss",
@@ -284,6 +355,8 @@ __all__ = [
     "drive_route",
     "make_routes",
     "model_policy",
+    "plan_routes",
+    "reference_drivers",
     "realtime_factor",
     "summarize",
 ]

@@ -43,6 +43,9 @@ class ExperimentConfig:
     kinds: tuple[str, ...] = ("multinet", "mtl")
     base_seed: int = 0  # trial t uses seed base_seed + t, the same for every kind
     jobs: int = 1  # trials in parallel processes (each gets cores // jobs threads)
+    route_set: str | None = None  # closed loop: every trial's model drives this route set
+    drives_dir: str | None = None  # where the drives go as runs (WORKSPACE/runs/drives/NAME)
+    references: tuple[str, ...] = ()  # reference drivers on the same routes (constant, expert)
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -55,11 +58,26 @@ class ExperimentConfig:
             raise ValueError(
                 f"kinds {self.kinds} must hold multinet and a baseline (mtl, branched)")
         object.__setattr__(self, "kinds", tuple(self.kinds))
+        object.__setattr__(self, "references", tuple(self.references))
         object.__setattr__(self, "train", replace(self.train, save=False, models_dir=None))
+        if self.route_set is not None:
+            from multinet.route_sets import route_set
+
+            route_set(self.route_set)  # RouteSetError (a ValueError) naming the sets
+            if self.drives_dir is None:
+                raise ValueError("a closed-loop experiment needs drives_dir (where drives go)")
+
+    @property
+    def models_dir(self) -> Path:
+        """Where the trials' final models go when they are to drive (results/NAME/models)."""
+        return Path(self.out_dir) / "models"
 
     def trial_config(self, trial: int, kind: str) -> TrainConfig:
-        return replace(self.train, kind=kind, seed=self.base_seed + trial,  # type: ignore[arg-type]
-                       name=f"{kind}-trial{trial}")
+        config = replace(self.train, kind=kind, seed=self.base_seed + trial,  # type: ignore
+                         name=f"{kind}-trial{trial}")
+        if self.route_set is None:
+            return config
+        return replace(config, save=True, models_dir=str(self.models_dir), keep_state=False)
 
     def key(self) -> str:
         d = self.train.to_dict()
@@ -96,6 +114,8 @@ def _load_done(config: ExperimentConfig, trial: int, kind: str) -> dict | None:
     if not path.exists():
         return None
     done = json.loads(path.read_text())
+    if config.route_set is not None and not any(config.models_dir.glob(f"{kind}-trial{trial}*")):
+        return None  # it is to drive, and its model is gone: train it again
     return done["result"] if done.get("key") == config.key() else None
 
 
@@ -135,6 +155,10 @@ def run_experiment(config: ExperimentConfig,
             for fut in as_completed(futures):
                 finish(*futures[fut], fut.result())
     summary = summarize(config, results)
+    if config.route_set is not None:
+        from multinet.experiment_loop import closed_loop
+
+        summary.update(closed_loop(config, results, emit))
     write_results(config, summary)
     emit({"type": "done", "out_dir": config.out_dir, "delta_loss_percent": summary["delta"]})
     return summary
@@ -161,7 +185,8 @@ def summarize(config: ExperimentConfig, results: dict) -> dict:
             }
     return {
         "config": {"trials": config.trials, "kinds": list(config.kinds),
-                   "base_seed": config.base_seed, "train": config.train.to_dict()},
+                   "base_seed": config.base_seed, "train": config.train.to_dict(),
+                   "route_set": config.route_set, "references": list(config.references)},
         "parameters": parameter_counts(config.train.mode_names),
         "epochs": config.train.epochs, "modes": list(modes), "curves": curves, "delta": delta,
         "trials": {f"{t}-{k}": r for (t, k), r in sorted(results.items())},
@@ -219,6 +244,22 @@ def write_results(config: ExperimentConfig, summary: dict) -> list[Path]:
     files["delta.csv"] = _csv(rows)
     for m in summary["modes"]:
         files[f"loss_{m}.png"] = plot_mode(summary, m)
+    files["table2.png"] = plot_table2(summary)
+    if "autonomy" in summary:  # the closed-loop half (multinet.experiment_loop)
+        from multinet.experiment_loop import (
+            autonomy_rows,
+            correlation_rows,
+            plot_scatter,
+            plot_table,
+        )
+
+        rows = autonomy_rows(summary)
+        files["autonomy.csv"] = _csv(rows)
+        files["correlation.csv"] = _csv(correlation_rows(summary))
+        files["table3.png"] = plot_table(
+            f"Autonomy % (mean [95% CI]) on {summary['route_set']['label']}", rows[0][:2] +
+            ["autonomy %"], [[r[0], r[1], _ci_text(r[2:5], 1)] for r in rows[1:]])
+        files["scatter.png"] = plot_scatter(summary, COLORS, LABELS)
     for name, data in files.items():
         write_atomic(out / name, data)
     return [out / name for name in files]
@@ -226,6 +267,31 @@ def write_results(config: ExperimentConfig, summary: dict) -> list[Path]:
 
 COLORS = {"multinet": "#1f77b4", "mtl": "#d62728", "branched": "#2ca02c"}
 LABELS = {"multinet": "MultiNet", "mtl": "MTL (one net per mode)", "branched": "Branched"}
+
+
+def _ci_text(v: list, digits: int) -> str:
+    mean, low, high = (None if x is None or (isinstance(x, float) and math.isnan(x)) else x
+                       for x in v)
+    if mean is None:
+        return "-"
+    return f"{mean:.{digits}f}" if low is None else \
+        f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def plot_table2(summary: dict) -> bytes:
+    """The paper's Table 2: final validation loss per mode, MultiNet and each baseline, ΔLoss%."""
+    from multinet.experiment_loop import plot_table
+
+    rows = []
+    for base, per_mode in summary["delta"].items():
+        for m, d in per_mode.items():
+            delta = d["delta_loss_percent"]
+            rows.append([m, _ci_text(d["multinet"], 5), f"{LABELS.get(base, base)}: "
+                         + _ci_text(d["baseline"], 5),
+                         "-" if delta is None or math.isnan(delta) else f"{delta:+.1f}"])
+    return plot_table(f"Validation loss after {summary['epochs']} epochs, mean [95% CI] over "
+                      f"{summary['config']['trials']} trials",
+                      ["mode", "MultiNet", "baseline", "ΔLoss %"], rows)
 
 
 def plot_mode(summary: dict, mode: str) -> bytes:

@@ -51,6 +51,15 @@ def add_drive_arguments(p: argparse.ArgumentParser, *, evaluate: bool = False,
     g.add_argument("--world-seed", type=int, default=0, help="the world driven (0: sample's)")
     g.add_argument("--condition", default="day", help="lighting-ground, e.g. day, night-wet")
     g.add_argument("--drive-seed", type=int, default=0, help="seed of the routes' drives (0)")
+    g.add_argument("--route-set", default=None, metavar="NAME",
+                   help="a benchmark route set (bench: 8 routes x 60 s per mode; short: 4 x 15 s;"
+                        " smoke: 2 x 5 s), replacing --routes, --distance, --seconds, "
+                        "--world-seed and --condition")
+    if evaluate:
+        g.add_argument("--references", default="", metavar="NAMES",
+                       help="reference drivers beside the models, comma-separated: constant "
+                            "(straight ahead, a policy that learnt nothing), expert (the mode's "
+                            "own expert); with --models given no names, only these drive")
 
 
 def drive_config_from(args: argparse.Namespace):  # noqa: ANN201 - a DriveConfig
@@ -62,7 +71,8 @@ def drive_config_from(args: argparse.Namespace):  # noqa: ANN201 - a DriveConfig
         return DriveConfig(
             modes=tuple(m.strip() for m in args.modes.split(",") if m.strip()),
             routes=args.routes, distance_m=args.distance or None, seconds=args.seconds,
-            world_seed=args.world_seed, condition=args.condition, seed=args.drive_seed)
+            world_seed=args.world_seed, condition=args.condition, seed=args.drive_seed,
+            route_set=getattr(args, "route_set", None))
     except (ValueError, WorldError) as e:
         raise CommandError(str(e)) from None
 
@@ -181,14 +191,18 @@ def run_drive(args: argparse.Namespace) -> int:
         delta_loss,
         drive_models,
         model_policy,
+        plan_routes,
         realtime_factor,
+        reference_drivers,
         summarize,
     )
     from viewer.commands.model_choice import pick_models
     from viewer.progress import report
 
     config = drive_config_from(args)
-    chosen = pick_models(args.workspace, args.models)
+    references = [n.strip() for n in getattr(args, "references", "").split(",") if n.strip()]
+    only_references = references and args.models is not None and not args.models
+    chosen = {} if only_references else pick_models(args.workspace, args.models)
     name = args.name or time.strftime("drive-%Y%m%d-%H%M%S")
     out_dir = args.workspace / "runs" / "drives" / name
     if out_dir.exists() and any(out_dir.iterdir()) and not args.force:
@@ -196,7 +210,8 @@ def run_drive(args: argparse.Namespace) -> int:
     infos = list(chosen.values())
     progress = DriveProgress("drives")
     try:
-        drivers = [Driver(i.name, i.kind, i.modes, model_policy(i, args.device)) for i in infos]
+        drivers = [*reference_drivers(references),
+                   *[Driver(i.name, i.kind, i.modes, model_policy(i, args.device)) for i in infos]]
         results = drive_models(drivers, config, out_dir, progress)
         validation = validation_of(infos, data_runs(args.workspace), args.batch_size,
                                    args.device)
@@ -208,7 +223,8 @@ def run_drive(args: argparse.Namespace) -> int:
     delta = delta_loss(validation)
     factor = realtime_factor(results)
     doc = _json_safe({
-        "name": name, "config": config.to_dict(), "summary": summary, "validation": validation,
+        "name": name, "config": config.to_dict(), "routes": plan_routes(config).describe(),
+        "summary": summary, "validation": validation,
         "delta_loss_percent": delta, "realtime_factor": factor,
         "drives": [{**r.__dict__, "path": str(Path(r.path).relative_to(args.workspace))}
                    for r in results]})
