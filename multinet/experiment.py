@@ -120,8 +120,12 @@ def _load_done(config: ExperimentConfig, trial: int, kind: str) -> dict | None:
 
 
 def run_experiment(config: ExperimentConfig,
-                   on_event: Callable[[dict], None] | None = None) -> dict:
-    """Run (or finish) every trial, then write and return the summary."""
+                   on_event: Callable[[dict], None] | None = None,
+                   name_run: Callable[[Path], str] | None = None) -> dict:
+    """Run (or finish) every trial, then write and return the summary.
+
+    name_run: a drive's run file -> the name the viewer opens it by (kept with each drive).
+    """
     emit = on_event or (lambda e: None)
     check_validation(config.train)
     jobs = [(t, k) for t in range(config.trials) for k in config.kinds]
@@ -158,7 +162,7 @@ def run_experiment(config: ExperimentConfig,
     if config.route_set is not None:
         from multinet.experiment_loop import closed_loop
 
-        summary.update(closed_loop(config, results, emit))
+        summary.update(closed_loop(config, results, emit, name_run))
     write_results(config, summary)
     emit({"type": "done", "out_dir": config.out_dir, "delta_loss_percent": summary["delta"]})
     return summary

@@ -50,7 +50,8 @@ def _checkpoint_training(info: object) -> dict:
     return {k: meta[k] for k in ("optimizer", "target_scaling") if k in meta}
 
 
-def closed_loop(config: object, results: dict, emit: Callable[[dict], None]) -> dict:
+def closed_loop(config: object, results: dict, emit: Callable[[dict], None],
+                name_run: Callable[[Path], str] | None = None) -> dict:
     """Drive every trial's model (and the references) on config.route_set; Table 3, r per mode.
 
     Returns the summary's closed-loop keys: "route_set", "autonomy" (per kind and mode: mean
@@ -90,7 +91,8 @@ def closed_loop(config: object, results: dict, emit: Callable[[dict], None]) -> 
     for r in drives:
         m = per_model.setdefault(r.model, {"kind": r.kind, "drives": {}})
         m["drives"].setdefault(r.mode, []).append(
-            {"route": r.route, "autonomy": r.autonomy, "run": Path(r.path).name,
+            {"route": r.route, "autonomy": r.autonomy,
+             "run": name_run(Path(r.path)) if name_run else Path(r.path).stem,
              "world": r.world, "takeovers": r.takeovers})
     for row in rows:
         per_model[row["model"]].setdefault("autonomy", {})[row["mode"]] = [

@@ -1,6 +1,8 @@
 // Evaluating: start the paper's experiment (MultiNet against one MTL network per mode over seeded
-// trials) or a validation of saved models, follow it, and read the results as the paper shows
-// them: validation loss per mode with 95% confidence intervals, ΔLoss %, curves over epochs.
+// trials), a validation of saved models or a closed-loop drive, follow it, and read the results
+// as the paper shows them: validation loss per mode with 95% confidence intervals, ΔLoss %,
+// curves over epochs, autonomy % per mode (Table 3), loss against autonomy. Every number is the
+// server's; the drives behind an autonomy figure open as runs.
 
 import { getResultText, jobLog, listResults, resultUrl, startJob } from './api.js';
 import { guarded, showError } from './errors.js';
@@ -9,6 +11,7 @@ import { announce, followJob, jobCard } from './jobs.js';
 import { lineChart } from './charts.js';
 import { modeColor } from './modes.js';
 import { state } from './state.js';
+import { queryFor } from './url-state.js';
 
 const KIND_COLORS = { multinet: '#3f7fe0', mtl: '#e5484d', branched: '#2fa36b' };
 const KIND_NAMES = { multinet: 'MultiNet', mtl: 'MTL', branched: 'Branched' };
@@ -120,6 +123,121 @@ function csvTable(text, name) {
   return box;
 }
 
+const pct = (v) => (Number.isFinite(v) ? v.toFixed(1) : '–');
+const pctCi = (t) => (Array.isArray(t) ? (Number.isFinite(t[1]) ? `${pct(t[0])} [${pct(t[1])}, ${pct(t[2])}]` : pct(t[0])) : '–');
+
+/** A link that opens a drive as a run (the page's own address, so Back returns here). */
+function runLink(run, text, frame = 0) {
+  const a = document.createElement('a');
+  a.href = queryFor({ run, frame });
+  a.textContent = text;
+  a.dataset.openRun = run;
+  a.addEventListener('click', (e) => {
+    e.preventDefault();
+    window.history.pushState(null, '', a.href);
+    window.dispatchEvent(new PopStateEvent('popstate'));
+  });
+  return a;
+}
+
+/** A number and, beneath it, the drives behind it: each route's autonomy, each a run. */
+function driveCell(text, drives) {
+  const box = document.createElement('div');
+  const value = document.createElement('span');
+  value.className = 'autonomy-value';
+  value.textContent = text;
+  const list = document.createElement('span');
+  list.className = 'drive-links';
+  for (const d of drives) {
+    const first = d.takeovers && d.takeovers.length ? d.takeovers[0].frame : 0;
+    const link = runLink(d.run, `${d.route} ${pct(d.autonomy)}`, first);
+    link.title = `${d.world || ''}${d.takeovers && d.takeovers.length ? `; takeovers: ${d.takeovers.map((x) => x.reason).join(', ')}` : '; never taken over'}`;
+    list.append(link, ' ');
+  }
+  box.append(value, list);
+  return box;
+}
+
+/** `evaluate --drive`'s result: autonomy % per model and mode (mean [95% CI] over routes). */
+function autonomyTable(doc) {
+  const modes = [...new Set(doc.summary.map((r) => r.mode))];
+  const models = [...new Set(doc.summary.map((r) => r.model))];
+  const table = document.createElement('table');
+  table.className = 'results-table';
+  table.dataset.autonomyTable = doc.name;
+  const caption = document.createElement('caption');
+  const routes = doc.routes ? `${doc.routes.label}, fingerprint ${doc.routes.fingerprint}` : 'routes';
+  caption.textContent = `Autonomy %, mean [95% CI] over routes (${routes})`;
+  const thead = document.createElement('thead');
+  thead.append(cellRow(['model', ...modes.map(modeCell)], 'th'));
+  const tbody = document.createElement('tbody');
+  for (const model of models) {
+    const cells = modes.map((mode) => {
+      const row = doc.summary.find((r) => r.model === model && r.mode === mode);
+      if (!row) return '–';
+      const drives = doc.drives.filter((d) => d.model === model && d.mode === mode);
+      return driveCell(pctCi([row.mean, row.low, row.high]), drives);
+    });
+    const tr = cellRow([model, ...cells]);
+    tr.dataset.model = model;
+    tbody.append(tr);
+  }
+  table.append(caption, thead, tbody);
+  return table;
+}
+
+/** The paper's Table 3 from an experiment: autonomy per kind and mode over trials, drives below. */
+function experimentAutonomy(summary) {
+  const modes = Object.keys(Object.values(summary.autonomy)[0] || {});
+  const table = document.createElement('table');
+  table.className = 'results-table';
+  table.dataset.resultTable = 'autonomy';
+  const caption = document.createElement('caption');
+  caption.textContent = `Autonomy %, mean [95% CI] over ${summary.config.trials} trials, on ${summary.route_set.label} (fingerprint ${summary.route_set.fingerprint})`;
+  const thead = document.createElement('thead');
+  thead.append(cellRow(['driver', ...modes.map(modeCell)], 'th'));
+  const tbody = document.createElement('tbody');
+  const drivesOf = (pred, mode) => Object.values(summary.models).filter(pred).flatMap((m) => m.drives[mode] || []);
+  for (const [kind, perMode] of Object.entries(summary.autonomy)) {
+    tbody.append(cellRow([KIND_NAMES[kind] || kind, ...modes.map((m) => driveCell(pctCi(perMode[m]), drivesOf((x) => x.kind === kind, m)))]));
+  }
+  for (const ref of summary.references || []) {
+    const m = summary.models[ref];
+    if (m) tbody.append(cellRow([`${ref} (over routes)`, ...modes.map((mode) => driveCell(pctCi(m.autonomy[mode]), m.drives[mode] || []))]));
+  }
+  table.append(caption, thead, tbody);
+  return table;
+}
+
+function correlationTable(summary) {
+  const table = document.createElement('table');
+  table.className = 'results-table';
+  table.dataset.resultTable = 'correlation';
+  const caption = document.createElement('caption');
+  caption.textContent = 'Validation loss against autonomy over all trained models: Pearson r [95% CI]';
+  const thead = document.createElement('thead');
+  thead.append(cellRow(['mode', 'r', 'models'], 'th'));
+  const tbody = document.createElement('tbody');
+  for (const [mode, c] of Object.entries(summary.correlation)) {
+    const r = Number.isFinite(c.r) ? (Number.isFinite(c.low) ? `${c.r.toFixed(2)} [${c.low.toFixed(2)}, ${c.high.toFixed(2)}]` : c.r.toFixed(2)) : '–';
+    tbody.append(cellRow([modeCell(mode), r, String(c.n)]));
+  }
+  table.append(caption, thead, tbody);
+  return table;
+}
+
+function scatterImage(result, names) {
+  const box = document.createElement('div');
+  if (!names.includes('scatter.png')) return box;
+  const img = document.createElement('img');
+  img.alt = 'validation loss against autonomy, per mode';
+  img.src = resultUrl(result.name, 'scatter.png');
+  img.className = 'result-png';
+  img.dataset.scatter = result.name;
+  box.append(img);
+  return box;
+}
+
 let showing = 0; // the latest showResult call: an older one that finishes later is dropped
 
 async function showResult(result, target) {
@@ -132,6 +250,9 @@ async function showResult(result, target) {
   if (names.includes('experiment.json')) {
     const summary = JSON.parse(await getResultText(result.name, 'experiment.json'));
     box.append(deltaTable(summary), curvePlots(summary));
+    if (summary.autonomy) box.append(experimentAutonomy(summary), correlationTable(summary), scatterImage(result, names));
+  } else if (names.includes('autonomy.json')) {
+    box.append(autonomyTable(JSON.parse(await getResultText(result.name, 'autonomy.json'))));
   } else {
     for (const f of result.files.filter((x) => x.name.endsWith('.csv')).slice(0, 3)) {
       box.append(csvTable(await getResultText(result.name, f.name), f.name));
@@ -177,6 +298,10 @@ export async function refreshResults() {
   select.replaceChildren(...results.map((r) => new Option(`${r.name} (${r.files.length} files)`, r.name)));
   if (!results.length) select.append(new Option('no results yet', ''));
   if (keep && results.some((r) => r.name === keep)) select.value = keep;
+  else { // first open: an experiment's card (sample_data/results ships one) before the rest
+    const exp = results.find((r) => r.files.some((f) => f.name === 'experiment.json'));
+    if (exp) select.value = exp.name;
+  }
   select.onchange = () => {
     const r = results.find((x) => x.name === select.value);
     if (r) guarded('showing the result', () => showResult(r, root.querySelector('[data-result-view]')));
@@ -237,10 +362,47 @@ function startEvaluation(e) {
   });
 }
 
+function closedLoopParams(form) {
+  const problems = checkForm(form);
+  if (problems.length) throw new EvaluateError(problems.map((p) => p.problem).join('; '));
+  const data = new FormData(form);
+  const modes = data.getAll('mode');
+  if (!modes.length) throw new EvaluateError('tick at least one mode to drive');
+  const name = String(data.get('name') || '').trim() || 'closed-loop';
+  const params = { drive: true, modes: modes.join(','), name, force: true };
+  const routeSet = String(data.get('route_set') || '');
+  if (routeSet) params.route_set = routeSet;
+  else {
+    params.routes = Number.parseInt(data.get('routes'), 10);
+    params.distance = Number.parseFloat(data.get('distance'));
+  }
+  const refs = data.getAll('reference');
+  if (refs.length) params.references = refs.join(',');
+  if (state.chosen.length) params.models = state.chosen;
+  return params;
+}
+
+function startClosedLoop(e) {
+  e.preventDefault();
+  let params;
+  try { params = closedLoopParams(e.target); } catch (err) { showError(err, 'starting the closed loop'); return; }
+  const who = params.models ? params.models.join(', ') : 'all models';
+  run('evaluate', params, `closed loop ${params.name} (${who})`, async (job, card) => {
+    const doc = await guarded('reading the autonomy table', async () => JSON.parse(await getResultText(params.name, 'autonomy.json')));
+    if (!doc) return;
+    const table = autonomyTable(doc);
+    table.dataset.job = job.id;
+    card.element.append(table);
+    await showLatest(params.name);
+  });
+}
+
 export function initEvaluate(el) {
   root = el;
   root.querySelector('form[data-experiment]').addEventListener('submit', startExperiment);
   watchForm(root.querySelector('form[data-experiment]'));
   root.querySelector('form[data-evaluation]').addEventListener('submit', startEvaluation);
+  root.querySelector('form[data-closed-loop]').addEventListener('submit', startClosedLoop);
+  watchForm(root.querySelector('form[data-closed-loop]'));
   root.querySelector('button[data-refresh-results]').addEventListener('click', () => guarded('listing the results', refreshResults));
 }

@@ -181,6 +181,13 @@ def validation_of(infos: list, runs: list[Path], batch_size: int, device: str) -
     return out
 
 
+def run_name(workspace: Path, path: Path) -> str:
+    """The name the viewer lists a drive's run by (`viewer.workspace.Workspace.run_index`)."""
+    from viewer.workspace import SUBFOLDER_JOIN
+
+    return SUBFOLDER_JOIN.join(path.relative_to(workspace / "runs").with_suffix("").parts)
+
+
 def run_drive(args: argparse.Namespace) -> int:
     """`evaluate --drive`: drive, summarize, write, print."""
     from multinet.checkpoints import CheckpointError, write_atomic
@@ -226,8 +233,8 @@ def run_drive(args: argparse.Namespace) -> int:
         "name": name, "config": config.to_dict(), "routes": plan_routes(config).describe(),
         "summary": summary, "validation": validation,
         "delta_loss_percent": delta, "realtime_factor": factor,
-        "drives": [{**r.__dict__, "path": str(Path(r.path).relative_to(args.workspace))}
-                   for r in results]})
+        "drives": [{**r.__dict__, "path": str(Path(r.path).relative_to(args.workspace)),
+                    "run": run_name(args.workspace, Path(r.path))} for r in results]})
     folder = args.workspace / "results" / name  # a folder: GET /api/v1/results lists it
     write_atomic(folder / RESULT_JSON, json.dumps(doc, indent=1).encode())
     write_atomic(folder / RESULT_CSV, to_csv(summary, validation).encode())

@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import replace
+from functools import partial
 
 from viewer.commands import CommandError
+from viewer.commands.drive_eval import run_name
 from viewer.commands.train import add_data_arguments, train_config_from
 from viewer.names import FileName
 
@@ -106,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
                       f"({e['seconds']:.0f} s)")
 
     try:
-        summary = run_experiment(config, on_event)
+        summary = run_experiment(config, on_event, partial(run_name, args.workspace))
     except (TrainError, MomentError, ValueError) as e:
         raise CommandError(str(e).splitlines()[0] if str(e) else type(e).__name__) from None
     finally:
