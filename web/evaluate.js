@@ -317,6 +317,8 @@ function experimentParams(form) {
   const trials = Number.parseInt(data.get('trials'), 10);
   const epochs = Number.parseInt(data.get('epochs'), 10);
   const name = String(data.get('name') || '').trim() || 'experiment';
+  const preset = String(data.get('preset') || '');
+  if (preset) return { preset, name }; // the preset's trials, epochs and route set (the CLI's)
   const params = { trials, epochs, name };
   const mpe = Number.parseInt(data.get('moments_per_epoch'), 10);
   if (mpe > 0) params.moments_per_epoch = mpe;
