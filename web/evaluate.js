@@ -12,6 +12,7 @@ import { lineChart } from './charts.js';
 import { modeColor } from './modes.js';
 import { state } from './state.js';
 import { queryFor } from './url-state.js';
+import { refreshRuns } from './runs.js';
 
 const KIND_COLORS = { multinet: '#3f7fe0', mtl: '#e5484d', branched: '#2fa36b' };
 const KIND_NAMES = { multinet: 'MultiNet', mtl: 'MTL', branched: 'Branched' };
@@ -134,8 +135,13 @@ function runLink(run, text, frame = 0) {
   a.dataset.openRun = run;
   a.addEventListener('click', (e) => {
     e.preventDefault();
-    window.history.pushState(null, '', a.href);
-    window.dispatchEvent(new PopStateEvent('popstate'));
+    guarded('opening the drive', async () => {
+      const known = () => state.runs.some((r) => r.name === run);
+      if (!known()) await refreshRuns(); // a drive just made
+      if (!known()) throw new EvaluateError(`the drive ${run} is not in this workspace (a result copied without its drives, e.g. the shipped sample's): run the evaluation here to drive it again`);
+      window.history.pushState(null, '', a.href);
+      window.dispatchEvent(new PopStateEvent('popstate'));
+    });
   });
   return a;
 }
