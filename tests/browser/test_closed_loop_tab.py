@@ -22,6 +22,7 @@ def loop_server(workspace_template: Path, tmp_path: Path) -> Iterator[Server]:
     _stop(s.proc)
 
 
+@pytest.mark.timeout(1800)  # drives (and trains) on a loaded 2-core machine
 def test_a_closed_loop_evaluation_from_the_evaluate_tab(page, loop_server: Server) -> None:  # noqa: ANN001
     open_page(page, loop_server)
     page.click("[role=tab][data-tab='evaluate']")

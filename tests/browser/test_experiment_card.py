@@ -27,6 +27,7 @@ def card_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     _stop(s.proc)
 
 
+@pytest.mark.timeout(1800)  # drives (and trains) on a loaded 2-core machine
 def test_the_experiment_card_shows_on_first_open(page, card_server: Server) -> None:  # noqa: ANN001
     open_page(page, card_server)
     page.click("[role=tab][data-tab='evaluate']")

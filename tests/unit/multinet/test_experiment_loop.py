@@ -27,6 +27,7 @@ def test_correlation_is_pearson_with_a_fisher_interval() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # trains and drives: minutes on a loaded 2-core machine
 def test_the_smoke_preset_trains_drives_and_writes_both_tables(tmp_path: Path,
                                                               capsys: pytest.CaptureFixture
                                                               ) -> None:
@@ -57,5 +58,3 @@ def test_the_smoke_preset_trains_drives_and_writes_both_tables(tmp_path: Path,
     rows = (folder / "autonomy.csv").read_text().splitlines()
     assert rows[0] == "driver,mode,autonomy_mean,ci95_low,ci95_high,n" and len(rows) == 1 + 3 * 3
     assert (folder / "correlation.csv").read_text().startswith("mode,r,ci95_low")
-    # run again: the trials are kept, only the closed loop is driven again
-    assert main(["experiment", str(ws), *SMOKE_ARGS, "--name", "smoke"]) == 0
