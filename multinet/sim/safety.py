@@ -163,9 +163,11 @@ class SafetyDriver:
         return out
 
     def follow_gap(self, vehicle: Vehicle, lead: LeadCar) -> float:
-        """Metres along the path from our car to the lead car."""
+        """Metres along the path from our car to the lead car; negative once our car has passed
+        it (a gap taken modulo the loop would call that car hundreds of metres behind: lost)."""
         s, _, _ = self.world.locate(*vehicle.pose[:2])
-        return (lead.s - s) % self.world.length
+        half = self.world.length / 2
+        return (lead.s - s + half) % self.world.length - half
 
     def nearest_edge(self, vehicle: Vehicle) -> tuple[float, float, bool] | None:
         """The nearest shrub edge within reach: (metres from the car's side to it, m/s the car

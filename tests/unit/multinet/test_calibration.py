@@ -17,7 +17,7 @@ SAMPLE_MODELS = Path(__file__).resolve().parents[3] / "sample_data" / "models"
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)  # 24 drives of 15 s: minutes on a loaded 2-core machine
-@pytest.mark.parametrize("model", ["multinet-sample"])
+@pytest.mark.parametrize("model", ["mtl-sample"])
 def test_constant_scores_below_a_trained_model_in_every_mode(model: str, tmp_path: Path) -> None:
     info = next(i for i in list_models(SAMPLE_MODELS) if i.name == model)
     drivers = [*reference_drivers(["constant"]),

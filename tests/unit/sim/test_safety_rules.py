@@ -89,3 +89,12 @@ def test_the_hand_back_rule_is_the_same_in_every_mode(worlds: dict) -> None:
 def test_safety_config_refuses_a_band_that_is_not_one() -> None:
     with pytest.raises(ValueError, match="follow_gap_min_m"):
         SafetyConfig(follow_gap_min_m=4.0, follow_gap_max_m=3.0)
+
+
+def test_a_car_that_passed_the_lead_is_below_the_band_not_lost(worlds: dict) -> None:
+    """The gap is signed: 1 m past the lead car is -1 m, not the rest of the loop."""
+    ep = Episode(worlds[0], BehavioralMode.FOLLOW, seed=1, start_s=50.0, car=CarParams())
+    ep.lead.s = 49.0
+    assert ep.safety.follow_gap(ep.vehicle, ep.lead) == pytest.approx(-1.0, abs=0.05)
+    assert ep.safety.outside_band(ep.vehicle, ep.lead) == ["gap below the follow band"]
+    assert ep.safety.danger(ep.vehicle, ep.lead) != "lost the lead car"
