@@ -114,7 +114,9 @@ def _load_done(config: ExperimentConfig, trial: int, kind: str) -> dict | None:
     if not path.exists():
         return None
     done = json.loads(path.read_text())
-    if config.route_set is not None and not any(config.models_dir.glob(f"{kind}-trial{trial}*")):
+    stem = f"{kind}-trial{trial}"
+    model = [config.models_dir / f"{stem}.safetensors", *config.models_dir.glob(f"{stem}-*")]
+    if config.route_set is not None and not any(p.exists() for p in model):
         return None  # it is to drive, and its model is gone: train it again
     return done["result"] if done.get("key") == config.key() else None
 

@@ -13,6 +13,7 @@ import argparse
 import math
 from dataclasses import replace
 from functools import partial
+from pathlib import Path
 
 from viewer.commands import CommandError
 from viewer.commands.drive_eval import run_name
@@ -73,9 +74,10 @@ def run(args: argparse.Namespace) -> int:
     apply_preset(args)
     train = train_config_from(args, save=False)
     if args.runs is None:  # recorded data only: never the drives of an earlier experiment
-        from multinet.closed_loop import data_runs
+        from multinet.closed_loop import DRIVE_FOLDERS
 
-        runs = data_runs(args.workspace)
+        skip = [args.workspace / "runs" / d for d in DRIVE_FOLDERS]
+        runs = [Path(p) for p in train.runs if not any(Path(p).is_relative_to(s) for s in skip)]
         if not runs:
             raise CommandError(f"no recorded runs in {args.workspace / 'runs'} (drives are not "
                                "training data); record or simulate some first")
