@@ -60,6 +60,16 @@ class TrainError(ValueError):
     """A training request that cannot run as given (no data, a mode without moments, ...)."""
 
 
+def check_epoch_size(moments_per_epoch: int | None, batch_size: int) -> None:
+    """An epoch must hold at least one whole batch: fewer moments than the batch size would make
+    an epoch of no steps, so the trainer refuses it (and the job API before queueing it)."""
+    if moments_per_epoch is not None and moments_per_epoch < batch_size:
+        raise ValueError(
+            f"moments_per_epoch {moments_per_epoch} is below batch_size {batch_size}: an epoch "
+            f"needs at least one whole batch"
+        )
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training: which data, which kind of net, how long, where checkpoints go.
@@ -106,10 +116,7 @@ class TrainConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if self.output_init not in ("net", "mean"):
             raise ValueError(f"output_init must be 'net' or 'mean', got {self.output_init!r}")
-        if self.moments_per_epoch is not None and self.moments_per_epoch < self.batch_size:
-            raise ValueError(
-                f"moments_per_epoch {self.moments_per_epoch} is below batch_size {self.batch_size}"
-            )
+        check_epoch_size(self.moments_per_epoch, self.batch_size)
         if self.save and self.models_dir is None:
             raise ValueError("save=True needs models_dir (where checkpoints go)")
         object.__setattr__(self, "runs", tuple(str(r) for r in self.runs))

@@ -386,6 +386,37 @@ def image_strips(
     return uv.reshape(b, p, 2), ok.reshape(b, p)
 
 
+DRAWN_SCALES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # a drawn path's lengths, x this at most 8
+
+
+def drawn_length_px(uv: np.ndarray, ok: np.ndarray, camera: CameraParams) -> np.ndarray:
+    """Pixel strips (B, P, 2) with their masks (B, P) -> each strip's length on the image (B,),
+    px: the segments between consecutive points that are both in front and inside the image
+    (the first points, under the car, fall below the image's bottom edge)."""
+    inside = ok & (uv[..., 0] >= 0) & (uv[..., 0] <= camera.width) & (uv[..., 1] >= 0) \
+        & (uv[..., 1] <= camera.height)
+    seg = np.linalg.norm(np.diff(np.nan_to_num(uv), axis=1), axis=-1)  # (B, P-1)
+    return np.where(inside[:, 1:] & inside[:, :-1], seg, 0.0).sum(axis=1)
+
+
+def drawn_scale(paths: np.ndarray, camera: CameraParams, min_px: float,
+                side: Side = "left") -> float:
+    """How much to stretch ground paths (B, P, 2) so the longest is drawn at least `min_px`
+    long in the image: 1 when it already is, else the smallest of DRAWN_SCALES that reaches it
+    (the last one at most; 1 for a car at a standstill). On a slow moment 10 steps cover
+    centimetres, a ~15 px stub on the camera image; stretched (and said so), its shape reads.
+    Every point's distance from the car grows by the same factor: the shape is kept."""
+    if min_px <= 0 or not len(paths):
+        return 1.0
+    length = 0.0
+    for scale in DRAWN_SCALES:
+        uv, ok = image_strips(paths * scale, camera, side)
+        length = float(drawn_length_px(uv, ok, camera).max())
+        if length >= min_px:
+            return scale
+    return DRAWN_SCALES[-1] if length > 0 else 1.0  # a car at a standstill has no path
+
+
 def pixel_rays(camera: CameraParams | None = None, side: Side = "left") -> np.ndarray:
     """Unit ray directions in the car frame through every pixel centre: (height, width, 3)."""
     camera = camera or CameraParams()
@@ -406,6 +437,8 @@ __all__ = [
     "RunGeometry",
     "bicycle_step",
     "dead_reckon",
+    "drawn_length_px",
+    "drawn_scale",
     "future_controls",
     "image_strips",
     "motor_to_speed",

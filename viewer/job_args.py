@@ -121,12 +121,40 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
             raise JobParamsError(f"{kind} has no option {key!r}; its options are: {known}")
         argv.extend(_option(action, value))
     parsed = parser.parse_args(argv)
+    check_epoch(parsed)
     try:
         check_file_names(parsed)  # the CLI's own check (viewer.cli), so both refuse alike
     except InvalidNameError as e:
         raise JobParamsError(str(e)) from None
     check_paths(parser, parsed, workspace)
     return argv
+
+
+def check_epoch(parsed: argparse.Namespace) -> None:
+    """The trainer's rule (an epoch holds at least one batch), checked before the job queues, so
+    `moments_per_epoch 32` with batch 64 is a 422 and not a job that fails a second later."""
+    if getattr(parsed, "moments_per_epoch", None) is None or not hasattr(parsed, "batch_size"):
+        return
+    from multinet.train import check_epoch_size
+
+    try:
+        check_epoch_size(parsed.moments_per_epoch, parsed.batch_size)
+    except ValueError as e:
+        raise JobParamsError(str(e)) from None
+
+
+def epoch_rules() -> dict[str, int]:
+    """Each job kind with an epoch size and its default batch size (its parser's own default):
+    what the page checks `moments per epoch` against when the batch-size field is empty."""
+    rules = {}
+    for kind in JOB_COMMANDS:
+        try:
+            optional = _actions(command_parser(kind))[1]
+        except JobParamsError:
+            continue
+        if "moments_per_epoch" in optional and "batch_size" in optional:
+            rules[kind] = int(optional["batch_size"].default)
+    return rules
 
 
 def check_pathlike(key: str, value: Any, workspace: Workspace) -> None:

@@ -5,8 +5,10 @@ scene all take their colours from here, so a series has one colour everywhere. C
 chosen to read on the camera frames (grey path, green shrubs), on the page's white charts and on
 Rerun's dark background alike.
 
-A model's colour follows its place in the workspace's sorted model names, not the order a user
-ticked models in: the same model keeps its colour in every view and every session.
+This module decides the set. Which model wears which colour is `viewer.model_colours`: chosen
+once, when the workspace first sees a model, and kept in the workspace (models/colours.json), so
+adding a model never moves another's colour. `model_colors` below is the fallback for names
+outside a workspace (a recording written without one).
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ def rgba32(hex_color: str, alpha: int = 0xFF) -> int:
 
 
 def model_colors(names: Iterable[str]) -> dict[str, str]:
-    """Each model's colour, by its place among the sorted names (stable across views)."""
+    """Each model's colour by its place among these sorted names: for names outside a workspace
+    only (a workspace keeps each model's colour for life: viewer.model_colours)."""
     ordered = sorted(set(names))
     return {name: MODELS[i % len(MODELS)] for i, name in enumerate(ordered)}
 

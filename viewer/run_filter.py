@@ -67,7 +67,7 @@ def _key(r: RunPublic, sort: SortKey) -> tuple:
         "name": r.name.lower(),
         "created": r.created,
         "duration": r.duration_s,
-        "autonomy": -1.0 if r.autonomy is None else r.autonomy,  # expert-only runs first
+        "autonomy": r.autonomy,  # None (expert only) is never sorted: _unranked puts it last
         "corrections": r.corrections,
         "frames": r.frames,
     }[sort]
@@ -77,6 +77,14 @@ def _key(r: RunPublic, sort: SortKey) -> tuple:
 def select(runs: list[RunPublic], q: RunQuery) -> list[RunPublic]:
     """The runs that answer `q`, sorted; unreadable ones last whatever the order."""
     kept = [r for r in runs if keep(r, q)]
-    good = sorted((r for r in kept if not r.error), key=lambda r: _key(r, q.sort),
-                  reverse=q.descending)
-    return good + [r for r in kept if r.error]
+    readable = [r for r in kept if not r.error]
+    ranked = [r for r in readable if not _unranked(r, q.sort)]
+    good = sorted(ranked, key=lambda r: _key(r, q.sort), reverse=q.descending)
+    unranked = sorted((r for r in readable if _unranked(r, q.sort)), key=lambda r: r.name)
+    return good + unranked + [r for r in kept if r.error]
+
+
+def _unranked(r: RunPublic, sort: SortKey) -> bool:
+    """A run that has no value for the order: an expert-only run has no autonomy (not 0 %), so
+    "lowest autonomy first" lists it after every run a network drove, in either direction."""
+    return sort == "autonomy" and r.autonomy is None

@@ -175,6 +175,7 @@ class ModelPublic(BaseModel):
     provenance: dict[str, Any] | None = None  # the labels it trained on (multinet.provenance)
     labels_changed: bool | None = None  # null: trained before models recorded provenance
     changed_runs: list[str] = []  # runs whose labels differ now (or that are gone)
+    shipped: bool = False  # one of the sample models shipped with the code (compared by default)
 
 
 class PredictionWindowPublic(BaseModel):
@@ -284,6 +285,7 @@ class PathPublic(BaseModel):
 class TrajectoriesPublic(BaseModel):
     frame: int
     dt: float
+    scale: float = 1.0  # pixels drawn this many times as long (the `min_px` asked); metres are not
     ground_truth: PathPublic | None
     models: dict[str, PathPublic]
 
@@ -293,6 +295,12 @@ class JobIn(BaseModel):
     params: dict[str, str | int | float | bool | None | list[str | int | float]] = Field(
         default_factory=dict, examples=[{"epochs": 2, "seed": 0}]
     )
+
+
+class JobRulesPublic(BaseModel):
+    # kind -> its default batch size; `moments_per_epoch` must be at least the batch size
+    batch_size_default: dict[str, int]
+    moments_per_epoch_min: Literal["batch_size"] = "batch_size"
 
 
 class JobPublic(BaseModel):

@@ -198,11 +198,11 @@ class ViewServices:
         self._wake.set()
 
     def model_colors(self) -> dict[str, str]:
-        """Each workspace model's colour, as the page has it (`viewer.palette`)."""
-        from viewer.palette import model_colors
+        """Each workspace model's colour for life, as the page has it (`viewer.model_colours`)."""
+        from viewer.model_colours import model_colours
 
         try:
-            return model_colors(m.name for m in self.live.models())
+            return model_colours(self.live.workspace.models, (m.name for m in self.live.models()))
         except Exception:  # noqa: BLE001 - a colour lookup never stops a view
             log.exception("listing the models for their colours failed")
             return {}

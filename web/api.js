@@ -176,12 +176,12 @@ export function getScores(run, models, split, { onProgress, signal, everyMs = 40
 
 export const getPalette = () => getJson('/palette');
 
-export const getTrajectories = (run, frame, models, signal) =>
-  getJson(`/runs/${enc(run)}/trajectories/${frame}?models=${enc(models.join(','))}`, { signal });
+export const getTrajectories = (run, frame, models, minPx = 0, signal) =>
+  getJson(`/runs/${enc(run)}/trajectories/${frame}?models=${enc(models.join(','))}&min_px=${minPx}`, { signal });
 
 /** A model's paths under every behavioral mode at one frame (web/counterfactual.js). */
-export const getCounterfactual = (run, frame, model, signal) =>
-  getJson(`/runs/${enc(run)}/counterfactuals/${frame}?model=${enc(model)}`, { signal });
+export const getCounterfactual = (run, frame, model, minPx = 0, signal) =>
+  getJson(`/runs/${enc(run)}/counterfactuals/${frame}?model=${enc(model)}&min_px=${minPx}`, { signal });
 
 /** A run's mode-sensitivity lane for a model: 202 with progress while it computes, then 200. */
 export function getSensitivity(run, model, { onProgress, signal, everyMs = 400 } = {}) {
@@ -190,6 +190,7 @@ export function getSensitivity(run, model, { onProgress, signal, everyMs = 400 }
 }
 
 export const listJobs = () => getJson('/jobs');
+export const getJobRules = () => getJson('/jobs/rules');
 export const getJob = (id) => getJson(`/jobs/${enc(id)}`);
 export const startJob = (kind, params) => postJson('/jobs', { kind, params });
 export const cancelJob = (id) => postJson(`/jobs/${enc(id)}/cancel`, {});

@@ -1,12 +1,13 @@
 // The page: wires the views to the shared state and opens the run the address names.
 // Each view lives in its own module; this one only starts them and opens runs.
 
-import { getHealth, getLabels, getPalette, getRun, getSignals, onReconnect } from './api.js';
+import { getHealth, getJobRules, getLabels, getPalette, getRun, getSignals, onReconnect } from './api.js';
 import { guarded, installGlobalHandlers, showError, toast } from './errors.js';
 import { defaultChoice, initCompare, refreshModels } from './compare.js';
 import { initCounterfactual } from './counterfactual.js';
 import { initEvaluate, refreshResults } from './evaluate.js';
 import { initExport, refreshRecordings } from './export.js';
+import { applyJobRules } from './form-check.js';
 import { initHealth } from './health.js';
 import { initLabels } from './labels.js';
 import { forgetPaths, initMoment, openMoment } from './moment.js';
@@ -18,6 +19,7 @@ import { initReviewQueue } from './review-queue.js';
 import { initRuns, refreshRuns } from './runs.js';
 import { initTabs } from './tabs.js';
 import { initTimeline } from './timeline.js';
+import { initMarkerLanes } from './marker-lanes.js';
 import { initTransport } from './transport.js';
 import { initTrain } from './train.js';
 import { readUrl, installUrlState } from './url-state.js';
@@ -82,6 +84,14 @@ async function loadPalette() {
   document.body.dataset.palette = 'server';
 }
 
+/** The server's rules that span fields (moments per epoch >= batch size), on both forms. */
+async function loadJobRules() {
+  applyJobRules(await getJobRules(), {
+    train: document.querySelector('form[data-train-form]'),
+    experiment: document.querySelector('form[data-experiment]'),
+  });
+}
+
 function runFacts(d) {
   const auto = d.autonomy === null ? 'expert only' : `autonomy ${d.autonomy.toFixed(1)} %`;
   return `${d.frames} frames · ${d.duration_s.toFixed(1)} s at ${d.frame_rate} Hz · ${d.corrections} corrections · ${auto} · ${d.source || 'unknown source'}`;
@@ -92,6 +102,7 @@ async function start() {
   initTabs($('#panels'));
   initRuns($('#runs'), (name) => openRun(name, 0));
   initTimeline($('#timeline'));
+  initMarkerLanes($('#timeline'));
   initMoment($('#moment'));
   initCounterfactual($('#moment'));
   initPlots($('#plots'));
@@ -120,6 +131,7 @@ async function start() {
     guarded('listing the models', refreshModels),
     guarded('listing the results', refreshResults),
     guarded('listing the recordings', refreshRecordings),
+    guarded('reading the job rules', loadJobRules),
   ]);
   sayUnknownModels(wanted.models);
   if (wanted.ignored.length) notice(`the address's ${wanted.ignored.join(' and ')} was ignored: the default is shown`);

@@ -54,7 +54,7 @@ function refreshScores() {
   render();
   const mine = controller;
   getScores(state.run, models, state.split, { signal: mine.signal })
-    .then((data) => { if (asked === key) scores = data; })
+    .then((data) => { if (asked === key) { scores = data; update({ scores: data }); } })
     .catch((err) => {
       if (err.name === 'AbortError' || asked !== key) return;
       scoresError = err.message;
@@ -252,15 +252,40 @@ export async function refreshModels() {
   return models;
 }
 
-/** Tick the first MultiNet and the first MTL model when the user has chosen none. */
+const REMEMBERED = 'multinet-view:compared'; // localStorage: the models last compared
+
+/**
+ * When the user has chosen none: the models compared last time (this browser), else the shipped
+ * sample models, else the first MultiNet and the first MTL model (never a model picked only
+ * because its name sorts first when a shipped or remembered one exists).
+ */
 export function defaultChoice() {
   if (state.chosen.length || !state.models.length) return;
+  const usable = state.models.filter((m) => !m.error);
+  const known = new Set(usable.map((m) => m.name));
+  const remembered = readRemembered().filter((n) => known.has(n));
+  if (remembered.length) { update({ chosen: remembered }); return; }
+  const shipped = usable.filter((m) => m.shipped);
   const pick = [];
   for (const kind of ['multinet', 'mtl']) {
-    const m = state.models.find((x) => x.kind === kind && !x.error);
+    const m = shipped.find((x) => x.kind === kind) || usable.find((x) => x.kind === kind);
     if (m) pick.push(m.name);
   }
   if (pick.length) update({ chosen: pick });
+}
+
+function readRemembered() {
+  try {
+    const list = JSON.parse(localStorage.getItem(REMEMBERED) || '[]');
+    return Array.isArray(list) ? list.filter((n) => typeof n === 'string').slice(0, MAX_MODELS) : [];
+  } catch {
+    return []; // storage off or a value this page did not write: nothing remembered
+  }
+}
+
+function remember(chosen) {
+  if (!chosen.length) return;
+  try { localStorage.setItem(REMEMBERED, JSON.stringify(chosen)); } catch { /* storage off */ }
 }
 
 function initSplit() {
@@ -276,6 +301,7 @@ export function initCompare(el) {
   for (const b of root.querySelectorAll('button[data-jump]')) b.addEventListener('click', () => jump(b.dataset.jump));
   initSplit();
   subscribe(['models', 'chosen'], renderModels);
+  subscribe('chosen', remember);
   subscribe(['predictions', 'chosen', 'split', 'run'], refreshScores);
   let seen = '';
   subscribe('labels', (labels) => {

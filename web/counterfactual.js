@@ -7,7 +7,7 @@
 
 import { getCounterfactual } from './api.js';
 import { showError } from './errors.js';
-import { drawPath, setOverlay } from './moment.js';
+import { MIN_PATH_PX, drawPath, setOverlay } from './moment.js';
 import { invalidate } from './render.js';
 import { state, subscribe, update } from './state.js';
 
@@ -32,7 +32,7 @@ function request(frame) {
   if (inFlight !== null) { wanted = frame; return; }
   inFlight = frame;
   const key = cacheFor;
-  getCounterfactual(state.run, frame, counterfactualModel())
+  getCounterfactual(state.run, frame, counterfactualModel(), MIN_PATH_PX)
     .then((data) => {
       if (key !== cacheFor) return;
       cache.set(frame, data);
@@ -67,25 +67,64 @@ function current(frame) {
 
 function draw(g, data, sx, sy) {
   const entries = Object.entries(data.paths);
+  const others = entries.filter(([, p]) => !p.recorded);
   g.save();
   g.lineJoin = 'round';
-  g.lineCap = 'round';
-  // the recorded mode's path first, wide and solid; the other modes on top of it, thin and
-  // dashed, so a mode that ends close to the recorded one still shows
+  g.lineCap = 'butt';
+  // the recorded mode's path first, wide and solid; the other modes on top of it, dashed with
+  // interleaved dashes (mode k's dashes fill mode k+1's gaps), so paths that lie on top of each
+  // other alternate colours along the line instead of hiding each other
   for (const [, path] of entries.filter(([, p]) => p.recorded)) {
     drawPath(g, path.pixels, sx, sy, 'rgba(255,255,255,0.85)', 7);
     drawPath(g, path.pixels, sx, sy, path.color, 4.5);
   }
-  g.setLineDash([5, 3]);
-  for (const [, path] of entries.filter(([, p]) => !p.recorded)) {
-    drawPath(g, path.pixels, sx, sy, path.color, 1.5);
-  }
+  const dash = 6;
+  others.forEach(([, path], k) => {
+    g.setLineDash([dash, dash * (others.length - 1) || dash]);
+    g.lineDashOffset = -k * dash;
+    drawPath(g, path.pixels, sx, sy, path.color, 2.5);
+  });
+  g.setLineDash([]);
+  const labels = endLabels(g, entries, sx, sy);
   g.restore();
   const el = root;
   el.dataset.frame = String(data.frame);
   el.dataset.modes = entries.map(([m]) => m).join(',');
   el.dataset.recorded = data.recorded || '';
   el.dataset.sensitivity = String(data.sensitivity_m);
+  el.dataset.scale = String(data.scale || 1);
+  el.dataset.labels = JSON.stringify(labels);
+}
+
+/**
+ * Each mode's name at its path's end, stacked apart where the ends meet (the modes often end
+ * within a few pixels): the boxes drawn, as [mode, x, y, w, h] in canvas pixels.
+ */
+function endLabels(g, entries, sx, sy) {
+  g.font = '600 11px system-ui, sans-serif';
+  g.textBaseline = 'middle';
+  const boxes = [];
+  const ends = entries.map(([mode, path]) => {
+    const last = [...path.pixels].reverse().find(Boolean);
+    return last ? { mode, color: path.color, x: last[0] * sx, y: last[1] * sy } : null;
+  }).filter(Boolean).sort((a, b) => a.y - b.y);
+  for (const e of ends) {
+    const w = g.measureText(e.mode).width + 8;
+    const h = 15;
+    let x = Math.min(Math.max(2, e.x + 6), g.canvas.width - w - 2);
+    let y = Math.min(Math.max(2, e.y - h / 2), g.canvas.height - h - 2);
+    for (const b of boxes) { // below the box it would overlap
+      if (x < b[1] + b[3] && b[1] < x + w && y < b[2] + b[4] && b[2] < y + h) y = b[2] + b[4] + 2;
+    }
+    g.fillStyle = 'rgba(27,31,36,0.78)';
+    g.fillRect(x, y, w, h);
+    g.fillStyle = e.color;
+    g.fillRect(x, y, 3, h);
+    g.fillStyle = '#fff';
+    g.fillText(e.mode, x + 5, y + h / 2);
+    boxes.push([e.mode, Math.round(x), Math.round(y), Math.round(w), h]);
+  }
+  return boxes;
 }
 
 /** The line under the timeline: which model, how far apart its modes end here, or why nothing

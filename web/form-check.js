@@ -22,6 +22,9 @@ export function fieldProblem(spec, raw) {
       return `${label} must be ${spec.integer ? 'a whole number' : 'a number'}${range}, not ${text}`;
     }
   }
+  if (spec.atLeast && Number(text) < spec.atLeast.value) {
+    return `${label} must be at least ${spec.atLeast.what} (${spec.atLeast.value}), not ${text}: ${spec.atLeast.why}`;
+  }
   if (spec.pattern && !new RegExp(`^(?:${spec.pattern})$`).test(text)) {
     return `${label}: “${text}” — ${spec.patternHint || 'not allowed here'}`;
   }
@@ -57,7 +60,31 @@ function specOf(input) {
     pattern: input.getAttribute('pattern'),
     patternHint: input.dataset.patternHint,
     badInput: Boolean(input.validity && input.validity.badInput),
+    atLeast: batchFloor(input),
   };
+}
+
+/**
+ * The server's rule that spans two fields (GET /jobs/rules): moments per epoch at least the
+ * batch size, the form's own batch field when filled, else the command's default batch size
+ * (`data-batch-default`, set from the rules). Null where the rule does not apply.
+ */
+function batchFloor(input) {
+  const fallback = Number(input.dataset.batchDefault);
+  if (!(fallback > 0)) return null;
+  const field = input.form && input.form.elements.namedItem('batch_size');
+  const typed = field ? Number.parseInt(field.value, 10) : NaN;
+  const value = typed > 0 ? typed : fallback;
+  return { value, what: 'the batch size', why: 'an epoch needs at least one whole batch' };
+}
+
+/** Mark each form's `moments_per_epoch` with its job kind's default batch size (the rules). */
+export function applyJobRules(rules, forms) {
+  for (const [kind, form] of Object.entries(forms)) {
+    const batch = rules.batch_size_default[kind];
+    const input = form && form.querySelector('input[name="moments_per_epoch"]');
+    if (input && batch) input.dataset.batchDefault = String(batch);
+  }
 }
 
 function messageFor(input) {

@@ -35,6 +35,9 @@ export class FrameCache {
     this.loaded = 0;
     this.aborted = 0;
     this.unanswered = new Set(); // keys that failed because the server did not answer
+    this.ahead = AHEAD;
+    this.stride = 1; // while playing faster than the server serves: every stride-th moment
+    this.loadMs = 40; // a running average of one frame's fetch and decode
     onReconnect(() => this.retry());
   }
 
@@ -54,6 +57,26 @@ export class FrameCache {
     this.unanswered.clear();
     this.run = run;
     this.frames = frames;
+  }
+
+  /** Whether (index, camera) is loaded (without refreshing its age). */
+  has(index, camera) {
+    return this.bitmaps.has(`${index}/${camera}`);
+  }
+
+  /** The frames prefetched after the playhead: more while playing fast (moment.js sets it). */
+  setLookahead(frames) {
+    this.ahead = Math.max(AHEAD, Math.round(frames));
+  }
+
+  /** Prefetch every `stride`-th moment only (its t-1 and t images): playback sets it. */
+  setStride(stride) {
+    this.stride = Math.max(1, Math.round(stride) || 1);
+  }
+
+  /** Images a second the cache can fetch and decode now (its requests in parallel). */
+  throughput() {
+    return (MAX_IN_FLIGHT * 1000) / Math.max(1, this.loadMs);
   }
 
   /** The bitmap for (index, camera), or null when it is not loaded yet. */
@@ -83,7 +106,8 @@ export class FrameCache {
     if (!this.run) return;
     this.center = index;
     for (const [key, req] of this.inFlight) {
-      if (Math.abs(req.index - index) > STALE) {
+      const d = req.index - index;
+      if (d < -STALE || d > Math.max(STALE, this.ahead + BEHIND)) {
         req.controller.abort();
         this.inFlight.delete(key);
         this.aborted += 1;
@@ -101,9 +125,15 @@ export class FrameCache {
     };
     push(c);
     push(c - 1); // t-1 of the moment
-    for (let d = 1; d <= AHEAD; d += 1) {
+    if (this.stride > 1) { // the moments playback will show: a fixed grid, so none is wasted
+      const s = this.stride;
+      const reach = Math.max(this.ahead, 4 * s);
+      for (let g = Math.ceil((c + 1) / s) * s; g <= c + reach; g += s) { push(g); push(g - 1); }
+      return out;
+    }
+    for (let d = 1; d <= this.ahead; d += 1) {
       push(c + d);
-      if (d <= BEHIND) push(c - 1 - d);
+      if (d <= BEHIND && this.ahead === AHEAD) push(c - 1 - d); // playing fast: ahead only
     }
     return out;
   }
@@ -120,6 +150,7 @@ export class FrameCache {
   async load(index, camera, key) {
     const controller = new AbortController();
     const run = this.run;
+    const t0 = performance.now();
     this.inFlight.set(key, { controller, index });
     try {
       let r;
@@ -136,6 +167,7 @@ export class FrameCache {
       if (run !== this.run) { bitmap.close(); return; }
       this.bitmaps.set(key, bitmap);
       this.loaded += 1;
+      this.loadMs = 0.8 * this.loadMs + 0.2 * (performance.now() - t0);
       this.evict();
       this.onLoad(index, camera);
     } catch (err) {

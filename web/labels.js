@@ -100,12 +100,18 @@ async function save(mode) {
 async function saveExclusion(include) {
   const sel = selected(include ? 'including frames' : 'excluding frames');
   if (!sel || busy || !state.labels) return;
-  const reason = include ? '' : root.querySelector('[data-exclusion-reason]').value.trim();
+  const box = root.querySelector('[data-exclusion-reason]');
+  const reason = include ? '' : box.value.trim();
   const frames = `frames ${sel.start}–${sel.stop - 1}`;
   await commit((version) => excludeFrames(state.run, { start: sel.start, stop: sel.stop, reason, include, version }), {
-    saved: (labels) => (include
-      ? `saved: ${frames} are back in the data (version ${labels.version})`
-      : `saved: ${frames} excluded from training and evaluation${reason ? ` (${reason})` : ''} (version ${labels.version})`),
+    saved: (labels) => {
+      // The reason belongs to this exclusion: the box empties once it is saved, so the next
+      // exclusion never inherits it silently (a refused save keeps the text to try again).
+      if (!include) box.value = '';
+      return include
+        ? `saved: ${frames} are back in the data (version ${labels.version})`
+        : `saved: ${frames} excluded from training and evaluation${reason ? ` (${reason})` : ''} (version ${labels.version})`;
+    },
     what: include ? 'including frames' : 'excluding frames',
   });
 }

@@ -21,6 +21,10 @@ const VIEWS = [
   { id: 'right-now', camera: 'right', dt: 0, label: 'right, t' },
 ];
 const PATH_CACHE = 3000;
+// The longest path of a moment is drawn at least this long (pixels inside the 168x94 image; at
+// the sample runs' cruising speed a path is 30-40):
+// on a slow moment the server stretches every path's pixels by one `scale` and the page says so.
+export const MIN_PATH_PX = 24;
 
 export class MomentError extends Error {
   constructor(message) {
@@ -63,7 +67,7 @@ function requestPaths(frame) {
   pathInFlight = frame;
   const key = pathsFor;
   // frame 0 has no t-1 images, so no moment to predict from: ground truth only
-  getTrajectories(state.run, frame, frame === 0 ? [] : pathModels())
+  getTrajectories(state.run, frame, frame === 0 ? [] : pathModels(), MIN_PATH_PX)
     .then((data) => {
       if (key !== pathsFor) return;
       paths.set(frame, data);
@@ -133,10 +137,38 @@ function drawTrajectories(g, w, h) {
     drawPath(g, path.pixels, sx, sy, modelColor(name), 2.5);
   }
   g.restore();
+  const all = [data.ground_truth, ...Object.values(data.models || {})].filter(Boolean);
+  const inImage = (p) => pixelLength(p.pixels, state.detail.width, state.detail.height);
+  root.dataset.pathPx = String(Math.round(Math.max(0, ...all.map(inImage))));
+  sayScale(data.scale || 1);
   return true;
 }
 
+/** A strip's length on a w x h image (the segments whose two ends are visible and inside). */
+export function pixelLength(pixels, w, h) {
+  const inside = (p) => p && p[0] >= 0 && p[0] <= w && p[1] >= 0 && p[1] <= h;
+  let total = 0;
+  for (let i = 1; i < pixels.length; i += 1) {
+    const a = pixels[i - 1];
+    const b = pixels[i];
+    if (inside(a) && inside(b)) total += Math.hypot(b[0] - a[0], b[1] - a[1]);
+  }
+  return total;
+}
+
+/** The note beside the legend when the server stretched the paths to read on a slow moment. */
+function sayScale(scale) {
+  root.dataset.pathsScale = String(scale);
+  const note = root.querySelector('[data-paths-scale-note]');
+  if (!note) return;
+  note.hidden = scale <= 1;
+  note.textContent = scale > 1 ? `paths drawn ×${scale} long (a slow moment)` : '';
+  note.title = 'the car moves slowly here: its 10 steps cover little ground, so every path is '
+    + 'stretched by the same factor to read (the shape and the other paths keep their proportion)';
+}
+
 const shown = new Map(); // view id -> what its canvas shows now (skip redrawing the same)
+const imaged = new Map(); // view id -> {run, size} of the camera image its canvas last got
 let extraOverlay = null; // {current(frame) -> data | null, draw(g, data, sx, sy)}: counterfactual.js
 
 /** Another layer on the left camera image at t (one at a time): drawn after the paths. */
@@ -161,13 +193,19 @@ function paint() {
     const sal = saliencyStamp();
     if (last && last.what === what && last.overlay === overlay && last.extra === extra
         && last.size === c.width && last.sal === sal) continue;
-    shown.set(view.id, { what, overlay, extra, size: c.width, sal });
     const g = c.getContext('2d');
     if (!hit) {
+      // never blank once this run showed an image here: the last one stays until the next
+      // decodes (data-exact says it is not the playhead's frame)
+      const kept = imaged.get(view.id);
+      if (kept && kept.run === state.run && kept.size === c.width) continue;
+      shown.set(view.id, { what, overlay, extra, size: c.width, sal });
       g.fillStyle = '#2a2f36';
       g.fillRect(0, 0, c.width, c.height);
       continue;
     }
+    shown.set(view.id, { what, overlay, extra, size: c.width, sal });
+    imaged.set(view.id, { run: state.run, size: c.width });
     g.drawImage(hit.bitmap, 0, 0, c.width, c.height);
     drawSaliency(g, view.id, c.width, c.height);
     if (view.id === 'left-now') {
@@ -216,6 +254,12 @@ function buildLegend() {
   };
   item(groundTruthColor(), 'ground truth');
   for (const name of state.chosen) item(modelColor(name), name);
+  const note = document.createElement('span');
+  note.className = 'paths-scale-note';
+  note.dataset.pathsScaleNote = '';
+  note.hidden = true;
+  legend.append(note);
+  sayScale(Number(root.dataset.pathsScale || 1));
 }
 
 export function initMoment(el) {
@@ -223,6 +267,8 @@ export function initMoment(el) {
   // the heading wraps when the card is narrow (label, toggles, legend): the images take what it leaves
   const head = root.querySelector('.moment-head');
   new ResizeObserver(() => root.style.setProperty('--head-h', `${head.offsetHeight}px`)).observe(head);
+  const bar = root.querySelector('[data-saliency]'); // it wraps at 1280: the images leave its height
+  new ResizeObserver(() => root.style.setProperty('--saliency-h', `${bar.offsetHeight}px`)).observe(bar);
   const grid = root.querySelector('[data-images]');
   for (const view of VIEWS) {
     const figure = document.createElement('figure');
@@ -262,9 +308,15 @@ export function initMoment(el) {
   initSaliency(root.querySelector('[data-saliency]'));
 }
 
+/** Whether every image of the moment at `frame` is loaded (playback prefers such frames). */
+export function momentLoaded(frame) {
+  return VIEWS.every((v) => frames.has(Math.max(0, frame + v.dt), v.camera));
+}
+
 /** A new run is open: forget its predecessor's frames and paths. */
 export function openMoment(run, count) {
   shown.clear();
+  imaged.clear();
   frames.open(run, count);
   paths.clear();
   pathsFor = pathKey();

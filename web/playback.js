@@ -5,7 +5,11 @@
 // Label keys ([ ] 1 2 3 Ctrl+Z) are passed to labels.js.
 
 import { labelKey } from './labels.js';
+import { frames, momentLoaded } from './moment.js';
+import { playFrame, playStride } from './play-clock.js';
 import { seek, state, subscribe, update } from './state.js';
+
+const LOOKAHEAD_S = 0.8; // frames asked ahead while playing, in the viewer's seconds
 
 let startedAt = 0;
 let startFrame = 0;
@@ -13,12 +17,15 @@ let startFrame = 0;
 function tick(now) {
   if (!state.playing) return;
   const rate = ((state.detail && state.detail.frame_rate) || 30) * state.speed;
-  const frame = startFrame + Math.floor(((now - startedAt) / 1000) * rate);
-  if (frame >= state.frames - 1) {
+  const clock = startFrame + Math.floor(((now - startedAt) / 1000) * rate);
+  if (clock >= state.frames - 1) {
     seek(state.frames - 1);
     update({ playing: false });
     return;
   }
+  frames.setStride(playStride(rate, frames.throughput()));
+  document.body.dataset.playStride = String(frames.stride); // what playback asks for (tests)
+  const frame = playFrame(state.frame, clock, rate, momentLoaded, frames.stride);
   if (frame !== state.frame) seek(frame);
   requestAnimationFrame(tick);
 }
@@ -55,6 +62,7 @@ export function initPlayback(button) {
     button.textContent = playing ? '❚❚' : '▶';
     button.setAttribute('aria-label', playing ? 'pause' : 'play');
     button.dataset.playing = String(playing);
+    lookahead();
     if (playing) {
       startedAt = performance.now();
       startFrame = state.frame;
@@ -62,5 +70,12 @@ export function initPlayback(button) {
     }
   });
   subscribe('run', () => update({ playing: false }));
-  subscribe('speed', () => { startedAt = performance.now(); startFrame = state.frame; });
+  subscribe('speed', () => { startedAt = performance.now(); startFrame = state.frame; lookahead(); });
+}
+
+/** While playing, the frame cache asks further ahead the faster the speed (4x: 0.8 s is 96 frames). */
+function lookahead() {
+  const rate = ((state.detail && state.detail.frame_rate) || 30) * state.speed;
+  frames.setLookahead(state.playing ? rate * LOOKAHEAD_S : 0);
+  if (!state.playing) frames.setStride(1);
 }

@@ -19,6 +19,7 @@ export const state = {
   playing: false,
   speed: 1, // playback speed, a multiple of the run's frame rate (0.25 to 4)
   counterfactual: false, // draw every mode's path and the mode-sensitivity lane (counterfactual.js)
+  scores: null, // the server's latest /scores answer for the open run (Compare; marker lanes)
 };
 
 /** Change some keys and tell their subscribers (once per key, after all are set). */

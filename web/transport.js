@@ -21,6 +21,7 @@ function jumpBox() {
   form.className = 'jump';
   form.dataset.jump = '';
   form.noValidate = true;
+  let jumping = false; // the playhead moves because of this box (its text is then cleared by it)
   const input = document.createElement('input');
   Object.assign(input, { type: 'text', name: 'to', placeholder: "frame or 4.5s", size: 9 });
   input.setAttribute('aria-label', 'jump to a frame or a time');
@@ -34,9 +35,11 @@ function jumpBox() {
     if (!state.frames) return;
     const rate = (state.detail && state.detail.frame_rate) || 30;
     try {
-      seek(parseJump(input.value, state.frames, rate));
-      message.textContent = '';
-      input.removeAttribute('aria-invalid');
+      const frame = parseJump(input.value, state.frames, rate);
+      jumping = true;
+      seek(frame);
+      jumping = false;
+      clear();
       input.blur(); // the arrow keys step frames again
     } catch (err) {
       if (!(err instanceof JumpError)) throw err;
@@ -45,6 +48,15 @@ function jumpBox() {
     }
   });
   input.addEventListener('input', () => { message.textContent = ''; input.removeAttribute('aria-invalid'); });
+  // What the box says belongs to one jump: once taken, or once the playhead moves by other
+  // means (or another run opens), the box is empty again rather than naming a stale place.
+  function clear() {
+    input.value = '';
+    message.textContent = '';
+    input.removeAttribute('aria-invalid');
+  }
+  const typing = () => document.activeElement === input && !input.hasAttribute('aria-invalid');
+  subscribe(['frame', 'run'], () => { if (!jumping && !typing()) clear(); });
   return form;
 }
 

@@ -80,6 +80,13 @@ def test_sort(client: httpx.Client) -> None:
     assert names(client, sort="corrections", order="desc")[0] == "d-auto"
 
 
+def test_lowest_autonomy_first_lists_expert_only_runs_last(client: httpx.Client) -> None:
+    """Expert-only runs have no autonomy (not 0 %): they follow every run a network drove."""
+    assert names(client, sort="autonomy") == [
+        "d-auto", "a-direct", "b-follow", "c-furtive", "e-broken"]
+    assert names(client, sort="autonomy", order="desc")[:2] == ["d-auto", "a-direct"]
+
+
 def test_bad_queries_are_422_with_a_reason(client: httpx.Client) -> None:
     for params in ({"sort": "colour"}, {"order": "up"}, {"autonomy_min": "101"},
                    {"q": "x" * 201}, {"expert": "maybe"}):

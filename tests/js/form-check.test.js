@@ -30,3 +30,12 @@ test('real numbers, lower bounds only, and patterns', () => {
   assert.equal(fieldProblem(name, 'ok_1'), null);
   assert.equal(fieldProblem(name, '../x'), 'Name: “../x” — letters, digits, _ . -');
 });
+
+test('moments per epoch below the batch size is said with the batch size it must reach', () => {
+  const mpe = { label: 'Moments per epoch', type: 'number', min: 1, integer: true,
+    atLeast: { value: 64, what: 'the batch size', why: 'an epoch needs at least one whole batch' } };
+  assert.equal(fieldProblem(mpe, '32'),
+    'Moments per epoch must be at least the batch size (64), not 32: an epoch needs at least one whole batch');
+  assert.equal(fieldProblem(mpe, '64'), null);
+  assert.equal(fieldProblem(mpe, ''), null);
+});

@@ -241,10 +241,11 @@ def _workspace_colors(workspace: Path | None) -> dict[str, str] | None:
     if workspace is None or not (workspace / "models").is_dir():
         return None
     from multinet.checkpoints import list_models
-    from viewer.palette import model_colors
+    from viewer.model_colours import model_colours
 
     try:
-        return model_colors(info.name for info in list_models(workspace / "models"))
+        names = [info.name for info in list_models(workspace / "models")]
+        return model_colours(workspace / "models", names)
     except Exception:  # noqa: BLE001 - a bad checkpoint costs the colours, not the export
         return None
 

@@ -22,7 +22,7 @@ from multinet.counterfactual import (
     sensitivity,
     summary,
 )
-from multinet.trajectory import image_strips
+from multinet.trajectory import drawn_scale, image_strips
 from viewer.counterfactuals import RunCounterfactuals, effective_modes, geometry
 from viewer.deps import CounterfactualsDep, LiveDep, RunDep, StoreDep, open_run
 from viewer.live import Failed, Pending
@@ -32,6 +32,8 @@ from viewer.routers.runs import NOT_FOUND
 from viewer.schemas import MAX_FRAME, ErrorPublic
 from viewer.store import OpenRun
 
+MinPx = Annotated[float, Query(ge=0, le=2000, description=(
+    "draw the longest path at least this long (image pixels): pixels stretched by `scale`"))]
 router = APIRouter(prefix="/runs/{name}", tags=["counterfactuals"])
 model_router = APIRouter(prefix="/models/{model}", tags=["counterfactuals"])
 ModelName = Annotated[str, Query(min_length=1, max_length=128, description="a model name")]
@@ -79,12 +81,14 @@ def _mode_path(values: np.ndarray, mode: str, recorded: bool, ground: np.ndarray
 
 
 def _frames_body(values: np.ndarray, modes: tuple[str, ...], recorded: np.ndarray,
-                 entry: OpenRun, stride: int) -> dict[str, Any]:
-    """(F, M, 20) values of F frames -> every mode's path at each, with the frames' distances."""
+                 entry: OpenRun, stride: int, min_px: float = 0) -> dict[str, Any]:
+    """(F, M, 20) values of F frames -> every mode's path at each, with the frames' distances;
+    with `min_px`, the pixels are stretched by `scale` so the longest path reads (metres not)."""
     geo = geometry(entry, stride)
     paths = mode_paths(values, geo)  # (F, M, 11, 2) metres
     f, m = values.shape[:2]
-    uv, ok = image_strips(paths.reshape(f * m, -1, 2), geo.camera, "left")
+    scale = drawn_scale(paths.reshape(f * m, -1, 2), geo.camera, min_px)
+    uv, ok = image_strips(paths.reshape(f * m, -1, 2) * scale, geo.camera, "left")
     uv, ok = uv.reshape(f, m, -1, 2), ok.reshape(f, m, -1)
     sens = sensitivity(paths, modes)
     return {
@@ -93,6 +97,7 @@ def _frames_body(values: np.ndarray, modes: tuple[str, ...], recorded: np.ndarra
         "stride": stride,
         "dt": geo.dt,
         "threshold_m": NO_DIFFERENCE_M,
+        "scale": scale,
         "moments": [{
             "recorded": modes[int(recorded[i])] if recorded[i] >= 0 else None,
             "sensitivity_m": float(sens.max_m[i]),
@@ -106,7 +111,7 @@ def _frames_body(values: np.ndarray, modes: tuple[str, ...], recorded: np.ndarra
 
 @router.get("/counterfactuals/{frame}", responses=ERRORS)
 def read_counterfactual(entry: RunDep, frame: Frame, model: ModelName, live: LiveDep,
-                        cf: CounterfactualsDep) -> Response:
+                        cf: CounterfactualsDep, min_px: MinPx = 0) -> Response:
     """The model's 10-step path under every mode it knows at one frame (computed now if the run
     is not done): car frame (m) and left-camera pixels, each mode's colour, the recorded mode's
     path marked, and how far apart the modes end at the 10th step."""
@@ -115,7 +120,7 @@ def read_counterfactual(entry: RunDep, frame: Frame, model: ModelName, live: Liv
     modes = tuple(model_errors(live.info, model).modes)
     recorded = model_errors(effective_modes, live, model, entry)[frame : frame + 1]
     stride = model_errors(live.stride, model)
-    body = model_errors(_frames_body, values[None], modes, recorded, entry, stride)
+    body = model_errors(_frames_body, values[None], modes, recorded, entry, stride, min_px)
     moment = body.pop("moments")[0]
     return _json({"model": model, "run": entry.name, "frame": frame, **body, **moment})
 

@@ -11,9 +11,9 @@ from fastapi import APIRouter, HTTPException, Path, Request
 from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from viewer.deps import JobsDep
-from viewer.job_args import JobParamsError
+from viewer.job_args import JobParamsError, epoch_rules
 from viewer.jobs import FINAL, Job, JobFinished, JobManager, JobNotFound, QueueFullError
-from viewer.schemas import ErrorPublic, JobIn, JobPublic
+from viewer.schemas import ErrorPublic, JobIn, JobPublic, JobRulesPublic
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 JobId = Annotated[str, Path(min_length=1, max_length=64)]
@@ -54,6 +54,13 @@ def submit(jobs: JobManager, kind: str, params: dict) -> Job:
         raise HTTPException(422, f"{kind}: {e}") from None
     except QueueFullError as e:
         raise HTTPException(429, str(e)) from None
+
+
+@router.get("/rules", response_model=JobRulesPublic)
+def read_job_rules() -> JobRulesPublic:
+    """The rules a job's params must keep that span fields: `moments_per_epoch` at least the
+    batch size (the trainer's `check_epoch_size`), with each kind's default batch size."""
+    return JobRulesPublic(batch_size_default=epoch_rules())
 
 
 @router.get("", response_model=list[JobPublic])

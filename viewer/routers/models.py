@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Path
 
 from viewer.deps import LiveDep, StoreDep
 from viewer.live import ModelNotFound
+from viewer.model_colours import model_colours
 from viewer.model_provenance import staleness
-from viewer.palette import model_colors, public
+from viewer.palette import public
 from viewer.schemas import ErrorPublic, ModelPublic, PalettePublic
+from viewer.workspace import sample_data_dir
 
 router = APIRouter(prefix="/models", tags=["models"])
 palette_router = APIRouter(prefix="/palette", tags=["palette"])
@@ -41,7 +44,18 @@ def model_public(info: Any, color: str | None = None, engine: Any = None,
         provenance=provenance if isinstance(provenance, dict) else None,
         labels_changed=stale[0],
         changed_runs=stale[1],
+        shipped=info.name in shipped_models(),
     )
+
+
+@functools.cache
+def shipped_models() -> frozenset[str]:
+    """The sample models shipped with the code (sample_data/models, the default workspace's):
+    the page compares these by default rather than whichever MultiNet sorts first."""
+    from multinet.checkpoints import list_models
+
+    folder = sample_data_dir() / "models"
+    return frozenset(info.name for info in list_models(folder)) if folder.is_dir() else frozenset()
 
 
 @router.get("", response_model=list[ModelPublic])
@@ -50,7 +64,7 @@ def read_models(live: LiveDep, store: StoreDep) -> list[ModelPublic]:
     colour and whether its runs' labels changed since it was trained; a checkpoint that cannot
     be read is listed with its `error`."""
     infos = live.models()
-    colors = model_colors(info.name for info in infos)
+    colors = model_colours(live.workspace.models, (info.name for info in infos))
     names = store.names()
     return [model_public(info, colors[info.name], live.engine(info),
                          staleness(store, info.meta, names)) for info in infos]
@@ -65,12 +79,13 @@ def read_model(model: Annotated[str, Path(max_length=128)], live: LiveDep,
     if model not in infos:
         raise HTTPException(404, str(ModelNotFound(model)))
     info = infos[model]
-    return model_public(info, model_colors(infos)[model], live.engine(info),
+    return model_public(info, model_colours(live.workspace.models, infos)[model], live.engine(info),
                         staleness(store, info.meta, store.names()))
 
 
 @palette_router.get("", response_model=PalettePublic)
 def read_palette() -> PalettePublic:
-    """The one palette: ground truth, model colours (by sorted name), behavioral and operation
-    modes; Rerun and viser draw with the same colours."""
+    """The one palette: ground truth, the model colours (each model keeps the one it got when
+    the workspace first saw it: viewer.model_colours), behavioral and operation modes; Rerun
+    and viser draw with the same colours."""
     return PalettePublic(**public())

@@ -4,7 +4,7 @@ they trace (ground truth beside each model) for the page to draw over the camera
 from __future__ import annotations
 
 import json
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Response
@@ -12,7 +12,8 @@ from fastapi import APIRouter, HTTPException, Path, Query, Response
 from multinet.predict import aligned_frames, frame_split, offsets, run_scores
 from viewer.deps import LiveDep, RunDep
 from viewer.live import Failed, LiveModels, ModelError, ModelNotFound, Pending, Ready
-from viewer.palette import FALLBACK, model_colors
+from viewer.model_colours import model_colours
+from viewer.palette import FALLBACK
 from viewer.routers.runs import NOT_FOUND
 from viewer.schemas import (
     MAX_FRAME,
@@ -186,7 +187,7 @@ def read_scores(
     if isinstance(results, Response):
         return results
     kinds = {m: model_errors(live.info, m).kind for m in names}
-    colors = model_colors(info.name for info in live.models())
+    colors = model_colours(live.workspace.models, (info.name for info in live.models()))
     body = run_scores(results, kinds, entry.run.behavioral_names, split)
     for name, score in body["models"].items():
         score["color"] = colors.get(name, FALLBACK)
@@ -210,11 +211,12 @@ def all_ready(live: LiveModels, entry: OpenRun, names: list[str]) -> dict[str, R
     return results
 
 
-def _path(steer: np.ndarray, motor: np.ndarray, geometry) -> PathPublic:
-    from multinet.trajectory import image_strips, predict_paths
+def _path(steer: np.ndarray, motor: np.ndarray, geometry, scale: float = 1.0) -> PathPublic:
+    """One moment's 10 steps as a path (metres) and its pixels, drawn `scale` times as long."""
+    from multinet.trajectory import image_strips
 
-    ground = predict_paths(steer[None], motor[None], car=geometry.car, dt=geometry.dt)  # (1, 11, 2)
-    uv, ok = image_strips(ground, geometry.camera, "left")  # (1, 11, 2), (1, 11)
+    ground = _ground(steer, motor, geometry)  # (1, 11, 2)
+    uv, ok = image_strips(ground * scale, geometry.camera, "left")  # (1, 11, 2), (1, 11)
     return PathPublic(
         steer=[float(v) for v in steer],
         motor=[float(v) for v in motor],
@@ -226,15 +228,24 @@ def _path(steer: np.ndarray, motor: np.ndarray, geometry) -> PathPublic:
     )
 
 
+def _ground(steer: np.ndarray, motor: np.ndarray, geometry) -> np.ndarray:
+    from multinet.trajectory import predict_paths
+
+    return predict_paths(steer[None], motor[None], car=geometry.car, dt=geometry.dt)
+
+
 @router.get("/trajectories/{frame}", response_model=TrajectoriesPublic, responses=ERRORS)
 def read_trajectories(
     entry: RunDep,
     frame: Frame,
     live: LiveDep,
     models: Annotated[str, Query(max_length=1024, description="comma-separated model names")] = "",
+    min_px: Annotated[float, Query(ge=0, le=2000, description=(
+        "draw the longest path at least this long (image pixels): the pixels of every path are "
+        "stretched by the answer's `scale` (metres in `path` are not)"))] = 0,
 ) -> TrajectoriesPublic:
     """Ground-truth and predicted 10-step paths: car frame (m) and left-camera pixels."""
-    from multinet.trajectory import ParamsError, future_controls, run_geometry
+    from multinet.trajectory import ParamsError, drawn_scale, future_controls, run_geometry
 
     _check_frame(entry, frame)
     run = entry.run
@@ -244,15 +255,19 @@ def read_trajectories(
         raise HTTPException(422, str(e)) from None
     span = slice(frame, frame + geometry.stride * 10 + 1)  # the moment and its 10 targets
     steer, motor = future_controls(run.steer[span], run.motor[span], geometry.stride)  # (k, 10)
-    out = TrajectoriesPublic(
-        frame=frame, dt=geometry.dt, ground_truth=_path(steer[0], motor[0], geometry), models={}
-    )
+    wanted: dict[str, tuple[np.ndarray, Any]] = {}
     for model in _model_list(models):
         pred = model_errors(live.moment, model, entry, frame)  # (20,)
         stride = model_errors(live.stride, model)  # the model's steps may be longer
-        own = geometry if stride == geometry.stride else run_geometry(run, stride)
-        out.models[model] = _path(pred[:10], pred[10:], own)
-    return out
+        wanted[model] = pred, geometry if stride == geometry.stride else run_geometry(run, stride)
+    grounds = [_ground(steer[0], motor[0], geometry)]
+    grounds += [_ground(pred[:10], pred[10:], own) for pred, own in wanted.values()]
+    scale = drawn_scale(np.concatenate(grounds), geometry.camera, min_px)
+    return TrajectoriesPublic(
+        frame=frame, dt=geometry.dt, scale=scale,
+        ground_truth=_path(steer[0], motor[0], geometry, scale),
+        models={m: _path(pred[:10], pred[10:], own, scale) for m, (pred, own) in wanted.items()},
+    )
 
 
 def _model_list(models: str) -> list[str]:
