@@ -20,6 +20,7 @@ import { initRuns, refreshRuns } from './runs.js';
 import { initTabs } from './tabs.js';
 import { initTimeline } from './timeline.js';
 import { initMarkerLanes } from './marker-lanes.js';
+import { initPanes } from './panes.js';
 import { initTransport } from './transport.js';
 import { initTrain } from './train.js';
 import { readUrl, installUrlState } from './url-state.js';
@@ -100,6 +101,7 @@ function runFacts(d) {
 async function start() {
   installGlobalHandlers();
   initTabs($('#panels'));
+  initPanes($('.layout'));
   initRuns($('#runs'), (name) => openRun(name, 0));
   initTimeline($('#timeline'));
   initMarkerLanes($('#timeline'));

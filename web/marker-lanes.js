@@ -12,8 +12,8 @@ import { modelColor, operationColor } from './modes.js';
 import { addPainter, invalidate } from './render.js';
 import { seek, state, subscribe } from './state.js';
 
-const ROW = 9; // px per lane row
-const GAP = 2;
+const ROW = 7; // px per lane row (a lane with no markers takes none: the images keep their size)
+const GAP = 1;
 const NEAR_PX = 6; // a click this close to a marker goes to it
 const STORE = 'multinet-view:lanes';
 export const LANES = [
@@ -86,16 +86,21 @@ function takeoverMarks() {
 }
 
 function layout() {
-  rows = laneRows();
+  const all = laneRows();
+  rows = all.filter((r) => r.marks.length);
+  for (const input of box.querySelectorAll('input[data-lane]')) {
+    const n = all.filter((r) => r.id === input.dataset.lane).reduce((k, r) => k + r.marks.length, 0);
+    input.parentElement.querySelector('.lane-count').textContent = on.has(input.dataset.lane) ? ` (${n})` : '';
+  }
   const dpr = window.devicePixelRatio || 1;
   const h = rows.length ? rows.length * (ROW + GAP) : 0;
   canvas.hidden = !rows.length;
   canvas.style.height = `${h}px`;
   canvas.width = Math.round(canvas.clientWidth * dpr);
   canvas.height = Math.round(h * dpr);
-  const total = box.offsetHeight + h + (rows.length ? 4 : 0);
+  const total = h + (rows.length ? 1 : 0);
   document.documentElement.style.setProperty('--lanes-h', `${total}px`);
-  canvas.dataset.lanes = rows.map((r) => `${r.id}:${r.marks.length}`).join(',');
+  canvas.dataset.lanes = all.map((r) => `${r.id}:${r.marks.length}`).join(',');
   invalidate();
 }
 
@@ -107,7 +112,7 @@ function paint() {
   g.setTransform(dpr, 0, 0, dpr, 0, 0);
   g.clearRect(0, 0, w, canvas.height / dpr);
   const xOf = (f) => (f / state.frames) * w;
-  g.font = '9px system-ui, sans-serif';
+  g.font = '7px system-ui, sans-serif';
   g.textBaseline = 'middle';
   rows.forEach((row, i) => {
     const y = i * (ROW + GAP);
@@ -131,7 +136,7 @@ function click(e) {
   if (!state.frames) return;
   const rect = canvas.getBoundingClientRect();
   const x = e.clientX - rect.left;
-  const row = rows[Math.floor((e.clientY - rect.top) / (ROW + GAP))];
+  const row = rows[Math.min(rows.length - 1, Math.floor((e.clientY - rect.top) / (ROW + GAP)))];
   const frame = Math.floor((x / rect.width) * state.frames);
   let best = null;
   for (const m of (row && row.marks) || []) {
@@ -159,7 +164,9 @@ function toggles() {
     const sw = document.createElement('i');
     sw.className = 'swatch';
     sw.style.background = l.color;
-    label.append(cb, sw, l.label);
+    const count = document.createElement('span');
+    count.className = 'lane-count muted';
+    label.append(cb, sw, l.label, count);
     return label;
   }));
 }

@@ -9,22 +9,25 @@
 // out (time, ground truth and each model's value there) above the plots.
 
 import { groundTruthColor, modeColor, modelColor } from './modes.js';
+import { PANELS, fitRange, parseLayout } from './plot-layout.js';
 import { drawable, failedPredictions, forecastAt, valueForFrame } from './predictions.js';
 import { showPredictionProgress } from './progress.js';
 import { addPainter, invalidate } from './render.js';
-import { state, subscribe } from './state.js';
+import { state, subscribe, update } from './state.js';
 
 const WINDOWS = [2, 4, 8, 16, 30]; // seconds offered; 0 is the whole run
 const MIN_WINDOW_S = 0.5;
 // what the plots show: `seconds` wide (0: the whole run), centred `pan` frames off the playhead
 const view = { seconds: 8, pan: 0 };
-let hover = null; // {frame, plot} under the pointer
 let drag = null; // {x, pan} where a pan started
 const PAD = { left: 34, right: 8, top: 16, bottom: 14 };
 const SIGNALS = [
   { key: 'steer', offset: 0, title: 'steer', low: 'left', high: 'right' },
   { key: 'motor', offset: 10, title: 'motor', low: 'reverse', high: 'fast' },
+  // the server's per-moment error (squared error of the 10th steer and motor), at its moment
+  { key: 'error', title: 'error', note: "each model's error at the moment (the server's)", error: true },
 ];
+const yZoom = new Map(); // plot key -> [lo, hi] chosen with Shift+wheel (double-click: back)
 
 export class PlotError extends Error {
   constructor(message) {
@@ -48,7 +51,7 @@ function fit(canvas) {
   return { g, w, h };
 }
 
-function drawAxes(g, w, h, spec, x0, x1, yOf) {
+function drawAxes(g, w, h, spec, x0, x1, yOf, [lo, hi]) {
   g.clearRect(0, 0, w, h);
   g.fillStyle = '#fff';
   g.fillRect(0, 0, w, h);
@@ -72,20 +75,21 @@ function drawAxes(g, w, h, spec, x0, x1, yOf) {
   g.lineWidth = 1;
   g.fillStyle = '#5b636d';
   g.font = '10px system-ui, sans-serif';
-  for (const v of [0, 0.5, 1]) {
+  const digits = hi - lo >= 0.5 ? 1 : Math.min(6, Math.ceil(-Math.log10(hi - lo)) + 1);
+  for (const v of [lo, (lo + hi) / 2, hi]) {
     const y = Math.round(yOf(v)) + 0.5;
     g.beginPath();
     g.moveTo(PAD.left, y);
     g.lineTo(w - PAD.right, y);
     g.stroke();
-    g.fillText(v.toFixed(1), 8, y + 3);
+    g.fillText(v.toFixed(digits), 2, y + 3);
   }
   g.fillStyle = '#1b1f24';
   g.font = '600 11px system-ui, sans-serif';
   g.fillText(spec.title, PAD.left, 11);
   g.font = '10px system-ui, sans-serif';
   g.fillStyle = '#8a929c';
-  g.fillText(`0 ${spec.low} · 1 ${spec.high}`, PAD.left + 40, 11);
+  g.fillText(spec.error ? spec.note : `0 ${spec.low} · 1 ${spec.high}`, PAD.left + 40, 11);
 }
 
 /** A line over frames [from, to] of a plot whose left edge is frame `origin`. */
@@ -128,50 +132,98 @@ export function plotWindow() {
   return [c - half, c + half];
 }
 
+/** The series a plot draws: [{id, color, width, dash, valueAt(i)}], hidden ones left out. */
+function seriesOf(spec, ready) {
+  const hidden = new Set(state.plotLayout.hide);
+  const out = [];
+  for (const { name, pred } of ready) {
+    if (spec.error) {
+      if (!hidden.has(name)) out.push({ id: name, color: modelColor(name), width: 1.4, dash: [], valueAt: (i) => (pred.error && Number.isFinite(pred.error[i]) ? pred.error[i] : null) });
+      continue;
+    }
+    for (const step of state.plotLayout.steps) {
+      const id = `${name}@${step}`;
+      if (hidden.has(id) || (step === 1 && hidden.has(name))) continue;
+      out.push({ id, color: modelColor(name), width: 1.2, dash: step === 1 ? [] : [4, 3], valueAt: (i) => valueForFrame(pred, spec.key, step - 1, i) });
+    }
+  }
+  return out;
+}
+
+/** The plot's y range: a Shift+wheel choice, else the visible values (fit y, or the error plot,
+ * which has no natural scale), else 0-1 (steer and motor's whole range). */
+function yRange(spec, series, truth, x0, x1) {
+  if (yZoom.has(spec.key)) return yZoom.get(spec.key);
+  if (!state.plotLayout.fit && !spec.error) return [0, 1];
+  const values = [];
+  const a = Math.max(0, Math.floor(x0));
+  const b = Math.min(state.frames - 1, Math.ceil(x1));
+  for (let i = a; i <= b; i += 1) {
+    if (truth && !state.plotLayout.hide.includes('truth')) values.push(truth[i]);
+    for (const s of series) values.push(s.valueAt(i));
+  }
+  if (spec.error) values.push(0);
+  return fitRange(values, spec.error ? [0, 1e-3] : [0, 1]);
+}
+
 function paintPlot({ canvas, spec }) {
   const sig = state.signals;
   if (!sig || !state.frames) return;
   const { g, w, h } = fit(canvas);
   const [x0, x1] = plotWindow();
   const scale = (w - PAD.left - PAD.right) / (x1 - x0);
-  const yOf = (v) => PAD.top + (1 - v) * (h - PAD.top - PAD.bottom);
-  drawAxes(g, w, h, spec, x0, x1, yOf);
-  const truth = sig[spec.key];
-  const gt = groundTruthColor();
   const ready = state.chosen
     .map((name) => ({ name, pred: state.predictions.get(name) }))
     .filter(({ pred }) => drawable(pred));
+  const truth = spec.error ? null : sig[spec.key];
+  const series = seriesOf(spec, ready);
+  const range = yRange(spec, series, truth, x0, x1);
+  const yOf = (v) => PAD.top + (1 - (v - range[0]) / (range[1] - range[0])) * (h - PAD.top - PAD.bottom);
+  canvas.dataset.y = range.map((v) => v.toPrecision(4)).join(',');
+  drawAxes(g, w, h, spec, x0, x1, yOf, range);
+  g.save();
+  g.beginPath();
+  g.rect(PAD.left, PAD.top - 2, w - PAD.left - PAD.right, h - PAD.top - PAD.bottom + 4);
+  g.clip();
+  const gt = groundTruthColor();
   let drawn = 0; // frames of the window where some model's value is drawn (data-drawn, tests)
-  for (const { name, pred } of ready) {
-    line(g, x0, x0, x1, scale, yOf, modelColor(name), 1.2, (i) => {
-      const v = valueForFrame(pred, spec.key, 0, i);
+  for (const s of series) {
+    g.setLineDash(s.dash);
+    line(g, x0, x0, x1, scale, yOf, s.color, s.width, (i) => {
+      const v = s.valueAt(i);
       if (v !== null) drawn += 1;
       return v;
     });
   }
+  g.setLineDash([]);
   canvas.dataset.drawn = String(drawn);
-  line(g, x0, x0, x1, scale, yOf, gt, 1.6, (i) => truth[i]);
-  // the 10-step forecast of the moment at the playhead, on the frames it predicts
+  canvas.dataset.series = String(series.length + (truth && !state.plotLayout.hide.includes('truth') ? 1 : 0));
   const f = state.frame;
+  if (truth && !state.plotLayout.hide.includes('truth')) line(g, x0, x0, x1, scale, yOf, gt, 1.6, (i) => truth[i]);
+  // the 10-step forecast of the moment at the playhead, on the frames it predicts
   let forecastFrames = null;
-  for (const { name, pred } of ready) {
+  for (const { name, pred } of truth ? ready : []) {
     const fc = forecastAt(pred, f);
-    if (!fc) continue;
+    if (!fc || state.plotLayout.hide.includes(name) || state.plotLayout.hide.includes(`${name}@1`)) continue;
     forecastFrames = fc.frames;
     polyline(g, x0, scale, yOf, modelColor(name), 3, fc.frames.map((frame, k) => [frame, fc[spec.key][k]]));
   }
-  if (forecastFrames) {
+  if (forecastFrames && !state.plotLayout.hide.includes('truth')) {
     const at = forecastFrames.filter((i) => i < state.frames).map((i) => [i, truth[i]]);
     polyline(g, x0, scale, yOf, gt, 3, at);
   }
+  g.restore();
   const px = PAD.left + (f - x0) * scale;
   g.fillStyle = 'rgba(17,17,17,0.8)';
   g.fillRect(Math.round(px) - 0.5, PAD.top - 2, 1, h - PAD.top - PAD.bottom + 4);
-  g.fillStyle = gt; // the ground truth's value at the playhead, in its colour
-  g.font = '10px ui-monospace, monospace';
-  g.fillText(truth[f].toFixed(3), w - PAD.right - 40, 11);
-  if (hover && hover.frame >= x0 && hover.frame <= x1) {
-    const hx = Math.round(PAD.left + (hover.frame - x0) * scale) + 0.5;
+  if (truth) {
+    g.fillStyle = gt; // the ground truth's value at the playhead, in its colour
+    g.font = '10px ui-monospace, monospace';
+    g.fillText(truth[f].toFixed(3), w - PAD.right - 40, 11);
+  }
+  const hover = state.hover;
+  if (hover !== null && hover >= x0 && hover <= x1) { // the crosshair every plot and the timeline share
+    const hx = Math.round(PAD.left + (hover - x0) * scale) + 0.5;
     g.strokeStyle = 'rgba(17,17,17,0.45)';
     g.setLineDash([3, 3]);
     g.beginPath();
@@ -186,7 +238,14 @@ function paintPlot({ canvas, spec }) {
 export function readout(frame) {
   const sig = state.signals;
   const parts = [`frame ${frame} · ${(frame / rateOf()).toFixed(2)} s`];
-  for (const spec of SIGNALS) {
+  for (const spec of SIGNALS.filter((x) => state.plotLayout.panels.includes(x.key))) {
+    if (spec.error) {
+      const errs = state.chosen.map((name) => [name, state.predictions.get(name)])
+        .filter(([, p]) => drawable(p) && p.error && Number.isFinite(p.error[frame]))
+        .map(([name, p]) => `${name} ${p.error[frame].toPrecision(3)}`);
+      if (errs.length) parts.push(`error: ${errs.join(', ')}`);
+      continue;
+    }
     const values = [`truth ${sig[spec.key][frame].toFixed(3)}`];
     for (const name of state.chosen) {
       const pred = state.predictions.get(name);
@@ -207,14 +266,15 @@ function frameAtX(canvas, clientX) {
 }
 
 function showReadout(box) {
-  if (!hover || !state.signals) {
+  const hover = state.hover;
+  if (hover === null || !state.signals) {
     box.textContent = '';
     delete box.dataset.frame;
     return;
   }
-  box.textContent = readout(hover.frame);
+  box.textContent = readout(hover);
   box.title = box.textContent;
-  box.dataset.frame = String(hover.frame);
+  box.dataset.frame = String(hover);
 }
 
 /** Choose the window: one of WINDOWS seconds, 0 for the whole run, or a zoomed width. */
@@ -244,10 +304,118 @@ function initWindow(root) {
   windowSelect.addEventListener('change', () => setWindow(Number(windowSelect.value)));
 }
 
+/** Shift+wheel: the y range zooms about the pointer's value (double-click: back to 0-1 / fit). */
+function zoomY(canvas, e) {
+  const [lo, hi] = (canvas.dataset.y || '0,1').split(',').map(Number);
+  const rect = canvas.getBoundingClientRect();
+  const t = 1 - (e.clientY - rect.top - PAD.top) / (rect.height - PAD.top - PAD.bottom);
+  const at = lo + Math.max(0, Math.min(1, t)) * (hi - lo);
+  const k = (e.deltaY || e.deltaX) > 0 ? 1.25 : 0.8; // Shift turns the wheel sideways in some browsers
+  yZoom.set(canvas.dataset.plot, [at - (at - lo) * k, at + (hi - at) * k]);
+  invalidate();
+}
+
+/** Change the layout (kept in the address by url-state.js). */
+function setLayout(patch) {
+  update({ plotLayout: { ...state.plotLayout, ...patch } });
+}
+
+/** The row of series above the plots: each a toggle (hidden ones struck through). */
+function renderSeries(box) {
+  const layout = state.plotLayout;
+  const chip = (id, text, color) => {
+    const b = document.createElement('button');
+    b.type = 'button';
+    b.className = 'series-chip';
+    b.dataset.series = id;
+    const off = layout.hide.includes(id);
+    b.dataset.hidden = String(off);
+    b.title = off ? 'show this series' : 'hide this series';
+    const sw = document.createElement('i');
+    sw.className = 'swatch';
+    sw.style.background = color;
+    b.append(sw, text);
+    b.addEventListener('click', () => setLayout({ hide: off ? layout.hide.filter((h) => h !== id) : [...layout.hide, id] }));
+    return b;
+  };
+  const chips = [chip('truth', 'ground truth', groundTruthColor())];
+  for (const name of state.chosen) {
+    for (const step of layout.steps) chips.push(chip(`${name}@${step}`, `${name}${layout.steps.length > 1 || step !== 1 ? ` step ${step}` : ''}`, modelColor(name)));
+  }
+  box.replaceChildren(...chips);
+}
+
+function initControls(root) {
+  const head = root.querySelector('.plots-head');
+  const fitBox = document.createElement('label');
+  fitBox.className = 'inline';
+  fitBox.title = 'y fits the values shown (Shift+wheel zooms y; double-click: back)';
+  fitBox.innerHTML = '<input type="checkbox" data-plot-fit> fit y';
+  const fitInput = fitBox.querySelector('input');
+  fitInput.addEventListener('change', () => { yZoom.clear(); setLayout({ fit: fitInput.checked }); });
+  const steps = document.createElement('select');
+  steps.dataset.plotSteps = '';
+  steps.setAttribute('aria-label', 'predicted steps drawn');
+  steps.title = "which of each model's 10 predicted steps the plots draw";
+  const addPlot = document.createElement('label');
+  addPlot.className = 'inline';
+  addPlot.title = "a plot of each model's error at every moment (the server's)";
+  addPlot.innerHTML = '<input type="checkbox" data-plot-panel="error"> error plot';
+  const panelInput = addPlot.querySelector('input');
+  panelInput.addEventListener('change', () => setLayout({ panels: panelInput.checked ? [...new Set([...state.plotLayout.panels, 'error'])] : state.plotLayout.panels.filter((p) => p !== 'error') }));
+  steps.addEventListener('change', () => {
+    const k = Number(steps.value);
+    if (!k) return;
+    const have = state.plotLayout.steps;
+    setLayout({ steps: have.includes(k) ? (have.length > 1 ? have.filter((s) => s !== k) : have) : [...have, k].sort((a, b) => a - b) });
+  });
+  const series = document.createElement('div');
+  series.className = 'plot-series';
+  series.dataset.plotSeries = '';
+  const hint = head.querySelector('.hint');
+  hint.before(fitBox, steps, addPlot, series);
+  head.title = hint.textContent; // the gestures, said once on hover: the row keeps its height
+  hint.remove();
+  const sync = () => {
+    const layout = state.plotLayout;
+    fitInput.checked = layout.fit;
+    panelInput.checked = layout.panels.includes('error');
+    steps.replaceChildren(new Option(`steps: ${layout.steps.join(', ')}`, ''),
+      ...Array.from({ length: 10 }, (_, i) => new Option(`${layout.steps.includes(i + 1) ? '− ' : '+ '}step ${i + 1}`, String(i + 1))));
+    steps.value = '';
+    renderSeries(series);
+    syncPanels(root);
+    root.dataset.layout = JSON.stringify(layout);
+    invalidate();
+  };
+  subscribe(['plotLayout', 'chosen', 'models'], sync);
+  sync();
+}
+
+/** The canvases of the layout's plots: steer and motor always, the error plot when added. */
+function syncPanels(root) {
+  const want = state.plotLayout.panels;
+  for (const key of PANELS) {
+    let canvas = root.querySelector(`canvas[data-plot="${key}"]`);
+    if (want.includes(key) && !canvas) {
+      canvas = document.createElement('canvas');
+      canvas.dataset.plot = key;
+      root.querySelector('canvas[data-plot="motor"]').after(canvas);
+      initPointer(canvas, root.querySelector('[data-plot-readout]'));
+    } else if (!want.includes(key) && canvas && key === 'error') {
+      canvas.remove();
+      canvas = null;
+    }
+  }
+  plots = SIGNALS.filter((spec) => want.includes(spec.key))
+    .map((spec) => ({ canvas: root.querySelector(`canvas[data-plot="${spec.key}"]`), spec }));
+}
+
 function initPointer(canvas, box) {
   canvas.addEventListener('wheel', (e) => {
     if (!state.frames) return;
     e.preventDefault();
+    if (e.shiftKey) { zoomY(canvas, e); return; }
     const now = view.seconds || state.frames / rateOf();
     setWindow(now * (e.deltaY > 0 ? 1.25 : 0.8));
   }, { passive: false });
@@ -264,31 +432,37 @@ function initPointer(canvas, box) {
       plotsRoot.dataset.pan = String(Math.round(view.pan));
     }
     const f = Math.round(frame);
-    hover = f >= 0 && f < state.frames ? { frame: f } : null;
+    update({ hover: f >= 0 && f < state.frames ? f : null });
     showReadout(box);
     invalidate();
   });
   const stop = () => { drag = null; delete canvas.dataset.panning; };
   canvas.addEventListener('pointerup', stop);
   canvas.addEventListener('pointercancel', stop);
-  canvas.addEventListener('pointerleave', () => { if (!drag) { hover = null; showReadout(box); invalidate(); } });
-  canvas.addEventListener('dblclick', () => { view.pan = 0; plotsRoot.dataset.pan = '0'; invalidate(); });
+  canvas.addEventListener('pointerleave', () => { if (!drag) { update({ hover: null }); showReadout(box); invalidate(); } });
+  canvas.addEventListener('dblclick', () => {
+    view.pan = 0;
+    plotsRoot.dataset.pan = '0';
+    yZoom.delete(canvas.dataset.plot);
+    invalidate();
+  });
 }
 
 export function initPlots(root) {
   plotsRoot = root;
   initWindow(root);
   const box = root.querySelector('[data-plot-readout]');
-  plots = SIGNALS.map((spec) => {
-    const canvas = root.querySelector(`canvas[data-plot="${spec.key}"]`);
-    if (!canvas) throw new PlotError(`no canvas for the ${spec.key} plot`);
+  for (const key of ['steer', 'motor']) {
+    const canvas = root.querySelector(`canvas[data-plot="${key}"]`);
+    if (!canvas) throw new PlotError(`no canvas for the ${key} plot`);
     initPointer(canvas, box);
-    return { canvas, spec };
-  });
-  subscribe('run', () => { view.pan = 0; hover = null; showReadout(box); });
+  }
+  state.plotLayout = parseLayout(window.location.search);
+  initControls(root);
+  subscribe('run', () => { view.pan = 0; update({ hover: null }); showReadout(box); });
   subscribe('predictions', () => showReadout(box));
   addPainter(() => plots.forEach(paintPlot));
-  subscribe(['frame', 'signals', 'predictions', 'chosen'], invalidate);
+  subscribe(['frame', 'signals', 'predictions', 'chosen', 'hover'], invalidate);
   const failed = root.querySelector('[data-plots-error]');
   subscribe(['predictions', 'chosen'], () => {
     const lines = failedPredictions().map(({ name, reason }) => `${name}: no predictions: ${reason}`);

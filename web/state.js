@@ -20,6 +20,8 @@ export const state = {
   speed: 1, // playback speed, a multiple of the run's frame rate (0.25 to 4)
   counterfactual: false, // draw every mode's path and the mode-sensitivity lane (counterfactual.js)
   scores: null, // the server's latest /scores answer for the open run (Compare; marker lanes)
+  hover: null, // the frame under the pointer in a plot: the crosshair plots and timeline share
+  plotLayout: { panels: ['steer', 'motor'], steps: [1], fit: false, hide: [] }, // plot-layout.js
 };
 
 /** Change some keys and tell their subscribers (once per key, after all are set). */

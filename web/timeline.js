@@ -109,6 +109,17 @@ function paint() {
   ctx.lineTo(x + 5, 0);
   ctx.lineTo(x, 6);
   ctx.fill();
+  if (state.hover !== null) { // the plots' crosshair, shared
+    const hx = Math.round(xOf(state.hover + 0.5)) + 0.5;
+    ctx.strokeStyle = 'rgba(17,17,17,0.55)';
+    ctx.setLineDash([3, 3]);
+    ctx.beginPath();
+    ctx.moveTo(hx, 0);
+    ctx.lineTo(hx, ROWS.ticks[0]);
+    ctx.stroke();
+    ctx.setLineDash([]);
+  }
+  canvas.dataset.hover = state.hover === null ? '' : String(state.hover);
   canvas.dataset.frame = String(state.frame);
   if (drag) drag.frames.add(state.frame);
 }
@@ -163,7 +174,7 @@ export function initTimeline(root) {
   canvas.addEventListener('pointercancel', pointerUp);
   new ResizeObserver(resize).observe(canvas);
   subscribe(['signals', 'detail', 'labels'], () => { bands = null; invalidate(); });
-  subscribe(['frame', 'selection'], invalidate);
+  subscribe(['frame', 'selection', 'hover'], invalidate);
   addPainter(paint);
   resize();
   initSensitivityLane(root); // the mode-sensitivity lane under the bands (every-mode toggle)

@@ -3,6 +3,7 @@
 // (throttled: browsers limit replaceState); opening another run pushes one, so Back returns to
 // the previous run. `parseQuery` and `queryFor` are pure (Node's tests run them).
 
+import { layoutQuery } from './plot-layout.js';
 import { DEFAULT_SPLIT, isSplit } from './scores.js';
 import { state, subscribe } from './state.js';
 
@@ -31,7 +32,7 @@ export function parseQuery(search) {
 }
 
 /** The query string of a selection ('' when nothing is open); the default split is left out. */
-export function queryFor({ run, frame, chosen, split }) {
+export function queryFor({ run, frame, chosen, split, plotLayout }) {
   const q = new URLSearchParams();
   if (run) {
     q.set('run', run);
@@ -39,6 +40,7 @@ export function queryFor({ run, frame, chosen, split }) {
   }
   if (chosen && chosen.length) q.set('models', chosen.join(','));
   if (split && split !== DEFAULT_SPLIT) q.set('split', split);
+  for (const [k, v] of plotLayout ? layoutQuery(plotLayout) : []) q.set(k, v);
   const s = q.toString();
   return s ? `?${s}` : '';
 }
@@ -59,7 +61,7 @@ export function installUrlState() {
       window.history.replaceState(null, '', url);
     }
   };
-  subscribe(['frame', 'run', 'chosen', 'split'], () => {
+  subscribe(['frame', 'run', 'chosen', 'split', 'plotLayout'], () => {
     if (!timer) timer = setTimeout(write, THROTTLE_MS);
   });
 }

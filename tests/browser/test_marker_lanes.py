@@ -39,13 +39,15 @@ def test_lanes_draw_the_servers_markers_and_a_click_jumps(page, server) -> None:
 
     canvas = page.locator("[data-marker-lanes]")
     box = canvas.bounding_box()
-    rows = page.get_attribute("[data-marker-lanes]", "data-lanes").split(",")
-    row = next(i for i, r in enumerate(rows) if r.startswith("takeover"))
-    y = box["y"] + row * 11 + 4
+    drawn = [r for r in page.get_attribute("[data-marker-lanes]", "data-lanes").split(",")
+             if not r.endswith(":0")]  # a lane without markers takes no row
+    row = next(i for i, r in enumerate(drawn) if r.startswith("takeover"))
+    y = box["y"] + row * 8 + 3
     page.mouse.click(box["x"] + box["width"] * 241 / 360, y)  # beside the second takeover
     expect(canvas).to_have_attribute("data-jumped", "takeover:240")
     page.wait_for_selector("#timeline .timeline-canvas[data-frame='240']")
 
+    page.click("[data-lanes-menu] summary")  # the lanes' boxes, in a menu beside the speed
     page.uncheck("[data-lane-toggles] input[data-lane='review']")
     assert "review" not in lanes(page)
     open_page(page, server, f"?run={RUN}&frame=10&models=multinet_s0")  # the same browser
