@@ -22,11 +22,13 @@ export function playFrame(shown, clock, rate, loaded, stride = 1) {
 /**
  * Which moments playback can show exactly: every one when the cache can fetch two images a
  * frame (a moment shares its t-1 images with the one before), else every `stride`-th (four
- * images each), so the images arrive in time and the shown frames stay exact.
+ * images each), so the images arrive in time and the shown frames stay exact; at most
+ * rate/10, so playback still shows ten moments a second.
  * `rate`: frames a second; `throughput`: images a second the cache fetches and decodes.
  */
 export function playStride(rate, throughput) {
   const budget = 0.8 * Math.max(1, throughput);
   if (2 * rate <= budget) return 1;
-  return Math.max(2, Math.ceil((4 * rate) / budget));
+  // at least ten moments a second are shown: a server slower than that gets nearby images
+  return Math.min(Math.max(2, Math.round(rate / 10)), Math.max(2, Math.ceil((4 * rate) / budget)));
 }

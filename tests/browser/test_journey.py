@@ -291,15 +291,19 @@ def test_a_failing_request_is_a_readable_message(page, server: Server) -> None:
     page.fill("input[name=epochs]", "0")
     page.click("button[data-start-train]")
     expect(page.locator("[data-toast='error']", has_text="epochs")).to_be_visible()
-    # a refusal from the server (an option the train command rejects) is shown as its reason
+    # the trainer's rule that an epoch holds a batch (the server's, GET /jobs/rules) is said
+    # before a job queues (issue 27: the job used to start and fail; the server refuses it too,
+    # tests/browser/test_page_round3.py)
     page.fill("input[name=epochs]", "1")
     page.click("#tab-train summary")
     page.fill("input[name=batch_size]", "64")
     page.fill("input[name=moments_per_epoch]", "8")
+    cards = page.locator("[data-train-jobs] .job-card").count()
     page.click("button[data-start-train]")
-    refusal = page.locator("[data-toast='error']", has_text="below batch_size")
+    refusal = page.locator("[data-toast='error']", has_text="at least the batch size (64)")
     expect(refusal).to_be_visible(timeout=60_000)
-    expect(page.locator(".job-card[data-state='failed'] .job-log")).to_be_visible()
+    expect(page.locator("[data-field-error='moments_per_epoch']")).to_contain_text("not 8")
+    assert page.locator("[data-train-jobs] .job-card").count() == cards  # nothing was queued
 
 
 def _wait_for_predictions(server: Server, run: str, timeout_s: float = 120) -> None:

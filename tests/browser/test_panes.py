@@ -42,6 +42,7 @@ def test_resize_place_the_views_beside_and_keep_it(page, server) -> None:  # noq
     assert views["bottom"] <= page.viewport_size["height"]
     screenshot(page, "52-panes-resized-views-beside")
 
+    page.set_default_timeout(180_000)  # beside, the views open at once: Rerun's 43 MB viewer
     open_page(page, server, QUERY)  # the same browser: the same layout
     assert abs(rect(page, "#runs")["width"] - (runs + 120)) <= 4
     expect(page.locator("select[data-views-place]")).to_have_value("beside")

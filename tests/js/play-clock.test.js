@@ -24,10 +24,11 @@ test('nothing loaded ahead: hold while trailing under a quarter second, then kee
 test('playback asks for every moment when the cache keeps up, else for every few', () => {
   assert.equal(playStride(30, 200), 1); // 1x: 60 images a second of 160
   assert.equal(playStride(120, 120), 5); // 4x on a slow server: 480 / 96
+  assert.equal(playStride(120, 10), 12); // a crawling server: still ten moments a second
   assert.ok(playStride(120, 1000) === 1);
 });
 
 test('with a stride, playback waits up to two strides for the next moment to load', () => {
-  assert.equal(playFrame(0, 50, 120, loadedUpTo(0), 40), 0);
-  assert.equal(playFrame(0, 90, 120, loadedUpTo(0), 40), 90);
+  assert.equal(playFrame(0, 23, 120, loadedUpTo(0), 12), 0);
+  assert.equal(playFrame(0, 31, 120, loadedUpTo(0), 12), 31);
 });
