@@ -25,8 +25,10 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from multinet.labels import LabelFormatError, StaleLabelsError
 from multinet.runs import RunFormatError
+from viewer.framing import NoFramingMiddleware
 from viewer.jobs import JobNotFound, QueueFullError
 from viewer.live import ModelError, ModelNotFound
+from viewer.loopback import is_loopback, trusted_hosts
 from viewer.routers import ROUTERS
 from viewer.routers.rerun import router as rerun_router
 from viewer.schemas import ErrorPublic
@@ -36,7 +38,6 @@ from viewer.store import RunNotFound
 from viewer.workspace import OutsideWorkspaceError, web_dir
 
 API_PREFIX = "/api/v1"
-LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
 PLACEHOLDER = """<!doctype html><html><head><meta charset="utf-8">
 <title>multinet-view</title></head><body><h1>multinet-view</h1>
 <p>The web page (web/index.html) is not in this checkout yet.
@@ -78,11 +79,10 @@ def create_app(settings: Settings, services: Services | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.services = services
-    if settings.host in LOOPBACK:  # refuse DNS-rebinding pages that reach a loopback server
-        app.add_middleware(
-            TrustedHostMiddleware, allowed_hosts=["127.0.0.1", "localhost", "[::1]", "::1"]
-        )
+    if is_loopback(settings.host):  # refuse DNS-rebinding pages that reach a loopback server
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=trusted_hosts())
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(NoFramingMiddleware)  # outermost: every answer, refusals included
     for router in (*ROUTERS, rerun_router):  # rerun: the web viewer and its recordings
         app.include_router(router, prefix=API_PREFIX)
     _add_error_handlers(app)

@@ -230,12 +230,12 @@ class ViewServices:
 
 def page_origins(s: Settings) -> tuple[str, ...]:
     """The API page's origins, the only pages besides viser's own that may use viser."""
-    from viewer.viser_guard import LOOPBACK_NAMES, loopback_origins
+    from viewer.loopback import is_loopback, loopback_origins
 
     if not s.port:  # an app made in-process on port 0: its page's port is not known here
         return ()
     host = s.host.strip("[]")
-    extra = () if host in LOOPBACK_NAMES or host in ("0.0.0.0", "::", "") else (
+    extra = () if is_loopback(host) or host in ("0.0.0.0", "::", "") else (
         f"http://[{host}]:{s.port}" if ":" in host else f"http://{host}:{s.port}",)
     return (*loopback_origins(s.port), *extra)
 

@@ -28,16 +28,12 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.parse import urlsplit
 
+from viewer.loopback import SHOWN, host_name, is_loopback, is_loopback_host_header
+
 log = logging.getLogger("multinet_view.viser_guard")
-LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "::1"})
 _SERVE_LOCK = threading.Lock()  # one viser start at a time wraps `serve`
 
 ProcessRequest = Callable[[Any, Any], Any]
-
-
-def loopback_origins(port: int) -> tuple[str, ...]:
-    """The origins a page served on this loopback port can have."""
-    return tuple(f"http://{name}:{port}" for name in ("127.0.0.1", "localhost", "[::1]"))
 
 
 @dataclass(frozen=True)
@@ -54,21 +50,18 @@ class PortGuard:
 
     @staticmethod
     def for_server(host: str, origins: Iterable[str] = ()) -> PortGuard:
-        bare = host.strip("[]")
-        return PortGuard(check_host=bare in LOOPBACK_NAMES, origins=frozenset(origins))
+        return PortGuard(check_host=is_loopback(host), origins=frozenset(origins))
 
     def refusal(self, headers: Any) -> str | None:
         """Why a request with these headers is refused, or None when it is allowed."""
         host = headers.get("Host")
         if not host:
             return "a request without a Host header is refused"
-        try:
-            hostname = urlsplit(f"//{host}").hostname
-        except ValueError:
+        if not host_name(host):
             return f"Host {host[:80]!r} is not a host name"
-        if self.check_host and hostname not in LOOPBACK_NAMES:
+        if self.check_host and not is_loopback_host_header(host):
             return (f"Host {host[:80]!r} refused: this viewer answers loopback names only "
-                    "(127.0.0.1, localhost, [::1])")
+                    f"({SHOWN})")
         origin = headers.get("Origin")
         if origin is None:  # not a cross-origin browser request (a navigation, a script)
             return None
@@ -138,4 +131,4 @@ def guarding(guard: PortGuard) -> Iterator[None]:
                          "port cannot be guarded, so the 3D scene is not served")
 
 
-__all__ = ["GuardError", "LOOPBACK_NAMES", "PortGuard", "guarding", "loopback_origins"]
+__all__ = ["GuardError", "PortGuard", "guarding"]

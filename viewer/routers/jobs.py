@@ -12,7 +12,7 @@ from fastapi.responses import PlainTextResponse, StreamingResponse
 
 from viewer.deps import JobsDep
 from viewer.job_args import JobParamsError
-from viewer.jobs import FINAL, Job, JobFinished, JobManager, JobNotFound, QueueFullError
+from viewer.jobs import FINAL, Job, JobFinished, JobManager, JobNotFound
 from viewer.schemas import ErrorPublic, JobIn, JobPublic
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -52,8 +52,7 @@ def submit(jobs: JobManager, kind: str, params: dict) -> Job:
         return jobs.submit(kind, params)
     except JobParamsError as e:
         raise HTTPException(422, f"{kind}: {e}") from None
-    except QueueFullError as e:
-        raise HTTPException(429, str(e)) from None
+    # a full queue is 429 through the app's one mapping of errors (viewer/app.py ERROR_STATUS)
 
 
 @router.get("", response_model=list[JobPublic])

@@ -14,29 +14,21 @@ from __future__ import annotations
 import asyncio
 from collections.abc import AsyncIterator
 from typing import Annotated
-from urllib.parse import urlsplit
 
 import anyio
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import FileResponse, StreamingResponse
 
 from viewer.deps import SettingsDep, ViewsDep
+from viewer.loopback import is_loopback, is_loopback_host_header
 from viewer.rerun_view import LiveStream, RerunService
 from viewer.rerun_web import VIEWER_FILES, cache_dir, rerun_version
 
-LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
 SAME_ORIGIN_FETCH = ("same-origin", "none")  # Sec-Fetch-Site values of our own page
 CHUNK = 1 << 20  # bytes a live stream reads at a time
 TAIL_EVERY_S = 0.05  # how often a live stream looks for new bytes
 NO_STORE = {"Cache-Control": "no-store"}
 RRD_TYPE = "application/octet-stream"
-
-
-def _hostname(value: str) -> str:
-    try:
-        return (urlsplit(f"//{value}").hostname or "").lower()
-    except ValueError:  # e.g. an unclosed "[" : no host at all
-        return ""
 
 
 def own_origin_only(request: Request, settings: SettingsDep) -> None:
@@ -46,8 +38,7 @@ def own_origin_only(request: Request, settings: SettingsDep) -> None:
     of viser's guard), so neither another local port nor a rebound DNS name passes.
     """
     host = request.headers.get("host", "")
-    loopback = settings.host in (*LOOPBACK_NAMES, "[::1]")
-    if loopback and _hostname(host) not in LOOPBACK_NAMES:
+    if is_loopback(settings.host) and not is_loopback_host_header(host):
         raise HTTPException(403, "Rerun data is served to this machine's own page only")
     origin = request.headers.get("origin")
     if origin is not None and origin.lower() != f"http://{host}".lower():

@@ -1,0 +1,152 @@
+"""No site may frame the workbench (clickjacking), through a real server and real Chromium.
+
+Every response of the API's port carries `Content-Security-Policy: frame-ancestors 'none'`
+(merged into a policy it already had) and `X-Frame-Options: DENY`; only the Rerun viewer's host
+page, which our own page frames, allows its own origin. A page served on another 127.0.0.1 port
+that frames the workbench gets Chromium's error page instead of ours, while our own page still
+frames the Rerun host page.
+"""
+
+from __future__ import annotations
+
+import http.server
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.integration.conftest import Server, make_workspace, start_server, stop_server
+
+CHROMIUM = "/usr/bin/chromium"
+
+
+@pytest.fixture(scope="module")
+def frame_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    root = make_workspace(tmp_path_factory.mktemp("framing") / "workspace")
+    (root / "recordings" / "shown.rrd").write_bytes(b"RRF2 not really")
+    s = start_server(root, "--no-rerun", "--no-viser")
+    yield s
+    stop_server(s.proc)
+
+
+def _policy(response: httpx.Response) -> str:
+    return response.headers.get("content-security-policy", "")
+
+
+@pytest.mark.parametrize("path", [
+    "/", "/index.html", "/app.js", "/api/v1/health", "/api/v1/runs", "/api/v1/openapi.json",
+    "/api/v1/runs/no-such-run", "/no-such-file.html", "/api/v1/recordings/shown.rrd",
+])
+def test_every_response_refuses_to_be_framed(frame_server: Server, path: str) -> None:
+    r = httpx.get(frame_server.url + path, timeout=30)
+    assert r.headers.get("x-frame-options") == "DENY", (path, r.status_code, dict(r.headers))
+    assert "frame-ancestors 'none'" in _policy(r), (path, r.headers)
+
+
+def test_refusals_and_errors_carry_the_headers_too(frame_server: Server) -> None:
+    """A foreign Host (400 from TrustedHostMiddleware), a too large body (413), a 422."""
+    answers = [
+        httpx.get(frame_server.url + "/", headers={"Host": "evil.example"}, timeout=30),
+        httpx.post(frame_server.url + "/api/v1/jobs", content=b"x" * (4 << 20),
+                   headers={"Content-Type": "application/json"}, timeout=60),
+        httpx.post(frame_server.url + "/api/v1/jobs", json={"kind": 3}, timeout=30),
+    ]
+    assert [r.status_code for r in answers] == [400, 413, 422]
+    for r in answers:
+        assert r.headers.get("x-frame-options") == "DENY", r.headers
+        assert "frame-ancestors 'none'" in _policy(r), r.headers
+
+
+def test_a_policy_already_there_is_kept_and_merged(frame_server: Server) -> None:
+    """A served file's `sandbox` stays, with frame-ancestors beside it (one header, not two)."""
+    r = httpx.get(frame_server.url + "/api/v1/recordings/shown.rrd", timeout=30)
+    assert r.status_code == 200
+    directives = [d.strip() for d in _policy(r).split(";")]
+    assert "sandbox" in directives and "frame-ancestors 'none'" in directives, directives
+    assert len(r.headers.get_list("content-security-policy")) == 1
+
+
+def test_the_rerun_host_page_may_be_framed_by_its_own_origin_only(frame_server: Server) -> None:
+    r = httpx.get(frame_server.url + "/rerun/", timeout=30)
+    assert r.status_code == 200
+    assert r.headers.get("x-frame-options") == "SAMEORIGIN"
+    assert "frame-ancestors 'self'" in _policy(r)
+
+
+class _Attacker(http.server.BaseHTTPRequestHandler):
+    """A page on another 127.0.0.1 port that frames the workbench (its URL in the path)."""
+
+    target = ""
+
+    def do_GET(self) -> None:  # noqa: N802 - http.server's name
+        body = (f'<!doctype html><iframe id="victim" src="{self.target}{self.path}" '
+                'width="800" height="600"></iframe>').encode()
+        self.send_response(200)
+        self.send_header("Content-Type", "text/html")
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
+
+    def log_message(self, *args: object) -> None:
+        pass
+
+
+@pytest.fixture
+def attacker(frame_server: Server) -> Iterator[str]:
+    handler = type("Attacker", (_Attacker,), {"target": frame_server.url})
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{httpd.server_address[1]}"
+    httpd.shutdown()
+    httpd.server_close()
+
+
+@pytest.fixture
+def chromium_page() -> Iterator[object]:
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"{CHROMIUM} is missing")
+    from playwright.sync_api import sync_playwright
+
+    from tests.browser.conftest import CHROMIUM_FLAGS
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
+        try:
+            yield browser.new_page()
+        finally:
+            browser.close()
+
+
+def _frame_reached(page, own_url: str) -> bool:  # noqa: ANN001 - a playwright Page
+    """True when a child frame holds a document of our server (not Chromium's error page)."""
+    for frame in page.frames[1:]:
+        if frame.url.startswith(own_url):
+            try:
+                return frame.evaluate("document.body && document.body.children.length > 0")
+            except Exception:  # noqa: BLE001 - a blocked frame has no script context
+                return False
+    return False
+
+
+def test_chromium_on_another_port_cannot_frame_the_workbench(
+    frame_server: Server, attacker: str, chromium_page
+) -> None:
+    page = chromium_page
+    page.goto(f"{attacker}/", wait_until="load", timeout=60_000)
+    page.wait_for_timeout(1500)  # the frame's navigation settles (refused or not)
+    frames = [f.url for f in page.frames[1:]]
+    assert frames, "the attacker's page made no frame"
+    assert not _frame_reached(page, frame_server.url), frames
+    # our own page frames the Rerun host page (same origin): that one still loads
+    page.goto(f"{frame_server.url}/", wait_until="load", timeout=60_000)
+    page.evaluate("""() => { const f = document.createElement('iframe');
+                             f.src = '/rerun/'; document.body.append(f); }""")
+    page.wait_for_function(
+        """() => { const f = document.querySelector('iframe[src="/rerun/"]');
+                   return f && f.contentDocument
+                     && f.contentDocument.querySelector('[data-rerun-note]') !== null; }""",
+        timeout=60_000,
+    )
