@@ -4,7 +4,9 @@ The server does not keep its own list of each command's options: it builds the c
 argparse parser (`add_arguments` of its module) and maps `{"epochs": 3}` to `--epochs 3`, so a
 new option of a command works in the API at once, and a bad one is refused with argparse's own
 message (422) instead of a job that fails a second later. The workspace argument is supplied by
-the server, and every path-typed value must lie inside the workspace.
+the server (a `workspace` param is refused, for every command), and every path-typed value, and
+every other value that looks like a path, must lie inside the workspace: a refused job is never
+queued, so it creates nothing anywhere.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from viewer.command_table import COMMANDS, JOB_COMMANDS
-from viewer.names import InvalidNameError, check_file_names
+from viewer.names import FileName, InvalidNameError, check_file_names
 from viewer.workspace import OutsideWorkspaceError, Workspace
 
 WORKSPACE_DESTS = ("workspace", "data", "folder")  # how commands name their workspace argument
@@ -100,14 +102,13 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
     for key, value in KIND_DEFAULTS.get(kind, {}).items():
         if key in optional or any(a.dest == key for a in positional):
             params.setdefault(key, value)
-    for key in PATHLIKE.get(kind, ()):
-        if key in params:
-            check_pathlike(key, params[key], workspace)
+    for dest in WORKSPACE_DESTS:  # the job's workspace is the server's, never a param
+        if dest in params:
+            raise JobParamsError(f"{dest} is set by the server, leave it out")
+    given = dict(params)
     argv: list[str] = []
     for action in positional:
         if action.dest in WORKSPACE_DESTS:
-            if action.dest in params:
-                raise JobParamsError(f"{action.dest} is set by the server, leave it out")
             argv.append(str(workspace.root))
         elif action.dest in params:
             argv.extend(_strings(params.pop(action.dest)))
@@ -125,15 +126,26 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
         check_file_names(parsed)  # the CLI's own check (viewer.cli), so both refuse alike
     except InvalidNameError as e:
         raise JobParamsError(str(e)) from None
+    names = {a.dest for a in parser._actions if isinstance(a.type, type)
+             and issubclass(a.type, FileName)}  # the name rule said why already
+    for key, value in given.items():
+        if key not in names:
+            check_pathlike(key, value, workspace, names_too=key in PATHLIKE.get(kind, ()))
     check_paths(parser, parsed, workspace)
     return argv
 
 
-def check_pathlike(key: str, value: Any, workspace: Workspace) -> None:
-    """A name, or a path that stays inside the workspace (`runs/a.h5`, not `/etc/x.h5`)."""
+def check_pathlike(key: str, value: Any, workspace: Workspace, *, names_too: bool = True) -> None:
+    """A name, or a path that stays inside the workspace (`runs/a.h5`, not `/etc/x.h5`).
+
+    Any param's value that holds a separator or starts with `~` is a path, whatever option
+    takes it, so an option added later cannot open a way out; for the options that take a run
+    or model by name or path (`names_too`, PATHLIKE) a leading `.` (`../x.h5`) is one as well.
+    """
+    leading = (".", "~") if names_too else ("~",)
     for v in value if isinstance(value, list) else [value]:
         text = str(v)
-        if "/" in text or "\\" in text or text.startswith((".", "~")):
+        if "/" in text or "\\" in text or text.startswith(leading):
             try:
                 workspace.resolve(text)
             except OutsideWorkspaceError as e:

@@ -14,7 +14,7 @@ import sys
 import time
 from typing import Any
 
-from viewer.progress import EVENTS_ENV, report
+from viewer.progress import EVENTS_ENV, report, report_written
 
 _open_bars: list[Any] = []  # tqdm bars, outermost first
 _last_report = [0.0]
@@ -88,6 +88,43 @@ def _install_tqdm_hook() -> None:
         pass
 
 
+WRITE_FLAGS = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_TRUNC
+WRITE_EVENTS = ("os.rename", "shutil.copyfile", "shutil.copytree", "os.link")  # (src, dst, ...)
+
+
+def _written_path(event: str, args: tuple[Any, ...]) -> Any:
+    """The path an audit event writes to, or None when it writes nothing."""
+    if event == "open" and len(args) >= 3:
+        path, mode, flags = args[:3]
+        writes = (isinstance(flags, int) and flags & WRITE_FLAGS) or (
+            isinstance(mode, str) and any(c in mode for c in "wax+"))
+        return path if writes else None
+    if event in WRITE_EVENTS and len(args) >= 2:  # os.replace raises os.rename's event
+        return args[1]
+    return None
+
+
+def record_writes() -> set[str]:
+    """Every file this process opens for writing or renames or copies into place, absolute.
+
+    An audit hook (PEP 578) sees the command's own writes and nothing else, so the server
+    names in a job's result only the files this job made: another job writing beside it at
+    the same time (an export beside a training) is never counted as this one's.
+    """
+    written: set[str] = set()
+
+    def hook(event: str, args: tuple[Any, ...]) -> None:
+        path = _written_path(event, args)
+        if isinstance(path, (str, bytes, os.PathLike)):
+            try:
+                written.add(os.path.abspath(os.fsdecode(path)))
+            except (TypeError, ValueError):
+                pass
+
+    sys.addaudithook(hook)
+    return written
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m viewer.job_worker")
     parser.add_argument("--events", required=True, help="JSON-lines file for progress events")
@@ -99,8 +136,11 @@ def main(argv: list[str] | None = None) -> int:
     from viewer.cli import main as cli_main
 
     print(f"$ multinet-view {' '.join(command)}", file=sys.stderr, flush=True)
+    written = record_writes()
     code = cli_main(command)
+    mine = sorted(p for p in written if os.path.isfile(p))
     report(1.0 if code == 0 else None, "done" if code == 0 else f"exit code {code}")
+    report_written(mine)
     return code
 
 

@@ -74,6 +74,7 @@ class Job:
     cancel_at: float | None = field(default=None, repr=False)
     events_offset: int = field(default=0, repr=False)
     before: set[str] = field(default_factory=set, repr=False)
+    written: set[str] = field(default_factory=set, repr=False)  # what its worker wrote, absolute
 
     def public(self) -> dict[str, Any]:
         keys = (
@@ -95,7 +96,7 @@ class Job:
 
     def record(self) -> dict[str, Any]:
         """What job.json keeps: everything but the live process and the monitor's bookkeeping."""
-        skip = ("proc", "cancel_at", "events_offset", "before")
+        skip = ("proc", "cancel_at", "events_offset", "before", "written")
         return {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in skip}
 
 
@@ -323,6 +324,8 @@ class JobManager:
                 job.message = str(event["message"])[:500]
             if isinstance(event.get("result"), dict):
                 job.result = {**(job.result or {}), **event["result"]}
+            if isinstance(event.get("written"), list):
+                job.written.update(str(p) for p in event["written"])
         self._touch(job)
 
     def _finish(
@@ -334,8 +337,8 @@ class JobManager:
         job.message, job.finished, job.proc = message, _now(), None
         if job.state == "succeeded":
             job.progress = 1.0
-            new = sorted(_outputs(self.workspace) - job.before)
-            job.result = {**(job.result or {}), "files": new}
+            new = (_outputs(self.workspace) - job.before) & _relative(self.workspace, job.written)
+            job.result = {**(job.result or {}), "files": sorted(new)}
         else:
             job.log_tail = _tail(self._folder(job) / "log.txt")
         self._save(job)
@@ -375,6 +378,14 @@ def _outputs(workspace: Workspace) -> set[str]:
             if p.is_file() and not p.name.startswith("."):
                 found.add(p.relative_to(workspace.root).as_posix())
     return found
+
+
+def _relative(workspace: Workspace, written: set[str]) -> set[str]:
+    """The files a worker wrote, as `_outputs` names them: only this job's files are its result
+    (a diff of the folders alone would claim what another job wrote meanwhile)."""
+    root = str(workspace.root)
+    return {os.path.relpath(p, root).replace(os.sep, "/") for p in written
+            if os.path.commonpath([root, p]) == root}
 
 
 def _tail(path: Path, lines: int = LOG_TAIL_LINES) -> str:

@@ -34,9 +34,20 @@ def report(progress: float | None = None, message: str | None = None, **result: 
         event["message"] = str(message)
     if result:
         event["result"] = result
+    _write(path, event)
+
+
+def report_written(paths: list[str]) -> None:
+    """Tell the server which files this job wrote (viewer.job_worker records them)."""
+    path = os.environ.get(EVENTS_ENV)
+    if path:
+        _write(path, {"t": time.time(), "written": paths})
+
+
+def _write(path: str, event: dict[str, Any]) -> None:
     line = json.dumps(event, default=str) + "\n"
     with _lock, open(path, "a") as fh:  # one write of one line: the reader never sees half
         fh.write(line)
 
 
-__all__ = ["EVENTS_ENV", "report"]
+__all__ = ["EVENTS_ENV", "report", "report_written"]

@@ -166,9 +166,10 @@ class Workspace:
         Absolute paths, `..` components and symlinks that lead out are refused.
         """
         p = Path(relative)
-        if p.is_absolute() or ".." in p.parts or "\x00" in relative:
-            raise OutsideWorkspaceError(
-                f"{relative!r}: give a path relative to the workspace, without '..'"
+        if p.is_absolute() or ".." in p.parts or "\x00" in relative or relative.startswith("~"):
+            raise OutsideWorkspaceError(  # `~` too: a command may expand it to a home folder
+                f"{relative!r} is outside the workspace: give a path relative to it, "
+                "without '..' or '~'"
             )
         full = self.root / p
         if not self.inside(full):
