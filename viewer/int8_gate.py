@@ -50,7 +50,11 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def _lowest_priority() -> None:
+def _gate_worker(server_pid: int) -> None:
+    """The gate's worker starts at the lowest CPU priority, and dies with the server."""
+    from viewer.parent_death import die_with_parent
+
+    die_with_parent(server_pid)  # the server's group is not its own: it ends only itself
     try:
         os.nice(19)
     except OSError:
@@ -154,7 +158,8 @@ class Int8Gates:
                 return
             if self._pool is None:
                 self._pool = ProcessPoolExecutor(1, mp_context=get_context("spawn"),
-                                                 initializer=_lowest_priority)
+                                                 initializer=_gate_worker,
+                                                 initargs=(os.getpid(),))
             runs = sorted(self.workspace.run_index().values())
             future = self._pool.submit(_prepare, info, runs, config,
                                        self.folder(info.name, stamp), self.tolerance)

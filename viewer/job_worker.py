@@ -3,6 +3,7 @@
 `python -m viewer.job_worker --events FILE -- COMMAND ARGS...` sets `MULTINET_VIEW_EVENTS`, makes
 every tqdm bar report to it (the outermost bar sets the progress, an inner bar refines it), and
 runs the command as the CLI would. Output goes to the job's log; the exit code is the command's.
+It dies with the server that started it, its whole process group with it (viewer.parent_death).
 """
 
 from __future__ import annotations
@@ -14,11 +15,13 @@ import sys
 import time
 from typing import Any
 
+from viewer.parent_death import die_with_parent
 from viewer.progress import EVENTS_ENV, report, report_written
 
 _open_bars: list[Any] = []  # tqdm bars, outermost first
 _last_report = [0.0]
 REPORT_EVERY_S = 0.25
+SERVER_PID_ENV = "MULTINET_VIEW_SERVER_PID"  # the server that started this worker
 
 
 def _fraction(bar: Any) -> float | None:
@@ -132,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     os.environ[EVENTS_ENV] = args.events
+    server = os.environ.pop(SERVER_PID_ENV, "")
+    if server.isdigit():  # started by a server: die with it, whatever way it ends
+        die_with_parent(int(server), group=True, pdeathsig=True)
     _install_tqdm_hook()
     from viewer.cli import main as cli_main
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from viewer.job_args import build_argv
+from viewer.job_worker import SERVER_PID_ENV
 from viewer.workspace import Workspace
 
 TRAINING_KINDS = ("sample", "train", "experiment", "evaluate", "dagger")  # CPU-heavy: one at a time
@@ -164,13 +165,26 @@ class JobManager:
             except (OSError, ValueError, TypeError):
                 continue
             if job.state not in FINAL:
-                job.state, job.message = (
-                    "failed",
-                    "the server stopped while this job was queued or running",
-                )
+                job.state, job.message = "failed", self._reconcile(job)
                 job.finished = job.finished or _now()
+                job.log_tail = _tail(self._folder(job) / "log.txt")
                 self._save(job)
             self._jobs[job.id] = job
+
+    def _reconcile(self, job: Job) -> str:
+        """Why a job an earlier server left unfinished failed, after ending its worker if it
+        still runs (it would go on writing beside the new server's jobs, outside the limit of
+        trainings). Its half-written files are `.tmp`/`.partial` names, never listed, and
+        `serve` clears them (Workspace.remove_leftovers)."""
+        if job.state == "queued" or job.pid is None:
+            return "the server stopped while this job was queued; submit it again"
+        if _is_worker(job.pid, self._folder(job)):
+            _signal_group(job, signal.SIGKILL)
+            _wait_gone(job.pid)
+            return (f"the server stopped while this job was running; its worker (pid {job.pid})"
+                    " still ran and was stopped when the server started again")
+        return ("the server stopped while this job was running; its worker is gone "
+                "(it ended with the server)")
 
     # ---- the public API ---------------------------------------------------------------------
 
@@ -255,7 +269,7 @@ class JobManager:
     def _launch(self, job: Job) -> None:
         folder = self._folder(job)
         job.before = _outputs(self.workspace)
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{SERVER_PID_ENV: str(os.getpid())})
         cmd = [
             sys.executable,
             "-m",
@@ -368,6 +382,29 @@ def _signal_group(job: Job, sig: int) -> None:
         os.killpg(job.pid, sig)  # start_new_session made the child its group's leader
     except (ProcessLookupError, PermissionError):
         pass
+
+
+def _is_worker(pid: int, folder: Path) -> bool:
+    """True when `pid` is the job worker of the job in `folder` (not a process that reuses
+    the id): its command line names the job's events file."""
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return False
+    return b"viewer.job_worker" in cmdline and str(folder / "events.jsonl").encode() in cmdline
+
+
+def _wait_gone(pid: int, timeout: float = KILL_AFTER_S) -> None:
+    """Until the process is gone or a zombie (another process, long gone, is its parent)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return
+        if state == "Z":
+            return
+        time.sleep(0.05)
 
 
 def _outputs(workspace: Workspace) -> set[str]:
