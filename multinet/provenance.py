@@ -81,3 +81,23 @@ def changed_runs(recorded: Mapping, current: Mapping[str, str | None]) -> list[s
         if current.get(str(entry.get("run_id"))) != entry.get("digest"):
             out.append(str(entry.get("run", entry.get("run_id"))))
     return out
+
+
+def trained_runs(meta: Mapping, paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """Those of `paths` (readable runs) that a checkpoint's provenance says it trained on.
+
+    Matched by run id (a copied or renamed file is the same run); empty when the checkpoint
+    records no runs (trained before provenance) or none of them is here. The int8 gate
+    calibrates and checks a model on the runs of its own split, not on unrelated ones.
+    """
+    provenance = meta.get("provenance") if isinstance(meta, Mapping) else None
+    entries = provenance.get("runs", []) if isinstance(provenance, Mapping) else []
+    ids = {str(e.get("run_id")) for e in entries if isinstance(e, Mapping) and e.get("run_id")}
+    if not ids:
+        return []
+    found = []
+    for path in map(Path, paths):
+        with Run(path) as run:
+            if str(run.run_id) in ids:
+                found.append(path)
+    return found

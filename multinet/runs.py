@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 import uuid
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import cached_property
@@ -608,6 +608,28 @@ def list_runs(folder: str | os.PathLike[str]) -> list[Path]:
     return sorted(p for p in root.rglob(f"*{RUN_SUFFIX}") if not p.name.startswith("."))
 
 
+def readable_runs(
+    paths: Sequence[str | os.PathLike[str]],
+) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """The run files the reader opens, and the others with the reason each is refused.
+
+    Workspace-wide work (train with no --runs, evaluate, experiment, the int8 gate) skips a bad
+    run with its reason instead of stopping on it: one stranger's file must not block the rest.
+    The check is the reader's own (`Run`: the layout from metadata), so it costs no frames.
+    """
+    good: list[Path] = []
+    bad: list[tuple[Path, str]] = []
+    for path in map(Path, paths):
+        try:
+            Run(path).close()
+        except RunFormatError as e:
+            reason = str(e)
+            bad.append((path, reason.removeprefix(f"{path}: ")))
+        else:
+            good.append(path)
+    return good, bad
+
+
 __all__ = [
     "CAMERAS",
     "FORMAT_NAME",
@@ -619,4 +641,5 @@ __all__ = [
     "decode_jpeg",
     "encode_jpeg",
     "list_runs",
+    "readable_runs",
 ]

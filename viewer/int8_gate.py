@@ -70,12 +70,25 @@ def _prepare(info: Any, runs: list[Path], config: Any, folder: Path,
 
     torch.set_num_threads(1)
     try:
-        result = prepare_int8(info, runs, config, folder / MODEL_FILE, tolerance)
+        result = prepare_int8(info, own_runs(info, runs), config, folder / MODEL_FILE, tolerance)
     except (QuantizeError, ValueError, OSError, RuntimeError) as e:
         result = GateResult(False, f"int8 could not be prepared, fp32 predicts: {e}", 0, 0,
                             0.0, float("nan"))
     write_gate(folder / GATE_FILE, result)
     return result.to_dict()
+
+
+def own_runs(info: Any, runs: list[Path]) -> list[Path]:
+    """The readable runs the model trained on (its own split), else every readable run.
+
+    A bad run in the workspace is skipped, not the gate's end; a run the model never saw does
+    not decide its gate when the model's own runs are here.
+    """
+    from multinet.provenance import trained_runs
+    from multinet.runs import readable_runs
+
+    good, _ = readable_runs(runs)
+    return trained_runs(info.meta, good) or good
 
 
 class Int8Gates:

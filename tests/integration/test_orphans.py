@@ -61,7 +61,6 @@ def _gate_worker(server: Server) -> psutil.Process | None:
     return None
 
 
-
 @pytest.fixture
 def ws(tmp_path: Path) -> Path:
     return make_workspace(tmp_path / "workspace")

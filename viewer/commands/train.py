@@ -11,6 +11,7 @@ epoch's losses go to the job's `result.history` (viewer.progress). Under torchru
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -85,7 +86,7 @@ def workspace_runs(workspace: Path, names: Sequence[str] | None = None) -> list[
     if not runs:
         raise CommandError(f"no run files (*.h5) in {folder}; record or simulate some first")
     if not names:
-        return runs
+        return _skip_unreadable(runs, folder)
     index = {SUBFOLDER_JOIN.join(p.relative_to(folder).with_suffix("").parts): p for p in runs}
     unknown = [n for n in names if n not in index]
     if unknown:
@@ -93,6 +94,21 @@ def workspace_runs(workspace: Path, names: Sequence[str] | None = None) -> list[
         shown = ", ".join(known[:12]) + (f" (+{len(known) - 12} more)" if len(known) > 12 else "")
         raise CommandError(f"--runs: no run named {unknown[0]!r} in {folder}; runs: {shown}")
     return [index[n] for n in dict.fromkeys(names)]
+
+
+def _skip_unreadable(runs: list[Path], folder: Path) -> list[Path]:
+    """All the workspace's runs but those the reader refuses, each skipped with one line.
+
+    Runs named with --runs are not skipped: a run a person asked for and cannot have is an error.
+    """
+    from multinet.runs import readable_runs
+
+    good, bad = readable_runs(runs)
+    for path, reason in bad:
+        print(f"multinet-view: skipped {path.relative_to(folder)}: {reason}", file=sys.stderr)
+    if not good:
+        raise CommandError(f"no readable run files in {folder} (all {len(bad)} were skipped)")
+    return good
 
 
 def train_config_from(args: argparse.Namespace, **fields: object):  # noqa: ANN201
