@@ -8,6 +8,7 @@ memory only for what is looked at. `validate` lists every problem a run file has
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import uuid
@@ -45,6 +46,7 @@ from multinet.run_layout import (
 )
 
 RUN_SUFFIX = ".h5"
+DIGEST_FRAMES = 32  # frames per camera read into a run's content digest
 MAX_EXTRA_BYTES = 256 << 20  # an extra dataset (world geometry, GPS) loaded whole
 Encoding = Literal["jpeg", "raw"]
 Camera = Literal["left", "right"]
@@ -477,6 +479,35 @@ class Run:
     @property
     def frame_rate(self) -> float:
         return float(self.attrs["frame_rate"])
+
+    @cached_property
+    def content_digest(self) -> str:
+        """A digest of what this run holds, for the keys of caches computed from it.
+
+        A cache copied with a workspace (`.cache/`) is used only for the bytes it was computed
+        from: the run id, names, sizes and times can all be the same for other bytes. Hashed:
+        the root attributes, every signal and mode, the cameras' offsets (so any frame whose
+        length differs) and DIGEST_FRAMES frames per camera spread over the run, read whole;
+        on a 5,400-frame sample run this costs a few milliseconds, once per open run.
+        """
+        h = hashlib.sha256(b"multinet-run-digest/1/")
+        h.update(json.dumps(self.attrs, sort_keys=True, default=str).encode())
+        for key in ("camera/timestamp", "control/steer", "control/motor", "mode/behavioral",
+                    "mode/operation"):
+            h.update(np.ascontiguousarray(self._signal(key)).tobytes())
+        sample = np.unique(np.linspace(0, max(self._n - 1, 0), DIGEST_FRAMES).astype(int))
+        for camera in CAMERAS:
+            if self.encoding == "jpeg":
+                off = self._load_offsets(camera)
+                h.update(np.ascontiguousarray(off).tobytes())
+                stream = self._ds(f"camera/{camera}")
+                for i in sample if self._n else ():
+                    h.update(stream[off[i]: off[i + 1]].tobytes())
+            else:
+                frames = self._ds(f"camera/{camera}")
+                for i in sample if self._n else ():
+                    h.update(np.ascontiguousarray(frames[i]).tobytes())
+        return h.hexdigest()[:24]
 
     def _signal(self, key: str) -> np.ndarray:
         arr = self._file()[key][...]

@@ -7,10 +7,11 @@ background thread and gets "computing" with the progress, later ones the cached 
 failure is kept with its reason under the same key; results also go atomically to
 `WORKSPACE/.cache/counterfactuals/`, so a restarted server does not recompute.
 
-The key is (model, the checkpoint files' stamp, run id). Unlike predictions, the labels digest
-is not part of it: every mode is predicted whatever the labels say, so a label edit changes
-which path is the recorded (effective) one, read from the labels at answer time, and nothing
-that was computed. A single moment (three forward passes, about 30 ms) is computed on the spot.
+The key is (model, the checkpoint files' content stamp, the run's content digest). Unlike
+predictions, the labels digest is not part of it: every mode is predicted whatever the labels
+say, so a label edit changes which path is the recorded (effective) one, read from the labels at
+answer time, and nothing that was computed. A single moment (three forward passes, about 30 ms)
+is computed on the spot.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ class LiveCounterfactuals:
     def run(self, model: str, entry: OpenRun) -> RunCounterfactuals | Pending | Failed:
         """Ready counterfactuals, Pending with progress, or Failed (why), as `run_predictions`."""
         predictor, stamp = self.live.predictor(model)
-        key = (model, stamp, entry.run.run_id)
+        key = (model, stamp, entry.run.content_digest)
         with self._lock:
             ready = self._ready.get(key)
             if ready is not None:
@@ -112,8 +113,9 @@ class LiveCounterfactuals:
         return failed
 
     def _cache_file(self, key: tuple[str, ...]) -> Path:
-        model, stamp, run_id = key
-        return self.live.workspace.cache / "counterfactuals" / f"{model}-{stamp}" / f"{run_id}.npy"
+        model, stamp, run_digest = key  # the run's content digest (multinet.runs.Run)
+        folder = self.live.workspace.cache / "counterfactuals" / f"{model}-{stamp}"
+        return folder / f"{run_digest}.npy"
 
     def _compute(self, key: tuple[str, ...], predictor: Any, entry: OpenRun, stride: int,
                  geo: RunGeometry, pending: Pending) -> None:
@@ -169,7 +171,7 @@ class LiveCounterfactuals:
 
         predictor, stamp = self.live.predictor(model)
         with self._lock:
-            ready = self._ready.get((model, stamp, entry.run.run_id))
+            ready = self._ready.get((model, stamp, entry.run.content_digest))
         if ready is not None:
             return ready.values[frame]
         x = torch.empty((1, *INPUT_SHAPE))  # (1, 12, 94, 168)

@@ -1,6 +1,6 @@
 """Which engine predicts for a model: its int8 file when it passed the gate, else fp32, and why.
 
-Per checkpoint stamp (the model files' names, sizes and times), once: the model is quantized,
+Per checkpoint stamp (the model files' names and a digest of their bytes), once: the model is quantized,
 calibrated on the workspace's runs and gated (`multinet.quantize.prepare_int8`) in a child
 process at the lowest CPU priority, so it never slows what a person asked for. The result
 (gate.json, and model.int8.onnx when it passed) is cached under

@@ -2,12 +2,12 @@
 
 A request for a run's predictions never waits on the network: the first one queues the run on a
 background thread and gets "computing" with the progress; later ones get the cached result. The
-cache key is (model, the checkpoint files' stamps, run_id, a digest of the effective behavioral
-modes and exclusions), since the mode is an input and exclusions move the split: relabelling a
-run makes new predictions, undoing finds the old ones again. The values themselves (the queue's
-job and `WORKSPACE/.cache/predictions/`, atomic) are keyed by the modes alone: an exclusion
-rescores them, it does not predict again, and a restarted server does not recompute. A single
-moment is cheap (about 10 ms) and is computed on the spot.
+cache key is (model, a digest of the checkpoint files' bytes, the run's content digest, a digest
+of the effective behavioral modes and exclusions), since the mode is an input and exclusions
+move the split: relabelling a run makes new predictions, undoing finds the old ones again. The
+values themselves (the queue's job and `WORKSPACE/.cache/predictions/`, atomic) are keyed by the
+modes alone: an exclusion rescores them, it does not predict again, and a restarted server does
+not recompute. A single moment is cheap (about 10 ms) and is computed on the spot.
 
 What a prediction means is `multinet.predict`'s: the run's labels reach the model through its
 mode map, prediction k of moment t belongs to frame t + (k+1) * stride, and the per-frame
@@ -95,12 +95,42 @@ class Failed:
 Ready = RunPrediction  # a model's predictions of a run, aligned and scored (multinet.predict)
 
 
+_DIGESTS: dict[tuple[str, int, int, int, int], str] = {}  # a file's stat -> its bytes' digest
+_DIGESTS_LOCK = threading.Lock()
+
+
+def _file_digest(path: Path) -> str:
+    """sha256 of a checkpoint file's bytes, hashed once per file version in this process.
+
+    The memo's key holds the inode and ctime, which no copy keeps (cp -p and tar keep name,
+    size and mtime): a file replaced by other bytes is hashed again. A checkpoint is a few MB,
+    about 5 ms to hash.
+    """
+    st = path.stat()
+    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns)
+    with _DIGESTS_LOCK:
+        known = _DIGESTS.get(key)
+    if known is None:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        known = h.hexdigest()
+        with _DIGESTS_LOCK:
+            _DIGESTS[key] = known
+    return known
+
+
 def _stamp(paths: list[Path]) -> str:
-    h = hashlib.sha1()
+    """The model files' stamp in cache keys: their names and a digest of their bytes.
+
+    Caches on disk (predictions, counterfactuals, int8 gates) travel with a copied workspace;
+    keyed by content they are used only for the checkpoint bytes they were computed from.
+    """
+    h = hashlib.sha256()
     for p in paths:
-        st = p.stat()
-        h.update(f"{p.name}:{st.st_size}:{st.st_mtime_ns};".encode())
-    return h.hexdigest()[:12]
+        h.update(f"{p.name}:{_file_digest(p)};".encode())
+    return h.hexdigest()[:16]
 
 
 class LiveModels:
@@ -246,8 +276,8 @@ class LiveModels:
         """
         predict, stamp, _ = self.backend(model)
         state = entry.label_state()
-        key = (model, stamp, entry.run.run_id, state.digest)
-        values_key = (model, stamp, entry.run.run_id, state.modes_digest)
+        key = (model, stamp, entry.run.content_digest, state.digest)
+        values_key = (model, stamp, entry.run.content_digest, state.modes_digest)
         with self._lock:
             ready = self._ready.get(key)
             if ready is not None:
@@ -326,7 +356,7 @@ class LiveModels:
                 entry = self.store.get(run)
                 _, stamp, _ = self.backend(model)
                 state = entry.label_state()
-                key = (model, stamp, entry.run.run_id, state.digest)
+                key = (model, stamp, entry.run.content_digest, state.digest)
                 with self._lock:
                     known = key in self._ready or key in self._failed
                 if known or self._cache_file(key[:3] + (state.modes_digest,)).exists():
@@ -362,9 +392,9 @@ class LiveModels:
 
     def _cache_file(self, values_key: tuple[str, ...]) -> Path:
         """The values on disk: keyed by the modes alone, as exclusions do not change them."""
-        model, stamp, run_id, modes_digest = values_key
+        model, stamp, run_digest, modes_digest = values_key
         folder = self.workspace.cache / "predictions" / f"{model}-{stamp}"
-        return folder / f"{run_id}-{modes_digest}.npy"
+        return folder / f"{run_digest}-{modes_digest}.npy"
 
     # ---- one moment ---------------------------------------------------------------------
 
@@ -373,7 +403,7 @@ class LiveModels:
         predictor, stamp, _ = self.backend(model)
         state = entry.label_state()
         with self._lock:
-            ready = self._ready.get((model, stamp, entry.run.run_id, state.digest))
+            ready = self._ready.get((model, stamp, entry.run.content_digest, state.digest))
         if ready is not None:
             return ready.values[frame]
         import torch
