@@ -1,12 +1,12 @@
 """Which engine predicts for a model: its int8 file when it passed the gate, else fp32, and why.
 
-Per checkpoint stamp (the model files' names and a digest of their bytes), once: the model is quantized,
-calibrated on the workspace's runs and gated (`multinet.quantize.prepare_int8`) in a child
-process at the lowest CPU priority, so it never slows what a person asked for. The result
-(gate.json, and model.int8.onnx when it passed) is cached under
-`WORKSPACE/.cache/int8/<model>-<stamp>-<tolerance>/`, so a restarted server only loads it.
-Until the result is in, and whenever it failed, fp32 PyTorch predicts; the model card says
-which and why.
+Per checkpoint stamp (the model files' names and a digest of their bytes), once: the model is
+quantized, calibrated on the readable runs it trained on and gated
+(`multinet.quantize.prepare_int8`) in a child process at the lowest CPU priority, so it never
+slows what a person asked for. The result (gate.json, and model.int8.onnx when it passed) is
+cached under `WORKSPACE/.cache/int8/<model>-<stamp>-<tolerance>/`, so a restarted server only
+loads it. Until the result is in, and whenever it failed, fp32 PyTorch predicts; the model card
+says which and why.
 """
 
 from __future__ import annotations
