@@ -9,6 +9,7 @@ data, so the check costs the same for a 10-frame and a 10-hour run, and a file t
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -324,4 +325,38 @@ __all__ = [
     "mode_names",
     "offset_problems",
     "root_attrs",
+    "value_problems",
 ]
+
+
+def _first(mask: np.ndarray) -> str:
+    idx = np.flatnonzero(mask)
+    return f"{idx.size} frame(s), first at frame {idx[0]}"
+
+
+def value_problems(
+    key: str, values: np.ndarray, names: Mapping[str, tuple[str, ...]]
+) -> list[str]:
+    """What is wrong with a signal's values (NaN, order, range, mode indices): the one check
+    `validate` and the runs list (`Run.value_problems`) share, so no run lists as readable
+    that `validate` rejects for its signals."""
+    problems = []
+    if values.dtype.kind == "f" and np.isnan(values).any():
+        problems.append(f"/{key}: NaN in {_first(np.isnan(values))}")
+    if key == "camera/timestamp" and values.size > 1:
+        bad = ~(np.diff(values) > 0)
+        if bad.any():
+            problems.append(f"/{key}: timestamps not strictly increasing in {_first(bad)}")
+    if key.startswith("control/"):
+        out = (values < 0) | (values > 1)
+        if out.any():
+            problems.append(
+                f"/{key}: values outside [0, 1] in {_first(out)} "
+                f"(range seen {np.nanmin(values):.3f}..{np.nanmax(values):.3f})"
+            )
+    if key in names:  # the modes' names (Layout.names)
+        n = len(names[key])
+        out = values >= n
+        if out.any():
+            problems.append(f"/{key}: mode index >= {n} (the number of names) in {_first(out)}")
+    return problems

@@ -43,9 +43,13 @@ from multinet.run_layout import (
     decoded_attr,
     max_jpeg_bytes,
     offset_problems,
+    value_problems,
 )
 
 RUN_SUFFIX = ".h5"
+SIGNAL_PROPERTIES = {"camera/timestamp": "timestamps", "control/steer": "steer",
+                     "control/motor": "motor", "mode/behavioral": "behavioral",
+                     "mode/operation": "operation"}  # dataset -> the Run property that reads it
 DIGEST_FRAMES = 32  # frames per camera read into a run's content digest
 MAX_EXTRA_BYTES = 256 << 20  # an extra dataset (world geometry, GPS) loaded whole
 Encoding = Literal["jpeg", "raw"]
@@ -439,6 +443,18 @@ class Run:
         self.operation_names: tuple[str, ...] = layout.names["mode/operation"]
         self._offsets: dict[str, np.ndarray] = {}
         self._n = layout.n_frames
+
+    def value_problems(self) -> list[str]:
+        """What `validate` finds wrong with the signals' values (NaN, order, range, mode
+        indices): the one check both share (multinet.run_layout.value_problems). The reader
+        itself stays lenient (health reports what it can of such a run); the runs list calls a
+        run with any of them unreadable, as `validate` does."""
+        names = {"mode/behavioral": self.behavioral_names,
+                 "mode/operation": self.operation_names}
+        problems: list[str] = []
+        for key, prop in SIGNAL_PROPERTIES.items():
+            problems += value_problems(key, getattr(self, prop), names)
+        return problems
 
     def _file(self) -> h5py.File:
         if self._f is None or self._pid != os.getpid():

@@ -16,7 +16,14 @@ import h5py
 import numpy as np
 import simplejpeg
 
-from multinet.run_layout import SIGNALS, Layout, check_layout, max_jpeg_bytes, offset_problems
+from multinet.run_layout import (
+    SIGNALS,
+    Layout,
+    check_layout,
+    max_jpeg_bytes,
+    offset_problems,
+    value_problems,
+)
 
 
 def validate(path: str | os.PathLike[str]) -> list[str]:
@@ -104,30 +111,5 @@ def _frames(key: str, mask: np.ndarray, what: str) -> str:
     return f"/{key}: {len(bad)} frame(s) {what} (frames {shown})"
 
 
-def _first(mask: np.ndarray) -> str:
-    idx = np.flatnonzero(mask)
-    return f"{idx.size} frame(s), first at frame {idx[0]}"
-
-
 def _check_values(key: str, ds: h5py.Dataset, layout: Layout) -> list[str]:
-    values = ds[...]
-    problems = []
-    if values.dtype.kind == "f" and np.isnan(values).any():
-        problems.append(f"/{key}: NaN in {_first(np.isnan(values))}")
-    if key == "camera/timestamp" and values.size > 1:
-        bad = ~(np.diff(values) > 0)
-        if bad.any():
-            problems.append(f"/{key}: timestamps not strictly increasing in {_first(bad)}")
-    if key.startswith("control/"):
-        out = (values < 0) | (values > 1)
-        if out.any():
-            problems.append(
-                f"/{key}: values outside [0, 1] in {_first(out)} "
-                f"(range seen {np.nanmin(values):.3f}..{np.nanmax(values):.3f})"
-            )
-    if key in layout.names:
-        n = len(layout.names[key])
-        out = values >= n
-        if out.any():
-            problems.append(f"/{key}: mode index >= {n} (the number of names) in {_first(out)}")
-    return problems
+    return value_problems(key, ds[...], layout.names)

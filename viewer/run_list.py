@@ -102,7 +102,12 @@ class RunList:
         if cached is not None and cached[0] == key:
             return cached[1]
         try:
-            public = run_public(self.store.get(name))
+            entry = self.store.get(name)
+            problems = entry.run.value_problems()  # validate's own check of the signals
+            public = run_public(entry) if not problems else unreadable(
+                name, f"not a valid run: {problems[0]}"
+                      f"{f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''}; "
+                      "`multinet-view validate` lists its problems")
         except (RunFormatError, ValueError, OSError, KeyError) as e:
             public = unreadable(name, str(e))
         with self._lock:

@@ -83,3 +83,37 @@ def test_a_run_with_the_same_id_and_other_frames_has_another_digest(tmp_path: Pa
         assert ra.content_digest != rb.content_digest
     with Run(a) as again:
         assert again.content_digest == Run(a).content_digest  # stable across opens
+
+
+def test_a_run_validate_rejects_does_not_list_as_readable(tmp_path: Path) -> None:
+    """NaN steering, timestamps that go back, a mode index past the names: `validate` rejects
+    each, and `GET /runs` lists each with its reason (one check, multinet/run_layout.py)."""
+    import subprocess
+    import sys
+
+    ws = make_workspace(tmp_path / "ws")
+    bad = {
+        "nan_steer": ("control/steer", np.array([0.5, np.nan, 0.5], np.float32), "NaN"),
+        "backwards": ("camera/timestamp", np.array([0.0, 0.2, 0.1]), "not strictly increasing"),
+        "mode_past": ("mode/behavioral", np.array([0, 7, 0], np.uint8), "mode index >= 3"),
+    }
+    for name, (key, values, _) in bad.items():
+        def edit(f, _folder, key=key, values=values):  # noqa: ANN001 - h5py File, Path
+            del f[key]
+            f[key] = values
+            if key == "mode/behavioral":
+                f[key].attrs["names"] = '["direct", "follow", "furtive"]'
+        write_plain(ws / "runs" / f"{name}.h5", n=3, edit=edit)
+    server = start_server(ws, "--no-rerun", "--no-viser")
+    try:
+        listed = {r["name"]: r for r in httpx.get(f"{server.url}/api/v1/runs", timeout=60).json()}
+    finally:
+        stop_server(server.proc)
+    for name, (_, _, reason) in bad.items():
+        done = subprocess.run([sys.executable, "-m", "viewer.cli", "validate",
+                               str(ws / "runs" / f"{name}.h5")], capture_output=True, text=True,
+                              timeout=120)
+        assert done.returncode == 2 and reason in done.stdout + done.stderr, done
+        assert listed[name].get("error"), listed[name]
+        assert reason in listed[name]["error"], listed[name]
+    assert not listed["expert"].get("error")
