@@ -8,10 +8,11 @@ memory only for what is looked at. `validate` lists every problem a run file has
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import uuid
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import cached_property
@@ -42,10 +43,15 @@ from multinet.run_layout import (
     decoded_attr,
     max_jpeg_bytes,
     offset_problems,
+    value_problems,
 )
 from multinet.safe_open import check_regular
 
 RUN_SUFFIX = ".h5"
+SIGNAL_PROPERTIES = {"camera/timestamp": "timestamps", "control/steer": "steer",
+                     "control/motor": "motor", "mode/behavioral": "behavioral",
+                     "mode/operation": "operation"}  # dataset -> the Run property that reads it
+DIGEST_FRAMES = 32  # frames per camera read into a run's content digest
 MAX_EXTRA_BYTES = 256 << 20  # an extra dataset (world geometry, GPS) loaded whole
 Encoding = Literal["jpeg", "raw"]
 Camera = Literal["left", "right"]
@@ -449,6 +455,18 @@ class Run:
         self._offsets: dict[str, np.ndarray] = {}
         self._n = layout.n_frames
 
+    def value_problems(self) -> list[str]:
+        """What `validate` finds wrong with the signals' values (NaN, order, range, mode
+        indices): the one check both share (multinet.run_layout.value_problems). The reader
+        itself stays lenient (health reports what it can of such a run); the runs list calls a
+        run with any of them unreadable, as `validate` does."""
+        names = {"mode/behavioral": self.behavioral_names,
+                 "mode/operation": self.operation_names}
+        problems: list[str] = []
+        for key, prop in SIGNAL_PROPERTIES.items():
+            problems += value_problems(key, getattr(self, prop), names)
+        return problems
+
     def _file(self) -> h5py.File:
         if self._f is None or self._pid != os.getpid():
             try:
@@ -489,6 +507,35 @@ class Run:
     @property
     def frame_rate(self) -> float:
         return float(self.attrs["frame_rate"])
+
+    @cached_property
+    def content_digest(self) -> str:
+        """A digest of what this run holds, for the keys of caches computed from it.
+
+        A cache copied with a workspace (`.cache/`) is used only for the bytes it was computed
+        from: the run id, names, sizes and times can all be the same for other bytes. Hashed:
+        the root attributes, every signal and mode, the cameras' offsets (so any frame whose
+        length differs) and DIGEST_FRAMES frames per camera spread over the run, read whole;
+        on a 5,400-frame sample run this costs a few milliseconds, once per open run.
+        """
+        h = hashlib.sha256(b"multinet-run-digest/1/")
+        h.update(json.dumps(self.attrs, sort_keys=True, default=str).encode())
+        for key in ("camera/timestamp", "control/steer", "control/motor", "mode/behavioral",
+                    "mode/operation"):
+            h.update(np.ascontiguousarray(self._signal(key)).tobytes())
+        sample = np.unique(np.linspace(0, max(self._n - 1, 0), DIGEST_FRAMES).astype(int))
+        for camera in CAMERAS:
+            if self.encoding == "jpeg":
+                off = self._load_offsets(camera)
+                h.update(np.ascontiguousarray(off).tobytes())
+                stream = self._ds(f"camera/{camera}")
+                for i in sample if self._n else ():
+                    h.update(stream[off[i]: off[i + 1]].tobytes())
+            else:
+                frames = self._ds(f"camera/{camera}")
+                for i in sample if self._n else ():
+                    h.update(np.ascontiguousarray(frames[i]).tobytes())
+        return h.hexdigest()[:24]
 
     def _signal(self, key: str) -> np.ndarray:
         arr = self._file()[key][...]
@@ -620,6 +667,28 @@ def list_runs(folder: str | os.PathLike[str]) -> list[Path]:
     return sorted(p for p in root.rglob(f"*{RUN_SUFFIX}") if not p.name.startswith("."))
 
 
+def readable_runs(
+    paths: Sequence[str | os.PathLike[str]],
+) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """The run files the reader opens, and the others with the reason each is refused.
+
+    Workspace-wide work (train with no --runs, evaluate, experiment, the int8 gate) skips a bad
+    run with its reason instead of stopping on it: one stranger's file must not block the rest.
+    The check is the reader's own (`Run`: the layout from metadata), so it costs no frames.
+    """
+    good: list[Path] = []
+    bad: list[tuple[Path, str]] = []
+    for path in map(Path, paths):
+        try:
+            Run(path).close()
+        except RunFormatError as e:
+            reason = str(e)
+            bad.append((path, reason.removeprefix(f"{path}: ")))
+        else:
+            good.append(path)
+    return good, bad
+
+
 __all__ = [
     "CAMERAS",
     "FORMAT_NAME",
@@ -631,4 +700,5 @@ __all__ = [
     "decode_jpeg",
     "encode_jpeg",
     "list_runs",
+    "readable_runs",
 ]

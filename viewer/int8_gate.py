@@ -1,12 +1,12 @@
 """Which engine predicts for a model: its int8 file when it passed the gate, else fp32, and why.
 
-Per checkpoint stamp (the model files' names, sizes and times), once: the model is quantized,
-calibrated on the workspace's runs and gated (`multinet.quantize.prepare_int8`) in a child
-process at the lowest CPU priority, so it never slows what a person asked for. The result
-(gate.json, and model.int8.onnx when it passed) is cached under
-`WORKSPACE/.cache/int8/<model>-<stamp>-<tolerance>/`, so a restarted server only loads it.
-Until the result is in, and whenever it failed, fp32 PyTorch predicts; the model card says
-which and why.
+Per checkpoint stamp (the model files' names and a digest of their bytes), once: the model is
+quantized, calibrated on the readable runs it trained on and gated
+(`multinet.quantize.prepare_int8`) in a child process at the lowest CPU priority, so it never
+slows what a person asked for. The result (gate.json, and model.int8.onnx when it passed) is
+cached under `WORKSPACE/.cache/int8/<model>-<stamp>-<tolerance>/`, so a restarted server only
+loads it. Until the result is in, and whenever it failed, fp32 PyTorch predicts; the model card
+says which and why.
 """
 
 from __future__ import annotations
@@ -50,7 +50,11 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def _lowest_priority() -> None:
+def _gate_worker(server_pid: int) -> None:
+    """The gate's worker starts at the lowest CPU priority, and dies with the server."""
+    from viewer.parent_death import die_with_parent
+
+    die_with_parent(server_pid)  # the server's group is not its own: it ends only itself
     try:
         os.nice(19)
     except OSError:
@@ -66,12 +70,25 @@ def _prepare(info: Any, runs: list[Path], config: Any, folder: Path,
 
     torch.set_num_threads(1)
     try:
-        result = prepare_int8(info, runs, config, folder / MODEL_FILE, tolerance)
+        result = prepare_int8(info, own_runs(info, runs), config, folder / MODEL_FILE, tolerance)
     except (QuantizeError, ValueError, OSError, RuntimeError) as e:
         result = GateResult(False, f"int8 could not be prepared, fp32 predicts: {e}", 0, 0,
                             0.0, float("nan"))
     write_gate(folder / GATE_FILE, result)
     return result.to_dict()
+
+
+def own_runs(info: Any, runs: list[Path]) -> list[Path]:
+    """The readable runs the model trained on (its own split), else every readable run.
+
+    A bad run in the workspace is skipped, not the gate's end; a run the model never saw does
+    not decide its gate when the model's own runs are here.
+    """
+    from multinet.provenance import trained_runs
+    from multinet.runs import readable_runs
+
+    good, _ = readable_runs(runs)
+    return trained_runs(info.meta, good) or good
 
 
 class Int8Gates:
@@ -154,7 +171,8 @@ class Int8Gates:
                 return
             if self._pool is None:
                 self._pool = ProcessPoolExecutor(1, mp_context=get_context("spawn"),
-                                                 initializer=_lowest_priority)
+                                                 initializer=_gate_worker,
+                                                 initargs=(os.getpid(),))
             runs = sorted(self.workspace.run_index().values())
             future = self._pool.submit(_prepare, info, runs, config,
                                        self.folder(info.name, stamp), self.tolerance)
