@@ -4,13 +4,15 @@ Validation loss is the MSE of the 10th steer and the 10th motor value only (outp
 the furthest prediction, the one that shows whether the net anticipates. Training loss is the
 MSE over all 20 outputs. Across trials (different seeds) we report the mean and a 95% confidence
 interval from Student's t distribution, and ΔLoss% = (MTL - MultiNet) / MultiNet x 100, so a
-positive ΔLoss% means MultiNet's loss is lower.
+positive ΔLoss% means MultiNet's loss is lower. The validation loss itself is written once, in
+`multinet.predict` (`squared_errors`, `ModeLosses`): the trainer, this module, experiments, the
+server's `/scores` and the review queue all sum it there.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +21,7 @@ from scipy import stats
 
 from multinet.checkpoints import ModelInfo, load_predictor
 from multinet.moments import MomentConfig, MomentDataset
-from multinet.predict import (  # noqa: F401 - delta_loss_percent is evaluate's too
+from multinet.predict import (  # noqa: F401 - delta_loss_percent, the 10th's indices: evaluate's
     MOTOR_10,
     STEER_10,
     ModeLosses,
@@ -33,61 +35,6 @@ from multinet.predict import (  # noqa: F401 - delta_loss_percent is evaluate's 
 def train_loss(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
     """MSE over all 20 outputs: (B, 20), (B, 20) -> scalar."""
     return torch.nn.functional.mse_loss(outputs, targets)
-
-
-def validation_errors(outputs: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-    """Per-moment squared error of the 10th steer and 10th motor, averaged: -> (B,)."""
-    idx = [STEER_10, MOTOR_10]
-    return (outputs[:, idx].float() - targets[:, idx].float()).pow(2).mean(1)  # (B,)
-
-
-class LossAccumulator:
-    """Sums validation errors per mode, so losses can be merged across batches and processes."""
-
-    def __init__(self, n_modes: int) -> None:
-        self.sums = torch.zeros(n_modes, dtype=torch.float64)
-        self.counts = torch.zeros(n_modes, dtype=torch.float64)
-
-    def add(self, errors: torch.Tensor, modes: torch.Tensor) -> None:
-        """errors (B,), modes (B,) int64."""
-        e = errors.detach().to("cpu", torch.float64)
-        m = modes.to("cpu", torch.int64)
-        self.sums.index_add_(0, m, e)
-        self.counts.index_add_(0, m, torch.ones_like(e))
-
-    def result(self, mode_names: Sequence[str]) -> dict:
-        """{"val_loss": overall, "val_loss_per_mode": {name: loss}, "val_count": {...}}.
-
-        Overall is the MSE over all validation moments (moment-weighted); a mode with no
-        validation moments reports None.
-        """
-        total = float(self.counts.sum())
-        per_mode = {
-            name: (float(self.sums[i] / self.counts[i]) if self.counts[i] > 0 else None)
-            for i, name in enumerate(mode_names)
-        }
-        return {
-            "val_loss": float(self.sums.sum()) / total if total else None,
-            "val_loss_per_mode": per_mode,
-            "val_count": {name: int(self.counts[i]) for i, name in enumerate(mode_names)},
-        }
-
-
-def validation_loss(
-    predict: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-    batches: Iterable[Mapping[str, torch.Tensor]],
-    mode_names: Sequence[str],
-) -> dict:
-    """Validation loss per mode and overall of `predict(images, mode_index) -> (B, 20)`.
-
-    batches are collated moments (dicts with images, mode_index, targets), e.g. a DataLoader
-    over MomentDataset(split="val"). A `Predictor` is a valid `predict`.
-    """
-    acc = LossAccumulator(len(mode_names))
-    for batch in batches:
-        out = predict(batch["images"], batch["mode_index"])  # (B, 20)
-        acc.add(validation_errors(out.cpu(), batch["targets"].cpu()), batch["mode_index"])
-    return acc.result(mode_names)
 
 
 def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
@@ -146,11 +93,5 @@ def evaluate_model(info: ModelInfo, runs: Sequence[Path], *, moments: MomentConf
         batch = dataset.batch(used[i:i + batch_size])
         own = mode_map(batch["mode_index"])  # (B,) the model's own mode order
         losses.add(squared_errors(predictor(batch["images"], own), batch["targets"]), own.numpy())
-    per_mode = losses.result()
-    overall = per_mode.pop("all")
     return {"name": info.name, "kind": info.kind, "epoch": info.meta.get("epoch"),
-            "split_fingerprint": dataset.fingerprint(), "val_loss": overall["loss"],
-            "val_loss_per_mode": {m: r["loss"] for m, r in per_mode.items()},
-            "val_count": {m: r["n"] for m, r in per_mode.items()},
-            "val_steer_per_mode": {m: r["steer"] for m, r in per_mode.items()},
-            "val_motor_per_mode": {m: r["motor"] for m, r in per_mode.items()}}
+            "split_fingerprint": dataset.fingerprint(), **losses.validation()}

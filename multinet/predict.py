@@ -285,6 +285,21 @@ class ModeLosses:
         out["all"] = _loss(self.sums.sum(0), int(self.counts.sum()))
         return out
 
+    def validation(self) -> dict:
+        """The paper's validation loss in the trainer's and evaluate's shape: {"val_loss",
+        "val_loss_per_mode", "val_count", "val_steer_per_mode", "val_motor_per_mode"}.
+
+        One shape for both, so a trainer's epoch record and `evaluate` of its checkpoint are
+        the same numbers; a mode with no moments reports None.
+        """
+        per_mode = self.result()
+        overall = per_mode.pop("all")
+        return {"val_loss": overall["loss"],
+                "val_loss_per_mode": {m: r["loss"] for m, r in per_mode.items()},
+                "val_count": {m: r["n"] for m, r in per_mode.items()},
+                "val_steer_per_mode": {m: r["steer"] for m, r in per_mode.items()},
+                "val_motor_per_mode": {m: r["motor"] for m, r in per_mode.items()}}
+
 
 def _loss(sums: np.ndarray, n: int) -> dict[str, float | int | None]:
     if n == 0:

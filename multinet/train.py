@@ -42,12 +42,12 @@ from multinet.distributed import (
     setup_distributed,
     teardown_distributed,
 )
-from multinet.evaluate import LossAccumulator, train_loss, validation_errors
+from multinet.evaluate import train_loss
 from multinet.links import LinkError, refuse_link
 from multinet.modes import BEHAVIORAL_NAMES
 from multinet.moments import MomentConfig, MomentDataset
 from multinet.nets import Head, Kind, NetConfig, build_net, count_parameters, mode_tensor
-from multinet.predict import ModeMap, ModeMapError
+from multinet.predict import ModeLosses, ModeMap, ModeMapError, squared_errors
 from multinet.provenance import snapshot
 from multinet.sampling import ModeBalancedBatchSampler
 
@@ -332,7 +332,7 @@ def train_step(member: Member, batch: dict, device: torch.device, config: TrainC
 def validate(members: list[Member], dataset: MomentDataset, config: TrainConfig,
              device: torch.device, dist: DistEnv, mode_map: ModeMap) -> dict:
     """Validation loss per mode and overall; MTL routes each moment to its mode's network."""
-    acc = LossAccumulator(len(config.mode_names))
+    acc = ModeLosses(config.mode_names)  # evaluate's sums: one validation loss
     for m in members:
         average_buffers(m.module, dist)
     used = torch.nonzero(mode_map(torch.as_tensor(dataset.behavioral)) >= 0).flatten().tolist()
@@ -351,9 +351,10 @@ def validate(members: list[Member], dataset: MomentDataset, config: TrainConfig,
                 rows = (mode_index == m.mode).to(device)  # (B,) bool
                 if bool(rows.any()):
                     out[rows] = m.module(images[rows], mode[rows]).float()  # (b, 20)
-        acc.add(validation_errors(out, targets), mode_index)
-    acc.sums, acc.counts = all_reduce_sum(acc.sums, dist), all_reduce_sum(acc.counts, dist)
-    return acc.result(config.mode_names)
+        acc.add(squared_errors(out, targets), mode_index.numpy())
+    acc.sums = all_reduce_sum(torch.from_numpy(acc.sums), dist).numpy()
+    acc.counts = all_reduce_sum(torch.from_numpy(acc.counts), dist).numpy()
+    return acc.validation()
 
 
 def state_path(config: TrainConfig) -> Path | None:

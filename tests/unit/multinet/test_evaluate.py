@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from multinet.evaluate import (
-    LossAccumulator,
     curve_ci,
     delta_loss_percent,
     intervals_overlap,
     mean_ci,
     train_loss,
-    validation_errors,
-    validation_loss,
 )
+from multinet.predict import ModeLosses, squared_errors
 
 
 def _tiny_batch() -> tuple[torch.Tensor, torch.Tensor]:
@@ -38,23 +37,27 @@ def test_train_loss_is_mse_over_all_20_outputs() -> None:
 def test_validation_error_uses_the_10th_steer_and_motor_only() -> None:
     outputs, targets = _tiny_batch()
     # moment 0: (1 + 9) / 2 = 5; moment 1: (0 + 1) / 2 = 0.5 (its 1st-steer error is ignored)
-    assert validation_errors(outputs, targets).tolist() == pytest.approx([5.0, 0.5])
+    assert squared_errors(outputs, targets).mean(axis=1).tolist() == pytest.approx([5.0, 0.5])
 
 
 def test_validation_loss_per_mode_and_overall() -> None:
     outputs, targets = _tiny_batch()
-    batch = {"images": torch.zeros(2, 1), "mode_index": torch.tensor([0, 2]), "targets": targets}
-    result = validation_loss(lambda images, modes: outputs, [batch, batch], ["a", "b", "c"])
+    acc = ModeLosses(("a", "b", "c"))
+    for _ in range(2):  # two batches, summed as the trainer and evaluate sum them
+        acc.add(squared_errors(outputs, targets), np.array([0, 2]))
+    result = acc.validation()
     assert result["val_loss_per_mode"] == {"a": 5.0, "b": None, "c": 0.5}
     assert result["val_loss"] == pytest.approx(2.75)
     assert result["val_count"] == {"a": 2, "b": 0, "c": 2}
+    assert result["val_steer_per_mode"] == {"a": 1.0, "b": None, "c": 0.0}
+    assert result["val_motor_per_mode"] == {"a": 9.0, "b": None, "c": 1.0}
 
 
-def test_accumulator_overall_is_moment_weighted() -> None:
-    acc = LossAccumulator(2)
-    acc.add(torch.tensor([1.0, 1.0, 1.0]), torch.tensor([0, 0, 0]))
-    acc.add(torch.tensor([4.0]), torch.tensor([1]))
-    r = acc.result(["x", "y"])
+def test_validation_overall_is_moment_weighted() -> None:
+    acc = ModeLosses(("x", "y"))
+    acc.add(np.full((3, 2), 1.0), np.array([0, 0, 0]))
+    acc.add(np.full((1, 2), 4.0), np.array([1]))
+    r = acc.validation()
     assert r["val_loss"] == pytest.approx(7 / 4)
     assert r["val_loss_per_mode"] == {"x": 1.0, "y": 4.0}
 

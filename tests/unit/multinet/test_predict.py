@@ -11,7 +11,6 @@ import pytest
 import torch
 
 from multinet.checkpoints import Predictor
-from multinet.evaluate import validation_errors
 from multinet.moment_images import MomentImages
 from multinet.moments import MomentConfig, MomentDataset
 from multinet.nets import NetConfig, build_net
@@ -32,7 +31,6 @@ from multinet.predict import (
     run_scores,
     split_moments,
     spread_top,
-    squared_errors,
 )
 from multinet.runs import Run, RunWriter
 from tests.conftest import known_frame
@@ -94,13 +92,6 @@ def test_frame_errors_score_the_10th_value_at_t_plus_10_strides() -> None:
     assert np.isnan(errors[n - 20]).all() and not np.isnan(errors[n - 21]).any()
 
 
-def test_squared_errors_match_evaluates_validation_errors() -> None:
-    g = torch.Generator().manual_seed(1)
-    out, tgt = torch.rand(8, 20, generator=g), torch.rand(8, 20, generator=g)
-    ours = squared_errors(out, tgt).mean(axis=1)
-    assert np.allclose(ours, validation_errors(out, tgt).numpy(), atol=1e-7)
-
-
 def test_mode_losses_per_mode_and_all() -> None:
     acc = ModeLosses(("direct", "follow", "furtive"))
     acc.add(np.array([[1.0, 3.0], [3.0, 5.0], [2.0, 2.0]]), np.array([0, 0, 2]))
@@ -151,13 +142,15 @@ def test_run_scores_equal_evaluates_definition(make_run: Callable[..., Path]) ->
     for name, pred in preds.items():
         # the same moments as evaluate's MomentDataset, and the same error of each
         assert pred.moments["val"].tolist() == dataset.frame_index.tolist()
-        want = validation_errors(torch.from_numpy(pred.values[dataset.frame_index]),
-                                 torch.from_numpy(dataset.targets(np.arange(len(dataset)))))
+        # the paper's definition written out: the 10th steer (9) and motor (19), squared, averaged
+        diff = (pred.values[dataset.frame_index][:, [9, 19]].astype(np.float64)
+                - dataset.targets(np.arange(len(dataset)))[:, [9, 19]])
+        want = (diff ** 2).mean(axis=1)
         for m, mode in enumerate(names):
             sel = dataset.behavioral == m
             got = scores["models"][name]["losses"][mode]
             assert got["n"] == int(sel.sum()) > 0
-            assert got["loss"] == pytest.approx(float(want[sel].double().mean()), abs=1e-7)
+            assert got["loss"] == pytest.approx(float(want[sel].mean()), abs=1e-7)
         worst = scores["models"][name]["worst"]
         frames = [w["frame"] for w in worst]
         assert set(frames) <= set(pred.moments["val"].tolist()) and len(frames) <= 10

@@ -17,6 +17,7 @@ import safetensors.torch
 import torch
 
 from multinet.checkpoints import list_models, load_predictor, read_meta
+from multinet.evaluate import evaluate_model
 from multinet.moments import MomentConfig, MomentDataset
 from multinet.train import TrainConfig, TrainError, train
 
@@ -194,4 +195,36 @@ def test_two_process_gloo_run_keeps_replicas_identical(tiny_runs: list[str],
     assert set(digests) == {"0", "1"} and digests["0"] == digests["1"]
     starts = [json.loads(line) for line in proc.stdout.splitlines() if '"start"' in line]
     assert len(starts) == 1 and starts[0]["world_size"] == 2  # only rank 0 reports
-    assert read_meta(tmp_path / "models" / "multinet.safetensors")["epoch"] == 1
+    meta = read_meta(tmp_path / "models" / "multinet.safetensors")
+    assert meta["epoch"] == 1
+    # each rank validated half the moments; their sums, reduced, are evaluate's loss
+    _assert_same_losses(meta["metrics"], _evaluated(tmp_path / "models", tiny_runs))
+
+
+def _evaluated(models: Path, runs: list[str]) -> dict:
+    """`multinet-view evaluate`'s numbers for the one model in `models`: the val_* keys."""
+    (info,) = list_models(models)
+    result = evaluate_model(info, [Path(r) for r in runs])
+    return {k: v for k, v in result.items() if k.startswith("val_")}
+
+
+def _assert_same_losses(reported: dict, evaluated: dict) -> None:
+    assert {k for k in reported if k.startswith("val_")} == set(evaluated)
+    for key, want in evaluated.items():
+        if isinstance(want, dict):
+            assert reported[key].keys() == want.keys(), key
+            for mode, v in want.items():
+                assert reported[key][mode] == (None if v is None else pytest.approx(v, rel=1e-6))
+        else:
+            assert reported[key] == pytest.approx(want, rel=1e-6), key
+
+
+@pytest.mark.parametrize("kind", ["multinet", "mtl"])
+def test_the_trainers_validation_loss_is_evaluates(kind: str, tiny_runs: list[str],
+                                                   tmp_path: Path) -> None:
+    """One validation loss: the last epoch's record equals `evaluate` of its checkpoint."""
+    models = tmp_path / "models"
+    result = train(_config(tiny_runs, models, kind=kind, val_batch_size=5))
+    evaluated = _evaluated(models, tiny_runs)
+    assert sum(evaluated["val_count"].values()) > 10
+    _assert_same_losses(result.history[-1], evaluated)
