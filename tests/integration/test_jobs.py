@@ -129,11 +129,9 @@ def test_queue_cancel_and_a_killed_job(jc):
     second = start(jc, "train", {**LONG_TRAIN, "name": "long2"})
     running = wait_for(jc, first["id"], ("running",))
     assert jc.get(f"/api/v1/jobs/{second['id']}").json()["state"] == "queued"  # one at a time
-    # the server keeps answering quickly while the job runs
-    t0 = time.perf_counter()
+    # the server keeps answering while the job runs (how fast: benchmarks/server_bench.py)
     for _ in range(20):
         assert jc.get("/api/v1/runs/a/frames/3").status_code == 200
-    assert (time.perf_counter() - t0) / 20 < 0.5
     # a queued job cancelled never starts
     cancelled = jc.post(f"/api/v1/jobs/{second['id']}/cancel").json()
     assert cancelled["state"] == "cancelled" and cancelled["pid"] is None

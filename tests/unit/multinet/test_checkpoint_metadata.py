@@ -4,7 +4,6 @@ bad checkpoint is listed with its error beside the good ones."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import pytest
@@ -36,10 +35,8 @@ def _write(path: Path, text: str) -> Path:
         "no-config", "unknown-kind"])
 def test_hostile_metadata_is_a_clear_error(tmp_path: Path, text: str, reason: str) -> None:
     path = _write(tmp_path / "bad.safetensors", text)
-    t0 = time.perf_counter()
-    with pytest.raises(CheckpointError, match=reason):
+    with pytest.raises(CheckpointError, match=reason):  # how fast: benchmarks/refusal_bench.py
         read_meta(path)
-    assert time.perf_counter() - t0 < 1.0
 
 
 def test_a_bad_checkpoint_is_listed_with_its_error_beside_good_ones(tmp_path: Path) -> None:

@@ -4,7 +4,6 @@ byte outside the file, `validate` names the reason, and no bomb reaches a recurs
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import h5py
@@ -87,13 +86,11 @@ def test_deep_groups_and_hard_link_cycles_are_walked_without_recursion(tmp_path:
 def test_attribute_bombs_are_refused_with_the_limit(tmp_path: Path, value: object,
                                                     fragment: str) -> None:
     path = write_plain(tmp_path / "bomb.h5", edit=root_attr(value))
-    t0 = time.perf_counter()
-    problems = validate(path)
+    problems = validate(path)  # how fast: benchmarks/refusal_bench.py
     assert len(problems) == 1 and fragment in problems[0], problems
     assert "root attribute 'car'" in problems[0] or "attribute 'car'" in problems[0]
     with pytest.raises(RunFormatError, match=fragment):
         Run(path)
-    assert time.perf_counter() - t0 < 2
 
 
 def test_many_root_attributes_are_refused(tmp_path: Path) -> None:

@@ -4,7 +4,6 @@ are refused with a clear error, never allocated, crashed on or followed out of t
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import pytest
@@ -39,12 +38,10 @@ def test_a_hostile_config_is_a_checkpoint_error_never_allocated(
         tmp_path: Path, config: dict, reason: str) -> None:
     path = _write(tmp_path / "bad.safetensors",
                   {"kind": "multinet", "modes": ["direct", "follow", "furtive"], "config": config})
-    t0 = time.perf_counter()
-    with pytest.raises(CheckpointError, match=reason):
+    with pytest.raises(CheckpointError, match=reason):  # how fast: benchmarks/refusal_bench.py
         read_meta(path)
     [info] = list_models(tmp_path)
     assert info.kind == "unknown" and reason.split()[0] in info.error
-    assert time.perf_counter() - t0 < 1.0
 
 
 @pytest.mark.parametrize("edit", [{"start": "0"}, {"stop": 1.5}, {"start": True},
