@@ -105,12 +105,12 @@ class LiveRerun:
 
     @property
     def url(self) -> str | None:
-        return viewer_page(self.stream.url) if self.stream is not None else None
+        return viewer_page(self.stream.url, follow=True) if self.stream is not None else None
 
     def log_layout(self, session: LiveSession) -> None:
         """What does not change: the blueprint, the lanes' and series' names and colours."""
         cam, w = session.camera, self.writer
-        w.log_layout(f"live {session.name}", cam.width, cam.height, live=True)
+        w.log_layout(f"live {session.name}", cam.width, cam.height)
         self.rec.send_property("run", rr.AnyValues(file=session.out_path.name, models=self.model))
         w.log_lanes(BEHAVIORAL_NAMES, OPERATION_NAMES)
         w.log_series_style(GROUND_TRUTH, palette.GROUND_TRUTH)

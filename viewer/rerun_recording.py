@@ -84,12 +84,14 @@ def first_prediction_frames(moments: np.ndarray, stride: int) -> np.ndarray:
     return target_frames(np.asarray(moments, dtype=np.int64), stride)[..., 0]
 
 
-def make_blueprint(width: int = 168, height: int = 94, *, live: bool = False) -> rrb.Blueprint:
+def make_blueprint(width: int = 168, height: int = 94) -> rrb.Blueprint:
     """Stereo frames with paths on the left; steer, motor and the mode lanes on the right.
 
     The camera views are bounded to the image: a path starts under the car, below the frame's
-    bottom edge, and without bounds the view would zoom out to show all of it. A replay opens
-    paused (the page's playhead drives the time cursor); a live drive follows the newest frame.
+    bottom edge, and without bounds the view would zoom out to show all of it. The play state
+    is not the blueprint's (rerun 0.47's time panel blueprint has none): the host page
+    (web/rerun/) pauses a replay on the page's moment and makes a live drive follow its newest
+    frame, through the viewer's control API.
     """
     bounds = rrb.VisualBounds2D(x_range=[0, width], y_range=[0, height])
     cameras = rrb.Vertical(*(
@@ -105,7 +107,7 @@ def make_blueprint(width: int = 168, height: int = 94, *, live: bool = False) ->
     )
     return rrb.Blueprint(
         rrb.Horizontal(cameras, signals, column_shares=[1, 1]),
-        rrb.TimePanel(timeline=FRAME, play_state="following" if live else "paused"),
+        rrb.TimePanel(timeline=FRAME),
         rrb.SelectionPanel(state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
     )
@@ -195,9 +197,9 @@ class RecordingWriter:
 
     # ---- what does not change -------------------------------------------------------------
 
-    def log_layout(self, name: str, width: int, height: int, *, live: bool = False) -> None:
+    def log_layout(self, name: str, width: int, height: int) -> None:
         self.rec.send_recording_name(name)
-        send_blueprint(self.rec, make_blueprint(width, height, live=live))
+        send_blueprint(self.rec, make_blueprint(width, height))
         for side in CAMERAS:
             self.rec.log(f"camera/{side}", rr.EncodedImage.from_fields(media_type="image/jpeg"),
                          static=True)

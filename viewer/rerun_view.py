@@ -364,9 +364,10 @@ class LiveStream:
         return f"{API_PREFIX}/rerun/live/{self.token}.rrd"
 
 
-def viewer_page(recording_url: str) -> str:
-    """The page the Rerun pane opens (web/rerun/), pointed at a recording the API serves."""
-    return f"/rerun/?url={quote(recording_url, safe='')}"
+def viewer_page(recording_url: str, *, follow: bool = False) -> str:
+    """The page the Rerun pane opens (web/rerun/), pointed at a recording the API serves;
+    `follow`: a live stream, whose newest frame the viewer keeps showing."""
+    return f"/rerun/?url={quote(recording_url, safe='')}" + ("&follow=1" if follow else "")
 
 
 def _remove_abandoned(root: Path) -> None:

@@ -1,12 +1,15 @@
 // Rerun's Viewer Control messages as web/rerun/control.js writes and reads them: the field
-// numbers of rerun 0.41's own descriptor (ViewerControlRequest.set_time_cursor = 6, close = 1,
+// numbers of the rerun wheel's own descriptor (0.41 to 0.47; held to the installed wheel by
+// tests/unit/viewer/test_rerun_control_fields.py) (ViewerControlRequest.set_time_cursor = 6, close = 1,
 // SetTimeCursorRequest.timeline = 2, time = 3, play_state = 5; GetStateResponse.active_store_id
 // = 2, recordings = 3; ViewerRecording.store_id = 1, current_time = 3, play_state = 5).
 
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
 
-import { activeTime, closeAll, PAUSED, readFields, setTimeCursor } from '../../web/rerun/control.js';
+import {
+  activeTime, closeAll, follow, FOLLOWING, PAUSED, readFields, setTimeCursor,
+} from '../../web/rerun/control.js';
 
 const utf8 = new TextEncoder();
 const text = new TextDecoder();
@@ -44,4 +47,12 @@ test('activeTime reads the active recording, and a time of 0 that proto3 leaves 
   assert.deepEqual(activeTime(state),
     { storeId: 'Recording:b', timeline: 'frame', time: 0, playState: 1 });
   assert.equal(activeTime(new Uint8Array()), null);
+});
+
+test('follow is a SetTimeCursorRequest holding only the following play state', () => {
+  const outer = readFields(follow());
+  assert.deepEqual([...outer.keys()], [6]);
+  const req = readFields(outer.get(6)[0]);
+  assert.deepEqual([...req.keys()], [5]);
+  assert.equal(req.get(5)[0], BigInt(FOLLOWING));
 });

@@ -1,8 +1,11 @@
 // Rerun's Viewer Control API, as the web viewer's WebHandle takes it: protobuf bytes of
 // `rerun.viewer_control.v1alpha1.ViewerControlRequest` in, and `GetStateResponse` bytes out of
-// `viewer_state()`. The field numbers are those the rerun 0.41 wheel's own descriptor declares
-// (its gRPC reflection data); the few messages needed are written and read here by hand, which
-// is less than a protobuf library would add to the page. Pure functions: `node --test` can run them.
+// `viewer_state()`. In rerun 0.41 to 0.47 this is the WebHandle's only way to the time cursor
+// (its older set_time_for_timeline, which @rerun-io/web-viewer 0.33's set_current_time wraps,
+// is gone). The field numbers below are held to the installed wheel's own descriptor by
+// tests/unit/viewer/test_rerun_control_fields.py, which reads it out of the `rerun` binary; the
+// few messages needed are written and read here by hand, which is less than a protobuf library
+// would add to the page. Pure functions: `node --test` can run them.
 
 const LEN = 2;
 const VARINT = 0;
@@ -51,6 +54,9 @@ export function setTimeCursor(timeline, time, playState = PAUSED) {
   ]);
   return len(SET_TIME_CURSOR, request);
 }
+
+/** Keep showing the newest time of the active recording (SetTimeCursorRequest { play_state }). */
+export function follow() { return len(SET_TIME_CURSOR, num(5, FOLLOWING)); }
 
 /** Close every open recording (CloseRequest { all: true }). */
 export function closeAll() { return len(CLOSE, num(2, 1)); }

@@ -5,7 +5,7 @@
 // reloading the 43 MB viewer, `seek(frame)` moves Rerun's time cursor, `onSeek(fn)` hears
 // the cursor moved in Rerun (a click or drag in its time panel), `state()` reads it back.
 
-import { activeTime, closeAll, PAUSED, setTimeCursor } from './control.js';
+import { activeTime, closeAll, follow, PAUSED, setTimeCursor } from './control.js';
 
 const TIMELINE = 'frame';
 const ECHO_MS = 1000; // a time_update this soon after our own seek to it is that seek's echo
@@ -78,9 +78,13 @@ async function applySeek(tries = 0) {
   }, RETRY_MS);
 }
 
+// a live stream (`?follow=1`) keeps showing its newest frame once its data arrives
+const following = new URLSearchParams(window.location.search).get('follow') === '1';
+
 function loaded() {
   if (!loading) return;
   loading = false;
+  if (following && wanted === null) control(follow());
   applySeek();
 }
 
