@@ -11,7 +11,8 @@ import os
 import re
 import shutil
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,6 +70,35 @@ def _stop(proc: subprocess.Popen) -> None:
     stop_server(proc)
 
 
+def fresh_copy(template: Path, tmp_path_factory: pytest.TempPathFactory, name: str) -> Path:
+    """A module's own copy of the template workspace: tests that change what a server holds
+    (edits, drives, review marks) get one, so the session server stays as every test expects."""
+    folder = tmp_path_factory.mktemp(name) / "workspace"
+    shutil.copytree(template, folder)
+    return folder
+
+
+def empty_workspace(tmp_path_factory: pytest.TempPathFactory, name: str) -> Path:
+    """An empty workspace (its four folders) for a module that brings its own runs and models;
+    without Chromium the module is skipped (failed under CI) before anything is written."""
+    _need_chromium()
+    root = tmp_path_factory.mktemp(name) / "workspace"
+    for sub in ("runs", "models", "results", "recordings"):
+        (root / sub).mkdir(parents=True)
+    return root
+
+
+@contextmanager
+def serving(workspace: Path, *extra: str, timeout: float = 90) -> Iterator[Server]:
+    """A server on `workspace` for a fixture's lifetime; stopped at the end, whichever process
+    it runs then (a restart test puts the new one in `Server.proc`)."""
+    s = _start(workspace, timeout, *extra)
+    try:
+        yield s
+    finally:
+        _stop(s.proc)
+
+
 @pytest.fixture(scope="session")
 def workspace_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_workspace(tmp_path_factory.mktemp("browser-template"))
@@ -77,11 +107,8 @@ def workspace_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     _need_chromium()
-    folder = tmp_path_factory.mktemp("browser") / "workspace"
-    shutil.copytree(workspace_template, folder)
-    s = _start(folder)
-    yield s
-    _stop(s.proc)
+    with serving(fresh_copy(workspace_template, tmp_path_factory, "browser")) as s:
+        yield s
 
 
 @pytest.fixture(scope="session")
@@ -122,18 +149,28 @@ class Console:
         self.errors.append(f"uncaught: {err}")
 
 
-@pytest.fixture
-def page(browser, server: Server) -> Iterator[object]:
+def watched_page(browser, server: Server, *, timeout_ms: int = 30_000,  # noqa: ANN001
+                 allow: Iterable[str] = ()) -> Iterator[object]:
+    """A page in a context of its own whose console is watched (`page.console`): errors from
+    our origin fail the test at the end, save the `allow`ed ones a test provokes on purpose.
+    A fixture yields from it."""
     context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
     page = context.new_page()
     console = Console(server.url)
+    for pattern in allow:
+        console.allow(pattern)
     page.on("console", console.on_console)
     page.on("pageerror", console.on_page_error)
     page.console = console  # type: ignore[attr-defined]
-    page.set_default_timeout(30_000)
+    page.set_default_timeout(timeout_ms)
     yield page
     context.close()
     assert not console.errors, f"errors in the browser console: {console.errors}"
+
+
+@pytest.fixture
+def page(browser, server: Server) -> Iterator[object]:
+    yield from watched_page(browser, server)
 
 
 def open_page(page, server: Server, query: str = "") -> None:  # noqa: ANN001

@@ -16,7 +16,7 @@ import httpx
 import pytest
 from playwright.sync_api import expect
 
-from tests.browser.conftest import VIEWPORT, Console, Server, _start, _stop, screenshot
+from tests.browser.conftest import Server, empty_workspace, screenshot, serving, watched_page
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
 RUN = "sim-01-direct-day-expert"
@@ -39,33 +39,19 @@ def _write_broken_model(folder: Path) -> None:
 
 @pytest.fixture(scope="module")
 def sample_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    if not Path("/usr/bin/chromium").exists():
-        pytest.skip("Debian's chromium is missing")
-    root = tmp_path_factory.mktemp("compare") / "workspace"
-    for sub in ("runs", "models", "results", "recordings"):
-        (root / sub).mkdir(parents=True)
+    root = empty_workspace(tmp_path_factory, "compare")
     shutil.copy(SAMPLE / "runs" / f"{RUN}.h5", root / "runs")
     for model in (SAMPLE / "models").glob("*.safetensors"):
         shutil.copy(model, root / "models")
     _write_broken_model(root / "models")
-    server = _start(root)
-    yield server
-    _stop(server.proc)
+    with serving(root) as server:
+        yield server
 
 
 @pytest.fixture
 def sample_page(browser, sample_server: Server) -> Iterator[object]:  # noqa: ANN001
-    context = browser.new_context(viewport=VIEWPORT)
-    page = context.new_page()
-    console = Console(sample_server.url)
     # the broken model's 422 is provoked on purpose; Chromium logs every failed fetch
-    console.allow(r"status of 422")
-    page.on("console", console.on_console)
-    page.on("pageerror", console.on_page_error)
-    page.set_default_timeout(30_000)
-    yield page
-    context.close()
-    assert not console.errors, f"errors in the browser console: {console.errors}"
+    yield from watched_page(browser, sample_server, allow=[r"status of 422"])
 
 
 def api_scores(server: Server, models: list[str], split: str, timeout_s: float = 240) -> dict:

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import expect
 
-from tests.browser.conftest import VIEWPORT, Console, Server, _start, _stop, screenshot
+from tests.browser.conftest import Server, empty_workspace, screenshot, serving, watched_page
 from tests.mode_blind import write_mode_blind
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
@@ -37,30 +37,17 @@ def _copy_run(source: Path, out: Path, n: int) -> None:
 
 @pytest.fixture(scope="module")
 def cf_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    if not Path("/usr/bin/chromium").exists():
-        pytest.skip("Debian's chromium is missing")
-    root = tmp_path_factory.mktemp("counterfactual") / "workspace"
-    for sub in ("runs", "models", "results", "recordings"):
-        (root / sub).mkdir(parents=True)
+    root = empty_workspace(tmp_path_factory, "counterfactual")
     _copy_run(SAMPLE / "runs" / f"{SOURCE}.h5", root / "runs" / f"{RUN}.h5", N)
     shutil.copy(SAMPLE / "models" / "multinet-sample.safetensors", root / "models")
     write_mode_blind(root / "models", "blind")
-    server = _start(root, 90, "--no-rerun", "--no-viser")
-    yield server
-    _stop(server.proc)
+    with serving(root, "--no-rerun", "--no-viser") as server:
+        yield server
 
 
 @pytest.fixture
 def cf_page(browser, cf_server: Server) -> Iterator[object]:  # noqa: ANN001
-    context = browser.new_context(viewport=VIEWPORT)
-    page = context.new_page()
-    console = Console(cf_server.url)
-    page.on("console", console.on_console)
-    page.on("pageerror", console.on_page_error)
-    page.set_default_timeout(60_000)
-    yield page
-    context.close()
-    assert not console.errors, f"errors in the browser console: {console.errors}"
+    yield from watched_page(browser, cf_server, timeout_ms=60_000)
 
 
 COUNT_COLOUR = """([hex, tol]) => {

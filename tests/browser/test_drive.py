@@ -9,7 +9,6 @@ This module has its own server: its drives add runs, which the journey test coun
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,7 +18,7 @@ import pytest
 from multinet.modes import OperationMode
 from multinet.runs import Run
 from multinet.validate import validate
-from tests.browser.conftest import Server, _start, _stop, open_page, screenshot
+from tests.browser.conftest import Server, fresh_copy, open_page, screenshot, serving
 
 MODEL = "multinet_s0"  # an untrained network: outputs near 0.5, so the car creeps or stands
 DRIVE = "#tab-drive"
@@ -27,11 +26,8 @@ DRIVE = "#tab-drive"
 
 @pytest.fixture(scope="module")
 def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    folder = tmp_path_factory.mktemp("browser-drive") / "workspace"
-    shutil.copytree(workspace_template, folder)
-    s = _start(folder)
-    yield s
-    _stop(s.proc)
+    with serving(fresh_copy(workspace_template, tmp_path_factory, "browser-drive")) as s:
+        yield s  # drives add runs: a workspace of its own
 
 
 def start_drive(page, mode: str = "direct") -> None:  # noqa: ANN001

@@ -17,7 +17,6 @@ workspace, so it runs last. Waits are on DOM state or the API, never sleeps.
 from __future__ import annotations
 
 import math
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,7 +26,16 @@ import numpy as np
 import psutil
 import pytest
 
-from tests.browser.conftest import SCREENSHOTS, Server, _start, _stop, open_page, screenshot
+from tests.browser.conftest import (
+    SCREENSHOTS,
+    Server,
+    _start,
+    _stop,
+    fresh_copy,
+    open_page,
+    screenshot,
+    serving,
+)
 from viewer.viser_view import ViserScene
 
 MODEL = "multinet_s0"  # an untrained network: outputs near 0.5, so the car creeps or stands
@@ -36,11 +44,9 @@ DRIVE = "#tab-drive"
 
 @pytest.fixture(scope="module")
 def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    folder = tmp_path_factory.mktemp("browser-drive17") / "workspace"
-    shutil.copytree(workspace_template, folder)
-    s = _start(folder)
-    yield s
-    _stop(s.proc)  # the bug 11 test restarts it: this is the server running then
+    # the bug 11 test restarts it: `serving` stops the server running then
+    with serving(fresh_copy(workspace_template, tmp_path_factory, "browser-drive17")) as s:
+        yield s
 
 
 def start_drive(page, mode: str = "direct") -> None:  # noqa: ANN001

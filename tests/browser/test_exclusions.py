@@ -7,13 +7,12 @@ moments out of the usable ones.
 from __future__ import annotations
 
 import re
-import shutil
 from collections.abc import Iterator
 
 import pytest
 from playwright.sync_api import expect
 
-from tests.browser.conftest import Server, _start, _stop, open_page, screenshot
+from tests.browser.conftest import Server, fresh_copy, open_page, screenshot, serving
 
 RUN = "sidewalk_001"  # 240 frames
 
@@ -21,11 +20,8 @@ RUN = "sidewalk_001"  # 240 frames
 @pytest.fixture(scope="module")
 def server(workspace_template, tmp_path_factory) -> Iterator[Server]:  # noqa: ANN001
     """A server of our own: these edits must not move the versions other browser tests expect."""
-    folder = tmp_path_factory.mktemp("exclusions") / "workspace"
-    shutil.copytree(workspace_template, folder)
-    s = _start(folder)
-    yield s
-    _stop(s.proc)
+    with serving(fresh_copy(workspace_template, tmp_path_factory, "exclusions")) as s:
+        yield s
 
 
 def select_range(page, start_frac: float, stop_frac: float) -> tuple[int, int]:  # noqa: ANN001

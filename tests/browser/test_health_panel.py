@@ -4,7 +4,6 @@ trained before a label edit says so in Compare's list."""
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -14,7 +13,7 @@ from playwright.sync_api import expect
 from multinet.checkpoints import read_meta, save_checkpoint
 from multinet.nets import NetConfig, build_net
 from multinet.provenance import snapshot
-from tests.browser.conftest import Server, _start, _stop, open_page, screenshot
+from tests.browser.conftest import Server, fresh_copy, open_page, screenshot, serving
 from tests.health_runs import flicker_run
 
 
@@ -22,15 +21,13 @@ from tests.health_runs import flicker_run
 def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """The browser workspace plus a run with planted flicker and a model that recorded the
     labels of sidewalk_001 as they are now (the test then edits them)."""
-    folder = tmp_path_factory.mktemp("health-browser") / "workspace"
-    shutil.copytree(workspace_template, folder)
+    folder = fresh_copy(workspace_template, tmp_path_factory, "health-browser")
     flicker_run(folder / "runs" / "planted.h5", size=(94, 168))
     meta = read_meta(folder / "models" / "multinet_s0.safetensors")
     save_checkpoint(folder / "models" / "recorded.safetensors", build_net(NetConfig()),
                     {**meta, "provenance": snapshot([folder / "runs" / "sidewalk_001.h5"])})
-    s = _start(folder)
-    yield s
-    _stop(s.proc)
+    with serving(folder) as s:
+        yield s
 
 
 def test_health_panel_lists_findings_and_jumps_to_one(page, server: Server) -> None:  # noqa: ANN001

@@ -23,12 +23,13 @@ from playwright.sync_api import expect
 
 from tests.browser.conftest import (
     VIEWPORT,
-    Console,
     Server,
     _need_chromium,
     _start,
     _stop,
+    fresh_copy,
     screenshot,
+    watched_page,
 )
 
 LONG_NAME = "dagger_live_2026-12-17_multinet_s0_corrections"
@@ -64,8 +65,7 @@ def _serve(workspace: Path, port: int, timeout: float = 90) -> Server:
 def own(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """This module's server; `test_*restart*` replaces its process, so the fixture holds a box."""
     _need_chromium()
-    folder = tmp_path_factory.mktemp("new-user") / "workspace"
-    shutil.copytree(workspace_template, folder)
+    folder = fresh_copy(workspace_template, tmp_path_factory, "new-user")
     shutil.copy(folder / "runs" / "sidewalk_001.h5", folder / "runs" / f"{LONG_NAME}.h5")
     server = _serve(folder, _free_port_block())
     yield server
@@ -74,16 +74,7 @@ def own(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> I
 
 @pytest.fixture(scope="module")
 def ui(browser, own: Server) -> Iterator[object]:  # noqa: ANN001
-    context = browser.new_context(viewport=VIEWPORT)
-    page = context.new_page()
-    console = Console(own.url)
-    page.on("console", console.on_console)
-    page.on("pageerror", console.on_page_error)
-    page.console = console  # type: ignore[attr-defined]
-    page.set_default_timeout(30_000)
-    yield page
-    context.close()
-    assert not console.errors, f"errors in the browser console: {console.errors}"
+    yield from watched_page(browser, own)
 
 
 def goto(page, server: Server, query: str = "") -> None:  # noqa: ANN001

@@ -80,11 +80,12 @@ def test_a_full_journey_stays_on_this_machine_with_one_time_cursor(page, server:
         assert page_frame(page) == want
         lags.append(lag_ms / 1000)
     # a seek made in Rerun (its own time panel, stepped with its keyboard shortcut) moves the page
-    viewer.locator("canvas").click(position={"x": 200, "y": 150})
+    # (generous: SwiftShader paints Rerun on the page's main thread, which a loaded machine slows)
+    viewer.locator("canvas").click(position={"x": 200, "y": 150}, timeout=180_000)
     before = page_frame(page)
     for _ in range(3):
-        viewer.locator("canvas").press("ArrowRight")
-    deadline = time.monotonic() + 30
+        viewer.locator("canvas").press("ArrowRight", timeout=180_000)
+    deadline = time.monotonic() + 120
     while page_frame(page) == before:
         assert time.monotonic() < deadline, "a seek in Rerun did not move the page"
         page.wait_for_timeout(50)

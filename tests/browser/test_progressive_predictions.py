@@ -34,9 +34,8 @@ def sample_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ui.Serve
     for source in (SAMPLE / "runs" / f"{RUN}.h5", SAMPLE / "models" / f"{MODEL}.safetensors"):
         (root / source.parent.name).mkdir(parents=True)
         shutil.copy(source, root / source.parent.name)  # the server makes the other folders
-    server = ui._start(root, 90, "--no-int8")  # fp32: the slower engine, the longer the wait
-    yield server
-    ui._stop(server.proc)
+    with ui.serving(root, "--no-int8") as server:  # fp32: the slower engine, the longer wait
+        yield server
 
 
 def test_predictions_near_the_playhead_are_drawn_before_the_run_is_done(

@@ -5,7 +5,6 @@ four frames with the server's shares."""
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,7 +14,14 @@ from playwright.sync_api import expect
 
 from multinet.labels import load_labels
 from multinet.runs import Run
-from tests.browser.conftest import VIEWPORT, Console, Server, _start, _stop, screenshot
+from tests.browser.conftest import (
+    Server,
+    _need_chromium,
+    fresh_copy,
+    screenshot,
+    serving,
+    watched_page,
+)
 
 RUN = "sidewalk_001"
 MODELS = ["multinet_s0", "mtl_s0"]
@@ -24,26 +30,15 @@ MODELS = ["multinet_s0", "mtl_s0"]
 @pytest.fixture(scope="module")
 def queue_server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory
                  ) -> Iterator[Server]:
-    if not Path("/usr/bin/chromium").exists():
-        pytest.skip("Debian's chromium is missing")
-    folder = tmp_path_factory.mktemp("queue") / "workspace"  # review marks stay in this copy
-    shutil.copytree(workspace_template, folder)
-    server = _start(folder, 90, "--no-rerun", "--no-viser")
-    yield server
-    _stop(server.proc)
+    _need_chromium()
+    folder = fresh_copy(workspace_template, tmp_path_factory, "queue")  # review marks stay here
+    with serving(folder, "--no-rerun", "--no-viser") as server:
+        yield server
 
 
 @pytest.fixture
 def queue_page(browser, queue_server: Server) -> Iterator[object]:  # noqa: ANN001
-    context = browser.new_context(viewport=VIEWPORT)
-    page = context.new_page()
-    console = Console(queue_server.url)
-    page.on("console", console.on_console)
-    page.on("pageerror", console.on_page_error)
-    page.set_default_timeout(60_000)
-    yield page
-    context.close()
-    assert not console.errors, f"errors in the browser console: {console.errors}"
+    yield from watched_page(browser, queue_server, timeout_ms=60_000)
 
 
 def api_queue(server: Server) -> dict:
