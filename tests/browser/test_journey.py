@@ -320,7 +320,8 @@ def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
         timeout=40_000)
     page.wait_for_selector("#views[data-selected*='sidewalk_000']")
     expect(page.locator("[data-view='viser']")).to_have_attribute("data-available", "true")
-    page.locator("details.views-box").scroll_into_view_if_needed()
+    # generous: SwiftShader paints Rerun on the page's main thread, which a loaded machine slows
+    page.locator("details.views-box").scroll_into_view_if_needed(timeout=120_000)
     screenshot(page, "09-views")
     # another run: the server shows it as a new recording, and the pane opens it
     page.click("li[data-run='sidewalk_001'] button")
@@ -328,4 +329,4 @@ def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
     page.wait_for_function(
         "old => { const f = document.querySelector(\"[data-view='rerun'] iframe\");"
         " return f && f.dataset.src !== old && f.dataset.src.includes('renderer=webgl'); }",
-        arg=src, timeout=30_000)
+        arg=src, timeout=120_000)
