@@ -304,6 +304,9 @@ def _wait_for_predictions(server: Server, run: str, timeout_s: float = 120) -> N
 
 
 def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
+    # generous waits: SwiftShader paints Rerun on the page's main thread, and a loaded machine
+    # slows every step of the page while it does
+    page.set_default_timeout(120_000)
     _wait_for_predictions(server, "sidewalk_000")  # else Rerun is shown twice: without, then with
     open_page(page, server, "?run=sidewalk_000&frame=30")
     page.click("details.views-box summary")
@@ -320,8 +323,7 @@ def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
         timeout=40_000)
     page.wait_for_selector("#views[data-selected*='sidewalk_000']")
     expect(page.locator("[data-view='viser']")).to_have_attribute("data-available", "true")
-    # generous: SwiftShader paints Rerun on the page's main thread, which a loaded machine slows
-    page.locator("details.views-box").scroll_into_view_if_needed(timeout=120_000)
+    page.locator("details.views-box").scroll_into_view_if_needed()
     screenshot(page, "09-views")
     # another run: the server shows it as a new recording, and the pane opens it
     page.click("li[data-run='sidewalk_001'] button")
@@ -329,4 +331,4 @@ def test_rerun_and_viser_views_follow_the_run(page, server: Server) -> None:
     page.wait_for_function(
         "old => { const f = document.querySelector(\"[data-view='rerun'] iframe\");"
         " return f && f.dataset.src !== old && f.dataset.src.includes('renderer=webgl'); }",
-        arg=src, timeout=120_000)
+        arg=src)
