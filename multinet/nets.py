@@ -34,6 +34,8 @@ from multinet.moments import INPUT_SHAPE, MODE_SHAPE, N_STEPS
 
 Kind = Literal["multinet", "mtl", "branched"]
 KINDS: tuple[str, ...] = get_args(Kind)
+TargetScaling = Literal["none", "zscore"]
+TARGET_SCALINGS: tuple[str, ...] = get_args(TargetScaling)
 N_OUTPUTS = 2 * N_STEPS  # 10 steer then 10 motor
 OUTPUT_WEIGHT_SCALE = 0.1  # the last layer's initial weights, scaled: outputs start near 0.5
 
@@ -43,7 +45,9 @@ class NetConfig:
     """Everything needed to rebuild a network; saved in every checkpoint's metadata.
 
     `mode_names` are the behavioral modes in one-hot channel order; the paper has three
-    (direct, follow, furtive), and any number >= 1 works.
+    (direct, follow, furtive), and any number >= 1 works. `target_scaling` "zscore": the
+    output layer learns per-output z-scores and the net undoes them itself (see `Head`), so
+    every caller of the net, of a checkpoint or of a Predictor gets steer and motor in [0, 1].
     """
 
     kind: Kind = "multinet"
@@ -53,10 +57,14 @@ class NetConfig:
     fc_width: int = 512
     outputs: int = N_OUTPUTS
     input_shape: tuple[int, int, int] = field(default=INPUT_SHAPE)
+    target_scaling: TargetScaling = "none"
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        if self.target_scaling not in TARGET_SCALINGS:
+            raise ValueError(f"target_scaling {self.target_scaling!r} is not one of "
+                             f"{', '.join(TARGET_SCALINGS)}")
         if len(self.mode_names) < 1:
             raise ValueError("mode_names is empty; give at least one behavioral mode")
         if len(set(self.mode_names)) != len(self.mode_names):
@@ -69,8 +77,11 @@ class NetConfig:
         return len(self.mode_names)
 
     def to_dict(self) -> dict:
-        """JSON-able form, the inverse of `from_dict`."""
+        """JSON-able form, the inverse of `from_dict` (no target_scaling key when "none", so an
+        unscaled net's checkpoint is what it was before the option existed)."""
         d = asdict(self)
+        if d["target_scaling"] == "none":
+            del d["target_scaling"]
         d["mode_names"] = list(self.mode_names)
         d["input_shape"] = list(self.input_shape)
         return d
@@ -111,22 +122,42 @@ class Conv2Block(nn.Module):
 
 
 class Head(nn.Module):
-    """FC 512 -> ReLU -> BatchNorm -> FC 20: (B, 2560) -> (B, 20)."""
+    """FC 512 -> ReLU -> BatchNorm -> FC 20: (B, 2560) -> (B, 20).
 
-    def __init__(self, in_features: int, width: int, outputs: int) -> None:
+    `scaled=True` (target scaling "zscore"): fc2 gives per-output z-scores and the head returns
+    z x target_std + target_mean, two (20,) buffers the trainer fills from the training split
+    and the checkpoint stores with the weights. The trainer's loss is taken in z units
+    (`to_z`), so each output weighs the same however little it varies (steer's std is ~0.03,
+    motor's ~0.05: raw MSE barely moves the output layer); everyone else sees [0, 1] values.
+    """
+
+    def __init__(self, in_features: int, width: int, outputs: int, scaled: bool = False) -> None:
         super().__init__()
         self.fc1 = nn.Linear(in_features, width)
         self.bn = nn.BatchNorm1d(width)
         self.fc2 = nn.Linear(width, outputs)
+        self.scaled = scaled
         # Steer and motor are in [0, 1] with 0.5 = straight / stopped. PyTorch's default init
         # starts the outputs at about +-0.6 around 0 (loss ~0.6); starting at 0.5 with small
         # weights (loss ~0.05) spares the first epochs learning that offset. Same for all kinds.
         with torch.no_grad():
             self.fc2.weight.mul_(OUTPUT_WEIGHT_SCALE)
-            self.fc2.bias.fill_(0.5)
+            self.fc2.bias.fill_(0.0 if scaled else 0.5)  # scaled: z = 0 is the mean
+        if scaled:
+            self.register_buffer("target_mean", torch.full((outputs,), 0.5))
+            self.register_buffer("target_std", torch.ones(outputs))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.fc2(self.bn(torch.relu(self.fc1(x))))  # (B, 20)
+        out = self.fc2(self.bn(torch.relu(self.fc1(x))))  # (B, 20)
+        if self.scaled:
+            out = out * self.target_std + self.target_mean
+        return out
+
+    def to_z(self, values: torch.Tensor) -> torch.Tensor:
+        """[0, 1] steer/motor (B, 20) -> the z units fc2 learns in (identity when unscaled)."""
+        if not self.scaled:
+            return values
+        return (values - self.target_mean) / self.target_std
 
 
 def _conv_out(size: int, kernel: int, stride: int) -> int:
@@ -156,7 +187,8 @@ class Z2Color(nn.Module):
         extra = config.n_modes if self.insert_mode else 0
         self.conv1 = Conv1Block(config.input_shape[0], config.conv1_channels)
         self.conv2 = Conv2Block(config.conv1_channels + extra, config.conv2_channels)
-        self.head = Head(flat, config.fc_width, config.outputs)
+        self.head = Head(flat, config.fc_width, config.outputs,
+                         scaled=config.target_scaling == "zscore")
 
     def forward(self, images: torch.Tensor, mode: torch.Tensor | None = None) -> torch.Tensor:
         x = self.conv1(images)  # (B, 96, 13, 26)
@@ -177,7 +209,8 @@ class Branched(nn.Module):
         self.conv1 = Conv1Block(config.input_shape[0], config.conv1_channels)
         self.conv2 = Conv2Block(config.conv1_channels, config.conv2_channels)
         self.heads = nn.ModuleList(
-            Head(flat, config.fc_width, config.outputs) for _ in range(config.n_modes)
+            Head(flat, config.fc_width, config.outputs, scaled=config.target_scaling == "zscore")
+            for _ in range(config.n_modes)
         )
 
     def forward(self, images: torch.Tensor, mode: torch.Tensor | None = None) -> torch.Tensor:
@@ -187,6 +220,26 @@ class Branched(nn.Module):
         outs = torch.stack([head(features) for head in self.heads], dim=1)  # (B, M, 20)
         index = mode_index(mode)  # (B,)
         return outs[torch.arange(outs.shape[0], device=outs.device), index]  # (B, 20)
+
+
+def heads(net: nn.Module) -> list[Head]:
+    """The output heads of a net (MultiNet/MTL: one; branched: one per mode)."""
+    return [m for m in net.modules() if isinstance(m, Head)]
+
+
+def set_target_scaling(net: nn.Module, mean: torch.Tensor, std: torch.Tensor) -> None:
+    """Fill a zscore net's (20,) target mean and std (the training split's); std floored at
+    1e-4 so an output that never varies (a constant motor) does not divide by zero."""
+    with torch.no_grad():
+        for head in heads(net):
+            if head.scaled:
+                head.target_mean.copy_(mean.to(head.target_mean.dtype))
+                head.target_std.copy_(std.clamp_min(1e-4).to(head.target_std.dtype))
+
+
+def to_z(net: nn.Module, values: torch.Tensor) -> torch.Tensor:
+    """[0, 1] outputs or targets (B, 20) -> the units the net's loss is taken in."""
+    return heads(net)[0].to_z(values)
 
 
 def mode_index(mode: torch.Tensor) -> torch.Tensor:

@@ -12,6 +12,11 @@ rate (the paper's 1.0 overshoots in the first hundred steps: its steps grow as E
 and the output layer swings by many times the targets' range), and `output_init="mean"`, which
 starts the output layer at the training targets' mean (see `start_outputs_at_mean`).
 
+Beyond the paper, for learning per sample (docs/TRAINING.md, "The recipe"): `optimizer="adamw"`
+with `schedule="cosine"` (linear warm-up over `warmup_fraction` of the steps, then cosine decay
+to zero), and `target_scaling="zscore"` (the loss in per-output z units of the training split;
+the net undoes it, `multinet.nets.Head`). Both are recorded in every checkpoint.
+
 Resume: a state file (`models/<name>.state.pt`, plain tensors and numbers, loaded with
 weights_only=True) is written atomically every `save_every_steps` steps and after each epoch.
 The batches of an epoch are a pure function of (seed, epoch), so a run killed mid-epoch and
@@ -25,6 +30,7 @@ and only rank 0 writes files and emits events.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -46,7 +52,17 @@ from multinet.evaluate import LossAccumulator, train_loss, validation_errors
 from multinet.links import LinkError, refuse_link
 from multinet.modes import BEHAVIORAL_NAMES
 from multinet.moments import MomentConfig, MomentDataset
-from multinet.nets import Head, Kind, NetConfig, build_net, count_parameters, mode_tensor
+from multinet.nets import (
+    Head,
+    Kind,
+    NetConfig,
+    TargetScaling,
+    build_net,
+    count_parameters,
+    mode_tensor,
+    set_target_scaling,
+    to_z,
+)
 from multinet.predict import ModeMap, ModeMapError
 from multinet.provenance import snapshot
 from multinet.sampling import ModeBalancedBatchSampler
@@ -82,6 +98,11 @@ class TrainConfig:
     rho: float = 0.9
     eps: float = 1e-6
     output_init: Literal["net", "mean"] = "net"  # mean: see start_outputs_at_mean
+    optimizer: Literal["adadelta", "adamw"] = "adadelta"  # adadelta: the paper's
+    schedule: Literal["constant", "cosine"] = "constant"  # cosine: warm-up, then cosine to 0
+    warmup_fraction: float = 0.05  # of all steps, with schedule cosine
+    weight_decay: float = 0.01  # AdamW's (decoupled); Adadelta has none, as the paper
+    target_scaling: TargetScaling = "none"  # zscore: the loss in per-output z units
     clip_norm: float = 1.0
     device: str = "auto"  # auto: cuda when available, else cpu
     threads: int | None = None  # CPU threads; None: the cores this process may use
@@ -104,6 +125,16 @@ class TrainConfig:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        for key, allowed in (("optimizer", ("adadelta", "adamw")),
+                             ("schedule", ("constant", "cosine")),
+                             ("target_scaling", ("none", "zscore"))):
+            if getattr(self, key) not in allowed:
+                raise ValueError(f"{key} must be one of {', '.join(allowed)}, "
+                                 f"got {getattr(self, key)!r}")
+        if not 0.0 <= self.warmup_fraction < 1.0:
+            raise ValueError(f"warmup_fraction must be in [0, 1), got {self.warmup_fraction}")
+        if not self.weight_decay >= 0:
+            raise ValueError(f"weight_decay must be >= 0, got {self.weight_decay}")
         if self.output_init not in ("net", "mean"):
             raise ValueError(f"output_init must be 'net' or 'mean', got {self.output_init!r}")
         if self.moments_per_epoch is not None and self.moments_per_epoch < self.batch_size:
@@ -143,7 +174,16 @@ class TrainConfig:
         for k in ("epochs", "device", "threads", "num_workers", "save_every_steps", "resume",
                   "keep_state", "val_batch_size", "checkpoint_dtype"):
             d.pop(k, None)
+        for k in RECIPE_DEFAULTS:  # the paper's recipe keys states as before these fields
+            if d.get(k) == RECIPE_DEFAULTS[k]:
+                d.pop(k)
         return d
+
+
+# the recipe fields and their defaults (the paper's): a state of the default recipe written
+# before they existed still resumes
+RECIPE_DEFAULTS = {"optimizer": "adadelta", "schedule": "constant", "warmup_fraction": 0.05,
+                   "weight_decay": 0.01, "target_scaling": "none"}
 
 
 @dataclass
@@ -204,7 +244,28 @@ def start_outputs_at_mean(net: nn.Module, mean: torch.Tensor) -> None:
     with torch.no_grad():
         for head in (m for m in net.modules() if isinstance(m, Head)):
             head.fc2.weight.zero_()
-            head.fc2.bias.copy_(mean.to(head.fc2.bias.dtype))  # (20,)
+            head.fc2.bias.copy_(head.to_z(mean.to(head.fc2.bias.dtype)))  # (20,) z: 0 if scaled
+
+
+def make_optimizer(config: TrainConfig, params: Iterator[nn.Parameter]) -> torch.optim.Optimizer:
+    """The paper's Adadelta (lr, rho, eps), or AdamW (lr, weight_decay)."""
+    if config.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
+    return torch.optim.Adadelta(params, lr=config.lr, rho=config.rho, eps=config.eps)
+
+
+def lr_factor(config: TrainConfig, step: int, total: int) -> float:
+    """The learning rate at 0-based `step` of a member's `total`, as a factor of config.lr.
+
+    constant: 1. cosine: linear warm-up over warmup_fraction of the steps, then a half cosine
+    to 0. A function of the step alone, so a resumed training sets the same rates.
+    """
+    if config.schedule == "constant":
+        return 1.0
+    warm = int(config.warmup_fraction * total)
+    if step < warm:
+        return (step + 1) / warm
+    return 0.5 * (1.0 + math.cos(math.pi * (step - warm) / max(1, total - warm)))
 
 
 def _start_from(net: nn.Module, config: TrainConfig, k: int) -> None:
@@ -252,7 +313,11 @@ def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch
             raise TrainError(f"no training moments of mode {names[mode or 0]!r}; label some "
                              "frames with it or drop it from mode_names")
         torch.manual_seed(config.seed * 1000 + k)  # same init whatever the resume point
-        net = build_net(NetConfig(kind=config.kind, mode_names=names))
+        net = build_net(NetConfig(kind=config.kind, mode_names=names,
+                                  target_scaling=config.target_scaling))
+        if config.target_scaling == "zscore" and not config.init_from:
+            targets = torch.from_numpy(train_ds.targets(indices))  # (n, 20), this net's share
+            set_target_scaling(net, targets.mean(0), targets.std(0))
         if config.init_from:
             _start_from(net, config, k)
         elif config.output_init == "mean":
@@ -263,7 +328,7 @@ def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch
         if dist.world > 1:
             net = nn.parallel.DistributedDataParallel(
                 net, device_ids=[device.index] if device.type == "cuda" else None)
-        opt = torch.optim.Adadelta(net.parameters(), lr=config.lr, rho=config.rho, eps=config.eps)
+        opt = make_optimizer(config, net.parameters())
         members.append(Member(label, mode, net, opt, indices))
     return members
 
@@ -315,13 +380,14 @@ def _loader(dataset: MomentDataset, batches: Sequence[list[int]], config: TrainC
 
 def train_step(member: Member, batch: dict, device: torch.device, config: TrainConfig,
                mode_map: ModeMap) -> float:
-    """One Adadelta step on one batch; returns the batch's training loss (MSE over 20 outputs)."""
+    """One optimizer step on one batch; returns the batch's training loss (MSE over 20 outputs,
+    in z units under target scaling zscore)."""
     images, mode, targets, _ = _to_device(batch, device, config, mode_map)
     member.net.train()
     member.optimizer.zero_grad(set_to_none=True)
     with _autocast(device, config):
         out = member.net(images, mode)  # (B, 20)
-    loss = train_loss(out.float(), targets)
+    loss = train_loss(to_z(member.module, out.float()), to_z(member.module, targets))
     loss.backward()
     nn.utils.clip_grad_norm_(member.net.parameters(), config.clip_norm)
     member.optimizer.step()
@@ -458,7 +524,8 @@ def _checkpoint_meta(config: TrainConfig, member: Member, epoch: int, history: l
         "config": member.module.config.to_dict(), "train_config": config.to_dict(),
         "parameters": count_parameters(member.module), "name": config.run_name,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "torch": torch.__version__,
-        "provenance": provenance,
+        "provenance": provenance, "optimizer": config.optimizer, "schedule": config.schedule,
+        "target_scaling": config.target_scaling,
     }
     if member.mode is not None:
         meta |= {"group": config.run_name, "mode": config.mode_names[member.mode]}
@@ -600,6 +667,9 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
                 continue
             batches = epoch_batches(config, k, member, all_modes, epoch, steps, dist)[first:]
             for j, batch in enumerate(_loader(train_ds, batches, config, device), start=first):
+                rate = config.lr * lr_factor(config, epoch * steps + j, config.epochs * steps)
+                for group in member.optimizer.param_groups:
+                    group["lr"] = rate
                 loss = train_step(member, batch, device, config, mode_map)
                 partial[2 * k] += loss
                 partial[2 * k + 1] += 1

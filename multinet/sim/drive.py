@@ -27,7 +27,7 @@ import torch
 from multinet.modes import BehavioralMode, OperationMode
 from multinet.moments import images_to_input
 from multinet.runs import RunWriter
-from multinet.sim.experts import FOLLOW_GAP_M, Expert
+from multinet.sim.experts import EXPERT_NOISE, FOLLOW_GAP_M, Expert
 from multinet.sim.render import Renderer
 from multinet.sim.safety import SafetyConfig, SafetyDriver
 from multinet.sim.vehicle import DT, FRAME_RATE, LeadCar, Vehicle
@@ -72,7 +72,7 @@ class Episode:
         start_s: float | None,
         car: CarParams,
         safety: SafetyConfig | None = None,
-        noise: float = 1.0,
+        noise: float = EXPERT_NOISE,
     ) -> None:
         self.world, self.mode, self.car = world, mode, car
         self.rng = np.random.default_rng([int(seed), int(mode), 0xD21E])
@@ -90,6 +90,16 @@ class Episode:
         self.expert = Expert(world, mode, self.rng, car=car, noise=noise, side=side)
         self.safety = SafetyDriver(world, mode, car=car, config=safety or SafetyConfig())
         self.trace = Trace()
+
+    def set_mode(self, mode: BehavioralMode | int) -> None:
+        """Drive on in another behavioral mode; a lead car appears ahead for follow."""
+        mode = BehavioralMode(mode)
+        self.mode = self.expert.mode = self.safety.mode = mode
+        if mode == BehavioralMode.FOLLOW and self.lead is None:
+            s, _, _ = self.world.locate(*self.vehicle.pose[:2])
+            self.lead = LeadCar(self.world, self.rng, s=(s + FOLLOW_GAP_M) % self.world.length)
+        elif mode != BehavioralMode.FOLLOW:
+            self.lead = None
 
     def record(self, steer: float, motor: float, operation: int) -> None:
         x, y, yaw = self.vehicle.pose
@@ -119,10 +129,19 @@ def simulate(
     seed: int = 0,
     start_s: float | None = None,
     car: CarParams | None = None,
+    noise: float = EXPERT_NOISE,
+    on_frame: Callable[[Episode], None] | None = None,
 ) -> Trace:
-    """An expert drive without cameras or files: fast, for statistics (about 20,000 frames/s)."""
-    ep = Episode(world, BehavioralMode(mode), seed=seed, start_s=start_s, car=car or CarParams())
+    """An expert drive without cameras or files: fast, for statistics (about 20,000 frames/s).
+
+    `on_frame(episode)` is called each frame before the expert acts (the privileged
+    reference reads the simulator's state there, `multinet.sim.reference`).
+    """
+    ep = Episode(world, BehavioralMode(mode), seed=seed, start_s=start_s, car=car or CarParams(),
+                 noise=noise)
     for _ in range(_frames(seconds)):
+        if on_frame is not None:
+            on_frame(ep)
         steer, motor = ep.expert.command(ep.vehicle, ep.lead)
         ep.record(steer, motor, OperationMode.EXPERT)
         ep.advance(steer, motor)
@@ -141,13 +160,23 @@ def drive_expert(
     camera: CameraParams | None = None,
     jpeg_quality: int = 90,
     overwrite: bool = False,
+    noise: float = EXPERT_NOISE,
+    switches: Sequence[tuple[float, BehavioralMode | int]] = (),
 ) -> Path:
-    """Record a simulated expert driving `seconds` in one behavioral mode; returns the path."""
+    """Record a simulated expert driving `seconds` in one behavioral mode; returns the path.
+
+    `switches` [(second, mode), ...] changes the behavioral mode mid-run, as a person does
+    with the remote (each frame is labelled with the mode it was driven in). `noise` scales
+    the expert's noise (`multinet.sim.experts.EXPERT_NOISE`).
+    """
     car, camera, mode = car or CarParams(), camera or CameraParams(), BehavioralMode(mode)
-    ep = Episode(world, mode, seed=seed, start_s=start_s, car=car)
+    ep = Episode(world, mode, seed=seed, start_s=start_s, car=car, noise=noise)
     renderer = Renderer(world, camera)
+    at = {_frames(t) if t > 0 else 0: BehavioralMode(m) for t, m in switches}
     with _writer(out_path, world, ep, camera, seed, "expert", jpeg_quality, overwrite) as w:
         for i in range(_frames(seconds)):
+            if i in at:
+                ep.set_mode(at[i])
             left, right = renderer.render(ep.vehicle.pose, ep.lead.pose if ep.lead else None)
             steer, motor = ep.expert.command(ep.vehicle, ep.lead)
             w.append(
@@ -156,7 +185,7 @@ def drive_expert(
                 timestamp=i * DT,
                 steer=steer,
                 motor=motor,
-                behavioral=int(mode),
+                behavioral=int(ep.mode),
                 operation=OperationMode.EXPERT,
             )
             ep.record(steer, motor, OperationMode.EXPERT)
@@ -329,13 +358,7 @@ class SteppedDrive:
 
     def set_mode(self, mode: BehavioralMode | int) -> None:
         """Drive on in another behavioral mode; a lead car appears ahead for follow."""
-        ep, mode = self.episode, BehavioralMode(mode)
-        ep.mode = ep.expert.mode = ep.safety.mode = mode
-        if mode == BehavioralMode.FOLLOW and ep.lead is None:
-            s, _, _ = ep.world.locate(*ep.vehicle.pose[:2])
-            ep.lead = LeadCar(ep.world, ep.rng, s=(s + FOLLOW_GAP_M) % ep.world.length)
-        elif mode != BehavioralMode.FOLLOW:
-            ep.lead = None
+        self.episode.set_mode(mode)
 
     def step(
         self,

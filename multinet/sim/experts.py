@@ -9,7 +9,9 @@ point a speed-dependent distance ahead on the path. What differs by mode is the 
   to the path edge on its side until it finds one.
 
 Imperfections: commands reach the car after a reaction lag (0.15-0.25 s, a queue of frames),
-and steer and speed carry smooth noise (Ornstein-Uhlenbeck, about a second of correlation).
+and steer and speed carry smooth noise (Ornstein-Uhlenbeck, about a second of correlation),
+scaled by `noise` (default `EXPERT_NOISE`, small: what the driver does next should be mostly
+visible, or no camera can learn it; docs/SIMULATOR.md gives the privileged reference's ratio).
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ from multinet.trajectory import CarParams, speed_to_motor, wheel_angle_to_steer
 
 FOLLOW_GAP_M = 2.0  # the gap the follow expert keeps to the lead car, along the path
 FURTIVE_CLEARANCE_M = 0.3  # from the car's side to the shrub boundary
+EXPERT_NOISE = 0.35  # default scale of the experts' noise (1.0: steer sigma 0.02, speed 0.12 m/s)
+STEER_SIGMA, SPEED_SIGMA_MS, WANDER_M = 0.02, 0.12, 0.12  # the noise at scale 1.0
+OPEN_AHEAD_M = 6.0  # direct: no shrubs this far ahead on either side is an open stretch
 
 
 @dataclass
@@ -61,16 +66,17 @@ class Expert:
     rng: np.random.Generator
     car: CarParams = field(default_factory=CarParams)
     lag_s: float | None = None
-    noise: float = 1.0  # scales the smooth noise; 0 is a perfect (but still lagging) driver
+    noise: float = EXPERT_NOISE  # scales the smooth noise; 0: a perfect (but lagging) driver
     side: int = -1  # furtive: which boundary it hugs, -1 right, +1 left
 
     def __post_init__(self) -> None:
         lag = self.lag_s if self.lag_s is not None else float(self.rng.uniform(0.15, 0.25))
         self._queue: deque[tuple[float, float]] = deque([(0.5, 0.5)] * max(0, round(lag / DT)))
-        self._steer_noise = Smooth(0.02 * self.noise, 0.8, self.rng)
-        self._speed_noise = Smooth(0.12 * self.noise, 1.5, self.rng)
-        self._wander = Smooth(0.12 * self.noise, 3.0, self.rng)
-        self.cruise = float(self.rng.uniform(2.4, 2.9))  # direct's speed on the straight
+        self._steer_noise = Smooth(STEER_SIGMA * self.noise, 0.8, self.rng)
+        self._speed_noise = Smooth(SPEED_SIGMA_MS * self.noise, 1.5, self.rng)
+        self._wander = Smooth(WANDER_M * self.noise, 3.0, self.rng)
+        self.cruise = float(self.rng.uniform(2.2, 2.6))  # direct's speed between shrubs
+        self.open_cruise = float(self.rng.uniform(3.4, 4.0))  # and on open ground
 
     def aim(self, vehicle: Vehicle, lead: LeadCar | None) -> Aim:
         s, lat, _ = self.world.locate(*vehicle.pose[:2])
@@ -83,10 +89,16 @@ class Expert:
     def _aim_direct(self, s: float) -> Aim:
         target = avoid_obstacles(self.world, s, self._wander.value, self.car.width_m / 2)
         kappa = self.world.max_curvature(s, 4.0)
-        speed = min(self.cruise, math.sqrt(1.0 / max(kappa, 1e-3)))  # 1 m/s^2 sideways at most
+        cruise = self.open_cruise if self._open_ahead(s) else self.cruise
+        speed = min(cruise, math.sqrt(1.2 / max(kappa, 1e-3)))  # 1.2 m/s^2 sideways at most
         if target != self._wander.value:
-            speed *= 0.8  # passing an obstacle
+            speed *= 0.7  # passing an obstacle
         return Aim(target, speed)
+
+    def _open_ahead(self, s: float) -> bool:
+        """No shrub boundary on either side for OPEN_AHEAD_M ahead: room to speed up."""
+        idx = self.world.index_at(s + np.arange(0.0, OPEN_AHEAD_M, 0.5))
+        return not np.isfinite(self.world.shrub_edge[idx]).any()
 
     def _aim_follow(self, s: float, lead: LeadCar) -> Aim:
         gap = (lead.s - s) % self.world.length
@@ -138,4 +150,4 @@ class Expert:
         return self._queue.popleft()
 
 
-__all__ = ["FOLLOW_GAP_M", "FURTIVE_CLEARANCE_M", "Aim", "Expert", "Smooth"]
+__all__ = ["EXPERT_NOISE", "FOLLOW_GAP_M", "FURTIVE_CLEARANCE_M", "Aim", "Expert", "Smooth"]

@@ -49,7 +49,8 @@ class Vehicle:
 class LeadCar:
     """A car driving the path ahead at a varying speed, steering around obstacles.
 
-    Its speed follows smooth random targets (0.8-2.6 m/s, changing every 3-8 s); it waits a
+    Its speed follows random targets held for 2-6 s: a cruise of 0.6-3.0 m/s, and one time in
+    five a stop of 1-3 s (so follow's motor swings from standing to hurrying). It waits a
     little when the car behind falls far back, as a person driving a lead car would.
     """
 
@@ -62,16 +63,22 @@ class LeadCar:
     _until: float = 0.0
     t: float = 0.0
 
+    STOP_SHARE = 0.2  # of the speed changes, the share that are stops
+
     def step(self, follower_s: float | None, dt: float = DT) -> None:
         self.t += dt
         if self.t >= self._until:
-            self._target = float(self.rng.uniform(0.8, 2.6))
-            self._until = self.t + float(self.rng.uniform(3.0, 8.0))
+            if self.rng.random() < self.STOP_SHARE:
+                self._target = 0.0
+                self._until = self.t + float(self.rng.uniform(1.0, 3.0))
+            else:
+                self._target = float(self.rng.uniform(0.6, 3.0))
+                self._until = self.t + float(self.rng.uniform(2.0, 6.0))
         target = self._target
         if follower_s is not None:
             gap = (self.s - follower_s) % self.world.length
             target *= min(max(1.5 - gap / 6.0, 0.2), 1.0)  # wait for the follower
-        self.speed += (target - self.speed) * (1 - math.exp(-dt / 0.8))
+        self.speed += (target - self.speed) * (1 - math.exp(-dt / 0.6))
         self.s = (self.s + self.speed * dt) % self.world.length
         goal = avoid_obstacles(self.world, self.s, 0.0, 0.16)
         self.lat += (goal - self.lat) * (1 - math.exp(-dt / 0.5))

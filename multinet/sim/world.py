@@ -236,18 +236,20 @@ def _smooth_noise(
 
 
 def _make_loop(rng: np.random.Generator) -> np.ndarray:
-    """A closed, star-shaped curve resampled every DS metres, with curves of varied radius.
+    """A closed, star-shaped curve resampled every DS metres, with bends of varied radius.
 
-    Harmonics 2..9 of random amplitude bend a circle of radius 45-70 m; amplitudes shrink until
-    the tightest curve has a radius of at least 4 m (a model car turns in 0.7 m, a sidewalk
-    does not bend that hard).
+    Harmonics 2..11 of random amplitude bend a circle of radius 25-40 m; amplitudes shrink until
+    the tightest bend has a radius of at least 4 m (a model car turns in 0.7 m, a sidewalk
+    does not bend that hard). About half the path bends tighter than 20 m and a fifth tighter
+    than 10 m, so the steer a bend asks for (0.03-0.09 from straight) stands well above the
+    experts' noise: the camera sees what the driver will do next.
     """
-    r0 = rng.uniform(45.0, 70.0)
-    ks = np.arange(2, 10)
-    amp = rng.uniform(0.3, 1.0, ks.size) * 0.45 / ks**1.1
+    r0 = rng.uniform(25.0, 40.0)
+    ks = np.arange(2, 12)
+    amp = rng.uniform(0.3, 1.0, ks.size) * 0.6 / ks**1.1
     phase = rng.uniform(0, 2 * np.pi, ks.size)
     theta = np.linspace(0, 2 * np.pi, 20000, endpoint=False)
-    for _ in range(20):
+    for _ in range(30):
         r = r0 * (1 + (amp[:, None] * np.cos(ks[:, None] * theta + phase[:, None])).sum(0))
         pts = np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
         seg = np.linalg.norm(np.diff(pts, axis=0, append=pts[:1]), axis=1)
@@ -258,7 +260,7 @@ def _make_loop(rng: np.random.Generator) -> np.ndarray:
         out = np.stack([np.interp(sq, s, closed[:, 0]), np.interp(sq, s, closed[:, 1])], axis=1)
         if r.min() > 0.3 * r0 and _min_radius(out) >= 4.0:
             return out
-        amp *= 0.85
+        amp *= 0.9
     return out
 
 

@@ -30,8 +30,19 @@ def add_data_arguments(p: argparse.ArgumentParser) -> None:
                         "default all)")
     p.add_argument("--epochs", type=int, default=24, help="epochs (default 24, as the paper)")
     p.add_argument("--batch-size", type=int, default=64, help="moments per batch (default 64)")
-    p.add_argument("--lr", type=float, default=1.0,
-                   help="Adadelta learning rate (default 1.0, the paper's; the sample uses 0.1)")
+    p.add_argument("--optimizer", choices=["adadelta", "adamw"], default="adadelta",
+                   help="adadelta (default, the paper's) or adamw (docs/TRAINING.md)")
+    p.add_argument("--lr", type=float, default=None,
+                   help="learning rate (default: 1.0 for adadelta, the paper's; 1e-3 for adamw)")
+    p.add_argument("--schedule", choices=["constant", "cosine"], default=None,
+                   help="learning rate over the steps: constant (adadelta's default) or cosine "
+                        "(adamw's default: warm-up, then cosine decay to 0)")
+    p.add_argument("--warmup", type=float, default=0.05,
+                   help="warm-up share of all steps with --schedule cosine (default 0.05)")
+    p.add_argument("--weight-decay", type=float, default=0.01, help="AdamW's (default 0.01)")
+    p.add_argument("--target-scaling", choices=["none", "zscore"], default="none",
+                   help="zscore: learn per-output z-scores of the training split, undone at "
+                        "prediction (default none, the paper's)")
     p.add_argument("--output-init", choices=["net", "mean"], default="net",
                    help="output layer start: net (its own init, default) or mean (zero "
                         "weights, bias = the training targets' mean; the sample uses it)")
@@ -107,13 +118,23 @@ def train_config_from(args: argparse.Namespace, **fields: object):  # noqa: ANN2
             operation_modes=tuple(m.strip() for m in args.operation_modes.split(",")))
         return TrainConfig(
             runs=tuple(str(p) for p in workspace_runs(args.workspace, args.runs)),
-            moments=moments, lr=args.lr, output_init=args.output_init,
+            moments=moments, output_init=args.output_init, **recipe_fields(args),
             mode_names=tuple(m.strip() for m in args.modes.split(",") if m.strip()),
             epochs=args.epochs, batch_size=args.batch_size,
             moments_per_epoch=args.moments_per_epoch, device=args.device,
             threads=args.threads, num_workers=args.workers, amp=args.amp, **fields)
     except ValueError as e:
         raise CommandError(str(e)) from None
+
+
+def recipe_fields(args: argparse.Namespace) -> dict:
+    """Optimizer, learning rate, schedule and target scaling, with the optimizer's defaults."""
+    adamw = args.optimizer == "adamw"
+    return {"optimizer": args.optimizer, "lr": args.lr if args.lr is not None else
+            (1e-3 if adamw else 1.0),
+            "schedule": args.schedule or ("cosine" if adamw else "constant"),
+            "warmup_fraction": args.warmup, "weight_decay": args.weight_decay,
+            "target_scaling": args.target_scaling}
 
 
 def format_losses(record: dict) -> str:

@@ -1,0 +1,63 @@
+"""The chosen recipe (AdamW + warm-up/cosine + z-scored targets) learns a tiny simulated task.
+
+Real runs from the simulator, the real trainer and checkpoints: a tiny training must beat
+each mode's constant (its training-split mean) by a margin on the validation split, and the
+saved checkpoint records the recipe and predicts in [0, 1] units (the z-score is undone).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from multinet.checkpoints import list_models, load_predictor, read_meta
+from multinet.learning_curves import constant_loss
+from multinet.moments import MomentConfig, MomentDataset
+from multinet.sim import World, drive_expert
+from multinet.train import TrainConfig, train
+
+MARGIN = 0.75  # val loss / constant, every mode (measured 0.46 / 0.39 / 0.24 at 1600 samples)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, ...]:
+    out = tmp_path_factory.mktemp("tiny")
+    paths = []
+    for i, mode in enumerate((0, 1, 2)):
+        for j in range(2):
+            p = out / f"r{mode}{j}.h5"
+            drive_expert(World.generate(10 + 3 * j + mode, "day"), mode, seconds=40,
+                         out_path=p, seed=i * 10 + j, jpeg_quality=60)
+            paths.append(str(p))
+    return tuple(paths)
+
+
+def test_the_recipe_beats_every_modes_constant_and_predicts_in_steer_units(
+    runs: tuple[str, ...], tmp_path: Path
+) -> None:
+    config = TrainConfig(
+        runs=runs, moments=MomentConfig(segment_frames=60, val_fraction=0.2),
+        models_dir=str(tmp_path), name="tiny", batch_size=32, threads=1, seed=0,
+        optimizer="adamw", lr=1e-3, schedule="cosine", target_scaling="zscore",
+        output_init="mean", epochs=1, moments_per_epoch=1600, keep_state=False)
+    result = train(config)
+    constant = constant_loss(config)
+    per_mode = result.history[-1]["val_loss_per_mode"]
+    ratios = {m: per_mode[m] / constant[m] for m in config.mode_names}
+    assert all(r < MARGIN for r in ratios.values()), ratios
+
+    meta = read_meta(tmp_path / "tiny.safetensors")
+    assert (meta["optimizer"], meta["schedule"], meta["target_scaling"]) == \
+        ("adamw", "cosine", "zscore")
+    assert meta["config"]["target_scaling"] == "zscore"
+    predictor = load_predictor(next(m for m in list_models(tmp_path) if m.name == "tiny"))
+    val = MomentDataset([Path(r) for r in runs], config.moments, split="val")
+    batch = val.batch(list(range(0, len(val), max(1, len(val) // 64))))
+    out = predictor(batch["images"], batch["mode_index"])  # the one prediction path
+    truth = batch["targets"]
+    # in steer/motor units: near the targets, not z-scores (whose spread would be ~1)
+    assert float((out - truth).abs().mean()) < 0.05
+    assert float(out.std(0).max()) < 0.2
+    assert torch.isfinite(out).all()
