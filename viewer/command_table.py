@@ -14,6 +14,7 @@ COMMANDS: dict[str, str] = {
     "health": "viewer.commands.health",
     "curate": "viewer.commands.curate",
     "sample": "viewer.commands.sample",
+    "sample-models": "viewer.commands.sample_models",
     "train": "viewer.commands.train",
     "experiment": "viewer.commands.experiment",
     "evaluate": "viewer.commands.evaluate",

@@ -27,16 +27,18 @@ class PlannedRun:
     world_offset: int  # added to the seed: the world's seed
     seconds: float
     autonomous: bool = False
+    then: str | None = None  # the mode it switches to half way (a person pressing the remote)
 
 
-# (mode, condition, world offset): every mode twice, every condition at least once
+# (mode, condition, world offset, mode after half the run): every mode at least twice, every
+# condition at least once, two runs that switch mode mid-run as real recordings do
 EXPERT_PLAN = (
-    ("direct", "day", 0),
-    ("follow", "day-wet", 1),
-    ("furtive", "evening", 2),
-    ("direct", "night", 1),
-    ("follow", "evening", 0),
-    ("furtive", "day-mud", 1),
+    ("direct", "day", 0, None),
+    ("follow", "day-wet", 1, None),
+    ("furtive", "evening", 2, None),
+    ("direct", "night", 1, "furtive"),
+    ("follow", "evening", 0, "direct"),
+    ("furtive", "day-mud", 1, None),
 )
 
 
@@ -46,8 +48,9 @@ def plan(minutes: float) -> list[PlannedRun]:
     auto = max(5.0, round(total * AUTONOMOUS_SHARE))
     each = (total - auto) / len(EXPERT_PLAN)
     runs = [
-        PlannedRun(f"sim-{i + 1:02d}-{mode}-{cond}-expert", mode, cond, off, each)
-        for i, (mode, cond, off) in enumerate(EXPERT_PLAN)
+        PlannedRun(f"sim-{i + 1:02d}-{mode}{'+' + then if then else ''}-{cond}-expert", mode,
+                   cond, off, each, then=then)
+        for i, (mode, cond, off, then) in enumerate(EXPERT_PLAN)
     ]
     runs.append(
         PlannedRun(
@@ -82,6 +85,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=60,
         help="JPEG quality of the frames (default 60, keeps the default sample < 40 MB)",
     )
+    p.add_argument("--noise", type=float, default=None,
+                   help="scale of the experts' noise (default multinet.sim.experts.EXPERT_NOISE, "
+                        "0.35; 1.0 is the first simulator's)")
     p.add_argument("--force", action="store_true", help="replace sample runs already in OUT/runs")
 
 
@@ -90,6 +96,11 @@ def run(args: argparse.Namespace) -> int:
 
     from multinet.modes import parse_behavioral
     from multinet.sim import NoisyExpertPolicy, World, drive_autonomous, drive_expert
+    from multinet.sim.experts import EXPERT_NOISE
+
+    noise = EXPERT_NOISE if args.noise is None else args.noise
+    if not 0.0 <= noise <= 5.0:
+        raise CommandError(f"--noise must be between 0 and 5, got {noise}")
 
     if not 0.1 <= args.minutes <= 600:
         raise CommandError(f"--minutes must be between 0.1 and 600, got {args.minutes}")
@@ -113,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
         if r.autonomous:  # the weak policy whose corrections the sample shows
             drive_autonomous(world, NoisyExpertPolicy(drift=0.1, seed=seed), mode, **common)
         else:
-            drive_expert(world, mode, **common)
+            switches = [(r.seconds / 2, parse_behavioral(r.then))] if r.then else []
+            drive_expert(world, mode, noise=noise, switches=switches, **common)
     size = sum((folder / f"{r.name}.h5").stat().st_size for r in runs)
     print(f"{len(runs)} runs, {args.minutes:g} minutes of driving, {size / 1e6:.1f} MB in {folder}")
     return 0

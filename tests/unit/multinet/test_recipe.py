@@ -34,6 +34,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, ...]:
     return tuple(paths)
 
 
+@pytest.mark.timeout(1800)  # ~60 s CPU on 2 free cores; the shared machine is many times slower
 def test_the_recipe_beats_every_modes_constant_and_predicts_in_steer_units(
     runs: tuple[str, ...], tmp_path: Path
 ) -> None:
@@ -41,7 +42,7 @@ def test_the_recipe_beats_every_modes_constant_and_predicts_in_steer_units(
         runs=runs, moments=MomentConfig(segment_frames=60, val_fraction=0.2),
         models_dir=str(tmp_path), name="tiny", batch_size=32, threads=1, seed=0,
         optimizer="adamw", lr=1e-3, schedule="cosine", target_scaling="zscore",
-        output_init="mean", epochs=1, moments_per_epoch=1600, keep_state=False)
+        output_init="mean", epochs=4, moments_per_epoch=400, keep_state=False)
     result = train(config)
     constant = constant_loss(config)
     per_mode = result.history[-1]["val_loss_per_mode"]
@@ -61,3 +62,24 @@ def test_the_recipe_beats_every_modes_constant_and_predicts_in_steer_units(
     assert float((out - truth).abs().mean()) < 0.05
     assert float(out.std(0).max()) < 0.2
     assert torch.isfinite(out).all()
+
+
+def test_cosine_warms_up_then_decays_to_zero_and_adadelta_stays_constant() -> None:
+    from multinet.train import lr_factor
+
+    cosine = TrainConfig(optimizer="adamw", schedule="cosine", warmup_fraction=0.1, save=False)
+    factors = [lr_factor(cosine, s, 100) for s in range(100)]
+    assert factors[0] == pytest.approx(0.1) and factors[9] == pytest.approx(1.0)
+    assert all(a >= b for a, b in zip(factors[9:], factors[10:], strict=False))
+    assert factors[-1] < 0.01
+    assert lr_factor(TrainConfig(save=False), 57, 100) == 1.0
+
+
+def test_recipe_fields_are_checked_and_the_papers_recipe_keys_resume_as_before() -> None:
+    with pytest.raises(ValueError, match="optimizer"):
+        TrainConfig(optimizer="sgd", save=False)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="target_scaling"):
+        TrainConfig(target_scaling="minmax", save=False)  # type: ignore[arg-type]
+    key = TrainConfig(save=False).resume_key()
+    assert "optimizer" not in key and "target_scaling" not in key  # states written before
+    assert TrainConfig(optimizer="adamw", save=False).resume_key()["optimizer"] == "adamw"

@@ -1,0 +1,33 @@
+"""`multinet-view sample-models`: the training set's plan and bad flags (the long run is the
+lead's; its resume is the trainer's and the run writer's, tested where they live)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from viewer.cli import main
+from viewer.commands import sample, sample_models
+
+
+def test_the_plan_spreads_modes_worlds_and_conditions_and_switches_modes() -> None:
+    runs = sample_models.plan(60, seed=0)
+    assert len(runs) == 60
+    assert len({world for _, world, *_ in runs}) == 60  # every run its own world
+    assert {mode for _, _, mode, _, _ in runs} == {"direct", "follow", "furtive"}
+    assert len({cond for *_, cond, _ in runs}) == 9
+    switching = [then for *_, then in runs if then]
+    assert len(switching) == 12 and all(t in sample_models.MODES for t in switching)
+    assert len({name for name, *_ in runs}) == 60
+
+
+def test_the_sample_has_two_runs_that_switch_mode() -> None:
+    switching = [r for r in sample.plan(3.6) if r.then]
+    assert len(switching) == 2 and all(r.then != r.mode for r in switching)
+
+
+def test_bad_flags_exit_2_with_one_line(tmp_path: Path, capsys) -> None:
+    assert main(["sample-models", str(tmp_path / "x"), "--kinds", "resnet"]) == 2
+    assert "--kinds" in capsys.readouterr().err
+    assert main(["sample-models", str(tmp_path / "x"), "--minutes", "1"]) == 2
+    assert "--minutes" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
