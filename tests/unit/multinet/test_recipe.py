@@ -83,3 +83,40 @@ def test_recipe_fields_are_checked_and_the_papers_recipe_keys_resume_as_before()
     key = TrainConfig(save=False).resume_key()
     assert "optimizer" not in key and "target_scaling" not in key  # states written before
     assert TrainConfig(optimizer="adamw", save=False).resume_key()["optimizer"] == "adamw"
+
+
+class Interrupted(Exception):
+    """Raised from the event callback: the training stops there, as if killed."""
+
+
+def test_adamw_cosine_zscore_resumes_to_the_same_weights(make_run, tmp_path: Path) -> None:
+    import numpy as np
+    import safetensors.torch
+
+    i = np.arange(60)
+    runs = tuple(str(make_run(n=60, name=f"run{r}.h5", behavioral=(i // 5 + r) % 3,
+                              steer=0.5 + 0.3 * np.sin(i / 7.0 + r),
+                              motor=0.55 + 0.1 * ((i // 5 + r) % 3))) for r in range(2))
+
+    def config(folder: str) -> TrainConfig:
+        return TrainConfig(runs=runs, models_dir=str(tmp_path / folder), epochs=2, batch_size=6,
+                           moments_per_epoch=24, save_every_steps=2, threads=1, seed=3,
+                           moments=MomentConfig(segment_frames=30, val_fraction=0.5),
+                           optimizer="adamw", schedule="cosine", warmup_fraction=0.25,
+                           target_scaling="zscore", output_init="mean")
+
+    train(config("a"))
+
+    def stop(event: dict) -> None:
+        if event["type"] == "step" and event["epoch"] == 1 and event["step"] == 3:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        train(config("b"), stop)
+    events: list[dict] = []
+    train(config("b"), events.append)
+    assert events[0]["resumed"] and (events[0]["epoch"], events[0]["step"]) == (1, 2)
+    a = safetensors.torch.load_file(tmp_path / "a" / "multinet.safetensors")
+    b = safetensors.torch.load_file(tmp_path / "b" / "multinet.safetensors")
+    assert "head.target_std" in a and a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
