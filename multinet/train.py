@@ -41,6 +41,7 @@ import torch
 from torch import nn
 
 from multinet.checkpoints import CheckpointError, load_checkpoint, save_checkpoint, write_atomic
+from multinet.checkpoints import read_meta as load_checkpoint_meta
 from multinet.distributed import (
     DistEnv,
     all_reduce_sum,
@@ -297,6 +298,18 @@ def _start_from(net: nn.Module, config: TrainConfig, k: int) -> None:
         raise TrainError(f"cannot fine-tune from {path.name}: {_first_line(e)}") from None
 
 
+def _scaling_of(config: TrainConfig, k: int) -> str:
+    """Network k's target scaling: the config's, or when fine-tuning, its checkpoint's (a
+    DAgger retraining keeps the scaling, and the mean and std, the model was trained with)."""
+    if not config.init_from or len(config.init_from) <= k:
+        return config.target_scaling
+    try:
+        return str(load_checkpoint_meta(Path(config.init_from[k]))["config"].get(
+            "target_scaling", "none"))
+    except (CheckpointError, OSError) as e:
+        raise TrainError(f"cannot fine-tune from {Path(config.init_from[k]).name}: {e}") from None
+
+
 def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch.device,
                    dist: DistEnv, train_ds: MomentDataset) -> list[Member]:
     names = config.mode_names
@@ -314,7 +327,7 @@ def _build_members(config: TrainConfig, train_modes: torch.Tensor, device: torch
                              "frames with it or drop it from mode_names")
         torch.manual_seed(config.seed * 1000 + k)  # same init whatever the resume point
         net = build_net(NetConfig(kind=config.kind, mode_names=names,
-                                  target_scaling=config.target_scaling))
+                                  target_scaling=_scaling_of(config, k)))
         if config.target_scaling == "zscore" and not config.init_from:
             targets = torch.from_numpy(train_ds.targets(indices))  # (n, 20), this net's share
             set_target_scaling(net, targets.mean(0), targets.std(0))

@@ -7,6 +7,7 @@ saved checkpoint records the recipe and predicts in [0, 1] units (the z-score is
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -120,3 +121,11 @@ def test_adamw_cosine_zscore_resumes_to_the_same_weights(make_run, tmp_path: Pat
     b = safetensors.torch.load_file(tmp_path / "b" / "multinet.safetensors")
     assert "head.target_std" in a and a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+    # DAgger fine-tunes the model that drove with the paper's flags: it keeps its z-score
+    tuned = replace(config("c"), epochs=1, optimizer="adadelta", schedule="constant",
+                    target_scaling="none", lr=0.1,
+                    init_from=(str(tmp_path / "a" / "multinet.safetensors"),))
+    train(tuned)
+    c = safetensors.torch.load_file(tmp_path / "c" / "multinet.safetensors")
+    assert torch.equal(c["head.target_std"], a["head.target_std"])
