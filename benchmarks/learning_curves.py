@@ -8,7 +8,7 @@ trains the same net on the same split and batches (seed 0, batch 64, mode-balanc
 every `--every` samples; the table gives the ratio per mode at each point, the PNG one panel
 per mode. Recipes: adadelta (the paper's, lr 0.1, output at the mean), adadelta-z (the same
 with z-scored targets), adamw (AdamW 1e-3, 5 % warm-up + cosine), adamw-z (with z-scores),
-adamw-z-s3 (the motion pair and the steps 3 frames apart, 100 ms, the paper's code).
+and --stride 3 (the targets 3 frames apart, the paper's code) as a separate run.
 Run niced on a shared machine; it takes ~samples / 60 s per recipe on 2 free cores.
 """
 
@@ -30,8 +30,6 @@ RECIPES = {
                        target_scaling="zscore"),
     "adamw": dict(optimizer="adamw", lr=1e-3, schedule="cosine", target_scaling="none"),
     "adamw-z": dict(optimizer="adamw", lr=1e-3, schedule="cosine", target_scaling="zscore"),
-    "adamw-z-s3": dict(optimizer="adamw", lr=1e-3, schedule="cosine", target_scaling="zscore",
-                       moments=MomentConfig(stride=3, flip=True)),
 }
 
 
@@ -45,13 +43,17 @@ def main() -> None:
     p.add_argument("--kind", default="multinet", choices=["multinet", "mtl", "branched"])
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--flip", action="store_true", help="mirrored moments in training")
+    p.add_argument("--segment-frames", type=int, default=300, help="split unit (300)")
+    p.add_argument("--val-fraction", type=float, default=0.1, help="validation share (0.1)")
     p.add_argument("--png", type=Path, default=None)
     p.add_argument("--json", type=Path, default=None)
     a = p.parse_args()
     folder = a.workspace / "runs" if (a.workspace / "runs").is_dir() else a.workspace
     runs = tuple(str(r) for r in sorted(folder.rglob("*.h5")))
     base = TrainConfig(runs=runs, kind=a.kind, batch_size=a.batch_size, output_init="mean",
-                       save=False, seed=0, moments=MomentConfig(flip=a.flip))
+                       save=False, seed=0, threads=1,
+                       moments=MomentConfig(flip=a.flip, segment_frames=a.segment_frames,
+                                            val_fraction=a.val_fraction))
     curves: dict[str, list[dict]] = {}
     for name in a.recipes.split(","):
         t0 = time.perf_counter()
