@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from multinet.runs import Run, list_runs
 DRIVE_FOLDERS = ("drives", "dagger")  # under runs/: closed-loop drives, not recorded data
 Policy = Callable[[object, int], Sequence[float]]
 OnEvent = Callable[[dict], None]
+# runs fn(*args) for each args tuple, yielding (index, result) as each finishes: the seam an
+# execution engine (viewer/cluster.py: Ray tasks) plugs into; None runs the units here in order
+MapUnits = Callable[..., Iterable[tuple[int, Any]]]
 
 
 class ClosedLoopError(ValueError):
@@ -225,6 +229,25 @@ class Driver:
     kind: str
     modes: list[str]
     policy: Policy = field(repr=False)
+    source: str | ModelInfo | None = field(default=None, repr=False)  # what a remote worker
+    # rebuilds the policy from (a reference's name or the model): policies do not travel
+
+
+def policy_of(source: str | ModelInfo, device: str = "cpu") -> Policy:
+    """The policy a Driver's source names: a reference driver's, or a saved model's."""
+    if isinstance(source, str):
+        return reference_drivers([source])[0].policy
+    return model_policy(source, device)
+
+
+def drive_task(source: str | ModelInfo, device: str, name: str, kind: str, mode: str,
+               route: Route, out: Path, config: DriveConfig) -> DriveResult:
+    """One drive on a worker: the policy rebuilt from its source, the world from its seed.
+
+    It writes the drive's own run file (under the shared drives folder, one file per task);
+    the driver process writes every result file.
+    """
+    return drive_route(policy_of(source, device), name, kind, mode, route, out, config)
 
 
 REFERENCES = ("constant", "expert")  # drivers that are not saved models, to calibrate against
@@ -249,16 +272,19 @@ def reference_drivers(names: Sequence[str]) -> list[Driver]:
         else:
             raise ClosedLoopError(f"unknown reference driver {name!r}; choose from "
                                   f"{', '.join(REFERENCES)}")
-        out.append(Driver(name, "reference", list(BEHAVIORAL_NAMES), policy))
+        out.append(Driver(name, "reference", list(BEHAVIORAL_NAMES), policy, name))
     return out
 
 
 def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
-                 on_event: OnEvent | None = None) -> list[DriveResult]:
+                 on_event: OnEvent | None = None, map_units: MapUnits | None = None,
+                 device: str = "cpu") -> list[DriveResult]:
     """Every driver in every mode it knows over the same routes; runs go to out_dir.
 
     Events: {"type": "drive", "done": k, "total": n, "result": {...}} after each drive
     (k = 0 with result None before the first, so progress shows from the start).
+    map_units: run the drives as `drive_task`s elsewhere (each Driver needs its `source`);
+    the results come back in the plan's order whatever order they finish in.
     """
     routes = plan_routes(config)
     plan = [(d, m, r) for d in drivers for m in config.modes if m in d.modes
@@ -266,9 +292,11 @@ def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
     if not plan:
         raise ClosedLoopError(f"no model knows any of the modes {list(config.modes)}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = []
     if on_event is not None:
         on_event({"type": "drive", "done": 0, "total": len(plan), "result": None})
+    if map_units is not None:
+        return _drive_mapped(plan, config, out_dir, on_event, map_units, device)
+    results = []
     for k, (d, mode, route) in enumerate(plan):
         out = out_dir / f"{d.name}-{mode}-{route.name}.h5"
         result = drive_route(d.policy, d.name, d.kind, mode, route, out, config,
@@ -278,6 +306,21 @@ def drive_models(drivers: Sequence[Driver], config: DriveConfig, out_dir: Path,
             on_event({"type": "drive", "done": k + 1, "total": len(plan),
                       "result": asdict(result)})
     return results
+
+
+def _drive_mapped(plan: list, config: DriveConfig, out_dir: Path, on_event: OnEvent | None,
+                  map_units: MapUnits, device: str) -> list[DriveResult]:
+    if any(d.source is None for d, _, _ in plan):
+        raise ClosedLoopError("a driver without a source cannot drive on another machine")
+    units = [(d.source, device, d.name, d.kind, mode, route,
+              out_dir / f"{d.name}-{mode}-{route.name}.h5", config) for d, mode, route in plan]
+    results: dict[int, DriveResult] = {}
+    for i, result in map_units(drive_task, units):
+        results[i] = result
+        if on_event is not None:
+            on_event({"type": "drive", "done": len(results), "total": len(plan),
+                      "result": asdict(result)})
+    return [results[i] for i in range(len(plan))]
 
 
 def summarize(results: Sequence[DriveResult], confidence: float = 0.95) -> list[dict]:
@@ -352,10 +395,12 @@ __all__ = [
     "data_runs",
     "delta_loss",
     "drive_models",
+    "drive_task",
     "drive_route",
     "make_routes",
     "model_policy",
     "plan_routes",
+    "policy_of",
     "reference_drivers",
     "realtime_factor",
     "summarize",

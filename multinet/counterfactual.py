@@ -99,6 +99,20 @@ def predict_run_modes(predict: Predict, run_path: Path, n_frames: int, n_modes: 
     return out
 
 
+def model_run_sensitivity(info: object, run_path: Path, modes: Sequence[str], stride: int,
+                          batch: int = 64, device: str = "cpu") -> ModeSensitivity:
+    """One model's sensitivity on one run, from the model's file: a unit a remote worker
+    (viewer/cluster.py) runs with nothing but the run's and the checkpoint's paths."""
+    from multinet.checkpoints import load_predictor
+    from multinet.runs import Run
+    from multinet.trajectory import run_geometry
+
+    with Run(run_path) as r:
+        n, geometry = len(r), run_geometry(r, stride)
+    values = predict_run_modes(load_predictor(info, device), run_path, n, len(modes), batch)
+    return run_sensitivity(values, modes, geometry)
+
+
 # ---- paths and sensitivity ------------------------------------------------------------------
 
 

@@ -19,11 +19,12 @@ import io
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 from multinet.checkpoints import write_atomic
 from multinet.evaluate import curve_ci, delta_loss_percent, intervals_overlap, mean_ci
@@ -123,10 +124,14 @@ def _load_done(config: ExperimentConfig, trial: int, kind: str) -> dict | None:
 
 def run_experiment(config: ExperimentConfig,
                    on_event: Callable[[dict], None] | None = None,
-                   name_run: Callable[[Path], str] | None = None) -> dict:
+                   name_run: Callable[[Path], str] | None = None,
+                   map_units: Callable[..., Iterable[tuple[int, Any]]] | None = None) -> dict:
     """Run (or finish) every trial, then write and return the summary.
 
     name_run: a drive's run file -> the name the viewer opens it by (kept with each drive).
+    map_units: run the (trial, kind) trainings and the drives elsewhere (viewer/cluster.py:
+    Ray tasks), yielding (index, result) as each finishes; this process still writes every
+    file. None: here, in order (or in `jobs` processes).
     """
     emit = on_event or (lambda e: None)
     check_validation(config.train)
@@ -149,7 +154,11 @@ def run_experiment(config: ExperimentConfig,
         emit({"type": "trial", "trial": t, "kind": k, "done": len(results), "jobs": len(jobs),
               "val_loss": result["curves"][OVERALL][-1], "seconds": result["seconds"]})
 
-    if config.jobs == 1:
+    if map_units is not None:
+        units = [(config.trial_config(t, k).to_dict(),) for t, k in todo]
+        for i, result in map_units(run_trial, units, gpu=True):
+            finish(*todo[i], result)
+    elif config.jobs == 1:
         for t, k in todo:
             finish(t, k, run_trial(config.trial_config(t, k).to_dict()))
     else:
@@ -164,7 +173,7 @@ def run_experiment(config: ExperimentConfig,
     if config.route_set is not None:
         from multinet.experiment_loop import closed_loop
 
-        summary.update(closed_loop(config, results, emit, name_run))
+        summary.update(closed_loop(config, results, emit, name_run, map_units))
     write_results(config, summary)
     emit({"type": "done", "out_dir": config.out_dir, "delta_loss_percent": summary["delta"]})
     return summary

@@ -51,7 +51,8 @@ def _checkpoint_training(info: object) -> dict:
 
 
 def closed_loop(config: object, results: dict, emit: Callable[[dict], None],
-                name_run: Callable[[Path], str] | None = None) -> dict:
+                name_run: Callable[[Path], str] | None = None,
+                map_units: Callable | None = None) -> dict:
     """Drive every trial's model (and the references) on config.route_set; Table 3, r per mode.
 
     Returns the summary's closed-loop keys: "route_set", "autonomy" (per kind and mode: mean
@@ -77,14 +78,16 @@ def closed_loop(config: object, results: dict, emit: Callable[[dict], None],
     if missing:
         raise ValueError(f"the experiment's model {missing[0]} is missing from "
                          f"{config.models_dir}; run the experiment again")
+    here = map_units is None  # elsewhere, each worker loads its model from the shared path
     drivers = [*reference_drivers(config.references),
-               *[Driver(n, infos[n].kind, infos[n].modes, model_policy(infos[n])) for n in names]]
+               *[Driver(n, infos[n].kind, infos[n].modes,
+                        model_policy(infos[n]) if here else None, infos[n]) for n in names]]
 
     def progress(e: dict) -> None:
         emit({"type": "drive", "done": e["done"], "total": e["total"],
               "result": e["result"]})
 
-    drives = drive_models(drivers, drive, Path(config.drives_dir), progress)
+    drives = drive_models(drivers, drive, Path(config.drives_dir), progress, map_units)
     rows = summarize(drives, drive.confidence)
     root = Path(config.drives_dir)
     per_model: dict[str, dict] = {}

@@ -396,6 +396,19 @@ def run_health(d: RunData, profiles: Histograms) -> RunHealth:
     )
 
 
+def run_histograms(name: str, path: str) -> Histograms:
+    """One run's speed histograms, read from its file and labels sidecar: the first unit of a
+    report a remote worker (viewer/cluster.py) runs on its own."""
+    with Run(path) as run:
+        return histograms(RunData.of(name, run))
+
+
+def run_report(name: str, path: str, profile: Histograms) -> RunHealth:
+    """One run's report against `profile` (the others' histograms): the second unit."""
+    with Run(path) as run:
+        return run_health(RunData.of(name, run), profile)
+
+
 def leave_one_out(own: Sequence[Histograms]) -> list[Histograms]:
     """For each run, the profile of all the other runs: the total minus its own share."""
     total: Histograms = {}

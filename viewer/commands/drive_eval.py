@@ -56,6 +56,9 @@ def add_drive_arguments(p: argparse.ArgumentParser, *, evaluate: bool = False,
                         " smoke: 2 x 5 s), replacing --routes, --distance, --seconds, "
                         "--world-seed and --condition")
     if evaluate:
+        from viewer.cluster import add_ray_argument
+
+        add_ray_argument(g)
         g.add_argument("--references", default="", metavar="NAMES",
                        help="reference drivers beside the models, comma-separated: constant "
                             "(straight ahead, a policy that learnt nothing), expert (the mode's "
@@ -203,9 +206,11 @@ def run_drive(args: argparse.Namespace) -> int:
         reference_drivers,
         summarize,
     )
+    from viewer.cluster import absolute_workspace
     from viewer.commands.model_choice import pick_models
     from viewer.progress import report
 
+    absolute_workspace(args)  # only with --ray
     config = drive_config_from(args)
     references = [n.strip() for n in getattr(args, "references", "").split(",") if n.strip()]
     only_references = references and args.models is not None and not args.models
@@ -216,10 +221,16 @@ def run_drive(args: argparse.Namespace) -> int:
         raise CommandError(f"{out_dir} holds drives already; pass --force or another --name")
     infos = list(chosen.values())
     progress = DriveProgress("drives")
+    from viewer.cluster import maybe_cluster
+
+    here = getattr(args, "ray", None) is None  # elsewhere each worker loads its own model
     try:
         drivers = [*reference_drivers(references),
-                   *[Driver(i.name, i.kind, i.modes, model_policy(i, args.device)) for i in infos]]
-        results = drive_models(drivers, config, out_dir, progress)
+                   *[Driver(i.name, i.kind, i.modes, model_policy(i, args.device) if here
+                            else None, i) for i in infos]]
+        with maybe_cluster(args) as cluster:
+            results = drive_models(drivers, config, out_dir, progress,
+                                   None if cluster is None else cluster.map, args.device)
         validation = validation_of(infos, data_runs(args.workspace), args.batch_size,
                                    args.device)
     except (CheckpointError, ClosedLoopError, ValueError) as e:

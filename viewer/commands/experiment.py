@@ -55,6 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="trials in parallel processes (1)")
     p.add_argument("--name", type=FileName, default="experiment",
                    help="results/<name>/ (default experiment)")
+    from viewer.cluster import add_ray_argument
+
+    add_ray_argument(p)
 
 
 def _fmt(x: float | None) -> str:
@@ -67,7 +70,9 @@ def run(args: argparse.Namespace) -> int:
     from multinet.experiment import ExperimentConfig, run_experiment
     from multinet.moments import MomentError
     from multinet.train import TrainError
+    from viewer.cluster import absolute_workspace, maybe_cluster
 
+    absolute_workspace(args)  # only with --ray
     kinds = ("multinet", *[k.strip() for k in args.baselines.split(",") if k.strip()])
     if any(k not in ("mtl", "branched") for k in kinds[1:]):
         raise CommandError(f"--baselines {args.baselines!r}: choose from mtl, branched")
@@ -110,7 +115,9 @@ def run(args: argparse.Namespace) -> int:
                       f"({e['seconds']:.0f} s)")
 
     try:
-        summary = run_experiment(config, on_event, partial(run_name, args.workspace))
+        with maybe_cluster(args) as cluster:
+            summary = run_experiment(config, on_event, partial(run_name, args.workspace),
+                                     None if cluster is None else cluster.map)
     except (TrainError, MomentError, ValueError) as e:
         raise CommandError(str(e).splitlines()[0] if str(e) else type(e).__name__) from None
     finally:

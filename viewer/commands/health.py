@@ -16,6 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the whole report as JSON")
     p.add_argument("--findings", type=int, default=20, metavar="N",
                    help="findings listed per run in the table (default 20; --json lists all)")
+    from viewer.cluster import add_ray_argument
+
+    add_ray_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from multinet.health import finding_counts, mode_totals, thresholds
+    from viewer.cluster import maybe_cluster
     from viewer.health_reports import HealthReports
     from viewer.store import RunStore
     from viewer.workspace import Workspace
@@ -31,13 +35,17 @@ def run(args: argparse.Namespace) -> int:
     if not (args.workspace / "runs").is_dir():
         raise CommandError(f"{args.workspace} is not a workspace (no runs/ folder in it)")
     store = RunStore(Workspace(args.workspace.resolve()))  # read only: no folders are made
-    with tqdm(desc="health", unit="step", disable=None) as bar:
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
+    with maybe_cluster(args) as cluster:
+        if cluster is not None:
+            reports, bad = on_cluster(cluster, store)
+        else:
+            with tqdm(desc="health", unit="step", disable=None) as bar:
+                def progress(done: int, total: int) -> None:
+                    bar.total = total
+                    bar.n = done
+                    bar.refresh()
 
-        reports, bad = HealthReports(store).report(on_progress=progress)
+                reports, bad = HealthReports(store).report(on_progress=progress)
     store.close()
     if args.json:
         print(json.dumps({
@@ -50,6 +58,39 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(table(reports, bad, args.findings))
     return 0
+
+
+def on_cluster(cluster, store) -> tuple[list, list]:  # noqa: ANN001 - a Cluster, a RunStore
+    """The report as HealthReports makes it, each run's two halves a task: its histograms,
+    then, against the others' total, its findings (no cache: one report per command)."""
+    from multinet.health import add, run_histograms, run_report
+    from viewer.health_reports import Unreadable
+
+    names = store.names()
+    paths = {n: str(store.path_of(n)) for n in names}
+    hists, errors = {}, {}
+    for i, h in cluster.map(_or_error, [(run_histograms, n, paths[n]) for n in names],
+                            desc="health histograms"):
+        (errors if isinstance(h, str) else hists)[names[i]] = h
+    bad = [Unreadable(n, errors[n]) for n in names if n in errors]
+    total: dict = {}
+    for n in names:
+        if n in hists:
+            total = add(total, hists[n])
+    wanted = [n for n in names if n in hists]
+    units = [(n, paths[n], add(total, hists[n], -1.0)) for n in wanted]
+    reports = dict(cluster.map(run_report, units, desc="health reports"))
+    return [reports[i] for i in range(len(wanted))], bad
+
+
+def _or_error(fn, *args):  # noqa: ANN001, ANN002, ANN202 - a unit and its arguments
+    """fn(*args), or the reason a run could not be read (HealthReports' Unreadable)."""
+    from multinet.runs import RunFormatError
+
+    try:
+        return fn(*args)
+    except (RunFormatError, ValueError, OSError, KeyError) as e:
+        return str(e)
 
 
 def table(reports: list, bad: list, per_run: int) -> str:  # RunHealth, Unreadable

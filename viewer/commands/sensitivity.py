@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where the table goes (default WORKSPACE/results/sensitivity/NAME.csv)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--batch-size", type=int, default=64, help="moments per batch (64)")
+    from viewer.cluster import add_ray_argument
+
+    add_ray_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,17 +44,17 @@ def run(args: argparse.Namespace) -> int:
 
     from multinet.checkpoints import CheckpointError, load_predictor
     from multinet.counterfactual import (
-        NO_DIFFERENCE_M,
-        model_summary,
         predict_run_modes,
         run_sensitivity,
         summary,
     )
     from multinet.runs import Run, RunFormatError
     from multinet.trajectory import ParamsError, run_geometry
+    from viewer.cluster import absolute_workspace
     from viewer.commands.model_choice import pick_models
     from viewer.commands.train import workspace_runs
 
+    absolute_workspace(args)  # only with --ray
     if args.batch_size < 1:
         raise CommandError(f"--batch-size must be at least 1, got {args.batch_size}")
     out = args.out or args.workspace / "results" / "sensitivity" / f"{args.model}.csv"
@@ -68,6 +71,11 @@ def run(args: argparse.Namespace) -> int:
                 sizes[path] = (len(r), run_geometry(r, stride))
     except (CheckpointError, RunFormatError, ParamsError, ValueError, RuntimeError) as e:
         raise CommandError(f"{args.model}: {e}") from None
+    if getattr(args, "ray", None) is not None:
+        parts = _on_cluster(args, info, list(sizes), stride)
+        rows = [{"run": _run_name(args.workspace, path), **summary(sens)}
+                for path, sens in zip(sizes, parts, strict=True)]
+        return _finish(args, out, rows, parts)
     rows, parts = [], []
     bar = tqdm(total=sum(n for n, _ in sizes.values()), desc=f"sensitivity {args.model}",
                unit="frame", dynamic_ncols=True)
@@ -83,6 +91,29 @@ def run(args: argparse.Namespace) -> int:
             sens = run_sensitivity(values, info.modes, geo)
             parts.append(sens)
             rows.append({"run": _run_name(args.workspace, path), **summary(sens)})
+    return _finish(args, out, rows, parts)
+
+
+def _on_cluster(args: argparse.Namespace, info, paths: list[Path], stride: int) -> list:  # noqa: ANN001
+    """Each run's sensitivity as a Ray task (the model loaded by the worker), in run order."""
+    from multinet.counterfactual import model_run_sensitivity
+    from multinet.runs import RunFormatError
+    from viewer.cluster import maybe_cluster
+
+    units = [(info, p, info.modes, stride, args.batch_size, args.device) for p in paths]
+    with maybe_cluster(args) as cluster:
+        try:
+            done = dict(cluster.map(model_run_sensitivity, units, gpu=args.device != "cpu",
+                                    desc=f"sensitivity {args.model}"))
+        except (RunFormatError, ValueError, RuntimeError) as e:
+            raise CommandError(f"{args.model}: {str(e).splitlines()[0]}") from None
+    return [done[i] for i in range(len(paths))]
+
+
+def _finish(args: argparse.Namespace, out: Path, rows: list[dict], parts: list) -> int:
+    """The pooled row, the table printed, the CSV written (atomically)."""
+    from multinet.counterfactual import NO_DIFFERENCE_M, model_summary
+
     rows.append({"run": ALL, **model_summary(parts)})
     print(table(rows))
     from multinet.checkpoints import write_atomic
