@@ -122,7 +122,10 @@ def _cancel_on_sigterm(ray: Any, pending: list) -> Iterator[None]:
 
     def on_term(signum: int, frame: object) -> None:
         for ref in list(pending):
-            ray.cancel(ref, force=True)
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - Ray's own processes may be ending too (the group)
+                break
         raise SystemExit(128 + signum)
 
     before = signal.signal(signal.SIGTERM, on_term)
