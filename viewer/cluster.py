@@ -102,15 +102,24 @@ class Cluster:
         index = {ref: i for i, ref in enumerate(refs)}
         pending = list(refs)
         label = desc or getattr(fn, "__name__", "task")
-        with _cancel_on_sigterm(ray, pending), \
-                tqdm(total=len(refs), desc=f"ray {label}", unit="task", dynamic_ncols=True) as bar:
-            while pending:
-                done, rest = ray.wait(pending, num_returns=1)
-                pending[:] = rest
-                for ref in done:
-                    result = ray.get(ref)
-                    bar.update(1)
-                    yield index[ref], result
+        # a bar of the command's own (experiment's trials, the drives) already counts these
+        # tasks as they finish: a second one would count them twice in the job's progress
+        counted = any(not b.disable for b in list(tqdm._instances))
+        bar = None if counted else tqdm(total=len(refs), desc=f"ray {label}", unit="task",
+                                        dynamic_ncols=True)
+        try:
+            with _cancel_on_sigterm(ray, pending):
+                while pending:
+                    done, rest = ray.wait(pending, num_returns=1)
+                    pending[:] = rest
+                    for ref in done:
+                        result = ray.get(ref)
+                        if bar is not None:
+                            bar.update(1)
+                        yield index[ref], result
+        finally:
+            if bar is not None:
+                bar.close()
 
 
 @contextmanager

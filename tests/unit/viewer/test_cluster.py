@@ -117,3 +117,21 @@ def test_without_the_flag_ray_is_never_imported(tmp_path: Path) -> None:
                 f"code = main(['health', {str(tmp_path)!r}])\n"
                 "assert 'ray' not in sys.modules, 'ray was imported'\nsys.exit(code)")
     assert p.returncode == 0, p.stderr
+
+
+def test_a_job_reports_each_finished_task(tmp_path: Path) -> None:
+    """As a server job (viewer.job_worker), the tasks' bar becomes the job card's progress."""
+    pytest.importorskip("ray")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for i in range(3):
+        copy_run(SAMPLE / "sim-01-direct-day-expert.h5", runs / f"r{i}.h5")
+    events = tmp_path / "events.jsonl"
+    p = subprocess.run([sys.executable, "-m", "viewer.job_worker", "--events", str(events), "--",
+                        "health", str(tmp_path), "--ray", "local"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-2000:]
+    lines = [json.loads(line) for line in events.read_text().splitlines()]
+    messages = [e.get("message", "") for e in lines]
+    assert "ray health histograms 3/3" in messages and "ray health reports 3/3" in messages
+    assert lines[-1]["progress"] == 1.0
