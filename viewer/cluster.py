@@ -33,6 +33,7 @@ from viewer.commands import CommandError
 EXTRA = "cluster"  # pyproject.toml's optional dependency that brings Ray
 MAX_RETRIES = 3  # a task whose worker process died (OOM-killed, node lost) runs again
 LOCAL = "local"
+JOB_ADDRESSES = (LOCAL,)  # what a server job may ask for (viewer.job_args.check_ray)
 
 
 def add_ray_argument(p: argparse.ArgumentParser) -> None:
@@ -163,5 +164,5 @@ def maybe_cluster(args: argparse.Namespace) -> Iterator[Cluster | None]:
         yield cluster
 
 
-__all__ = ["EXTRA", "MAX_RETRIES", "Cluster", "absolute_workspace", "add_ray_argument",
-           "import_ray", "maybe_cluster"]
+__all__ = ["EXTRA", "JOB_ADDRESSES", "MAX_RETRIES", "Cluster", "absolute_workspace",
+           "add_ray_argument", "import_ray", "maybe_cluster"]

@@ -130,7 +130,19 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
     except InvalidNameError as e:
         raise JobParamsError(str(e)) from None
     check_paths(parser, parsed, workspace)
+    check_ray(parsed)
     return argv
+
+
+def check_ray(parsed: argparse.Namespace) -> None:
+    """A job may start a private Ray on this machine, never join another: a Ray cluster runs
+    what it is sent and sends back pickles, so only the person at the terminal picks one."""
+    from viewer.cluster import JOB_ADDRESSES
+
+    address = getattr(parsed, "ray", None)
+    if address is not None and address not in JOB_ADDRESSES:
+        raise JobParamsError(f"ray: a job may use {', '.join(JOB_ADDRESSES)} only, not "
+                             f"{address!r}; join a cluster from the command line")
 
 
 def check_pathlike(key: str, value: Any, workspace: Workspace) -> None:

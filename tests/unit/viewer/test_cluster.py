@@ -135,3 +135,16 @@ def test_a_job_reports_each_finished_task(tmp_path: Path) -> None:
     messages = [e.get("message", "") for e in lines]
     assert "ray health histograms 3/3" in messages and "ray health reports 3/3" in messages
     assert lines[-1]["progress"] == 1.0
+
+
+def test_a_job_may_start_a_local_ray_but_never_join_another(tmp_path: Path) -> None:
+    from viewer.job_args import JobParamsError, build_argv
+    from viewer.workspace import Workspace
+
+    (tmp_path / "runs").mkdir()
+    ws = Workspace.open(tmp_path, create=False)
+    argv = build_argv("experiment", {"preset": "smoke", "ray": "local"}, ws)
+    assert argv[argv.index("--ray") + 1] == "local"
+    for address in ("auto", "10.0.0.5:6379", "ray://evil.example:10001"):
+        with pytest.raises(JobParamsError, match="join a cluster from the command line"):
+            build_argv("evaluate", {"drive": True, "ray": address}, ws)
