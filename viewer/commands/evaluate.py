@@ -38,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
         from viewer.commands.drive_eval import run_drive
 
         return run_drive(args)
+    if getattr(args, "ray", None) is not None:
+        raise CommandError("--ray runs the closed loop's drives: give it with --drive")
     from multinet.checkpoints import CheckpointError, write_atomic
     from multinet.evaluate import evaluate_model
     from multinet.moments import MomentError

@@ -148,3 +148,10 @@ def test_a_job_may_start_a_local_ray_but_never_join_another(tmp_path: Path) -> N
     for address in ("auto", "10.0.0.5:6379", "ray://evil.example:10001"):
         with pytest.raises(JobParamsError, match="join a cluster from the command line"):
             build_argv("evaluate", {"drive": True, "ray": address}, ws)
+
+
+def test_ray_without_drive_is_one_line(tmp_path: Path, capsys) -> None:
+    (tmp_path / "runs").mkdir()
+    assert main(["evaluate", str(tmp_path), "--ray", "local"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "give it with --drive" in err and "\n" not in err
