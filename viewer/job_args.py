@@ -137,6 +137,7 @@ def build_argv(kind: str, params: dict[str, Any], workspace: Workspace) -> list[
         if key not in names:
             check_pathlike(key, value, workspace, names_too=key in PATHLIKE.get(kind, ()))
     check_paths(parser, parsed, workspace)
+    check_ray(parsed)
     return argv
 
 
@@ -165,6 +166,17 @@ def epoch_rules() -> dict[str, int]:
         if "moments_per_epoch" in optional and "batch_size" in optional:
             rules[kind] = int(optional["batch_size"].default)
     return rules
+
+
+def check_ray(parsed: argparse.Namespace) -> None:
+    """A job may start a private Ray on this machine, never join another: a Ray cluster runs
+    what it is sent and sends back pickles, so only the person at the terminal picks one."""
+    from viewer.cluster import JOB_ADDRESSES
+
+    address = getattr(parsed, "ray", None)
+    if address is not None and address not in JOB_ADDRESSES:
+        raise JobParamsError(f"ray: a job may use {', '.join(JOB_ADDRESSES)} only, not "
+                             f"{address!r}; join a cluster from the command line")
 
 
 def check_pathlike(key: str, value: Any, workspace: Workspace, *, names_too: bool = True) -> None:
