@@ -1,8 +1,8 @@
 """Learning curves: samples seen -> validation loss / the mode's constant, per behavioral mode.
 
 The constant is the trivial baseline every model must beat: each mode's training-split mean of
-the 10th steer and the 10th motor, scored on the validation split with the validation loss's
-own errors (`multinet.evaluate.validation_errors`). A ratio below 1 is learning; the issue
+the 10th steer and the 10th motor, scored on the validation split with the one validation
+loss's errors (`multinet.predict.squared_errors`). A ratio below 1 is learning; the issue
 aims at 0.5. A curve is one training whose epochs are short (`moments_per_epoch` = the
 samples between two points), so the trainer's per-epoch validation gives the points and a
 cosine schedule spans the whole curve.
@@ -16,9 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multinet.evaluate import validation_errors
 from multinet.moments import MomentDataset
-from multinet.predict import ModeMap
+from multinet.predict import ModeMap, squared_errors
 from multinet.train import TrainConfig, train
 
 
@@ -38,7 +37,7 @@ def constant_loss(config: TrainConfig) -> dict[str, float]:
             continue
         mean = torch.from_numpy(train_ds.targets(tr.tolist()).mean(0))  # (20,)
         truth = torch.from_numpy(val_ds.targets(va.tolist()))  # (n, 20)
-        out[name] = float(validation_errors(mean.expand_as(truth), truth).mean())
+        out[name] = float(squared_errors(mean.expand_as(truth), truth).mean())
     return out
 
 
