@@ -134,7 +134,7 @@ def test_a_job_reports_each_finished_task(tmp_path: Path) -> None:
     lines = [json.loads(line) for line in events.read_text().splitlines()]
     messages = [e.get("message", "") for e in lines]
     assert "ray health histograms 3/3" in messages and "ray health reports 3/3" in messages
-    assert lines[-1]["progress"] == 1.0
+    assert [e for e in lines if "progress" in e][-1]["progress"] == 1.0  # (then the files written)
 
 
 def test_a_job_may_start_a_local_ray_but_never_join_another(tmp_path: Path) -> None:
