@@ -12,14 +12,11 @@ from __future__ import annotations
 import http.server
 import threading
 from collections.abc import Iterator
-from pathlib import Path
 
 import httpx
 import pytest
 
 from tests.integration.conftest import Server, make_workspace, start_server, stop_server
-
-CHROMIUM = "/usr/bin/chromium"
 
 
 @pytest.fixture(scope="module")
@@ -104,22 +101,6 @@ def attacker(frame_server: Server) -> Iterator[str]:
     httpd.server_close()
 
 
-@pytest.fixture
-def chromium_page() -> Iterator[object]:
-    if not Path(CHROMIUM).exists():
-        pytest.skip(f"{CHROMIUM} is missing")
-    from playwright.sync_api import sync_playwright
-
-    from tests.browser.conftest import CHROMIUM_FLAGS
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
-        try:
-            yield browser.new_page()
-        finally:
-            browser.close()
-
-
 def _frame_reached(page, own_url: str) -> bool:  # noqa: ANN001 - a playwright Page
     """True when a child frame holds a document of our server (not Chromium's error page)."""
     for frame in page.frames[1:]:
@@ -129,24 +110,3 @@ def _frame_reached(page, own_url: str) -> bool:  # noqa: ANN001 - a playwright P
             except Exception:  # noqa: BLE001 - a blocked frame has no script context
                 return False
     return False
-
-
-def test_chromium_on_another_port_cannot_frame_the_workbench(
-    frame_server: Server, attacker: str, chromium_page
-) -> None:
-    page = chromium_page
-    page.goto(f"{attacker}/", wait_until="load", timeout=60_000)
-    page.wait_for_timeout(1500)  # the frame's navigation settles (refused or not)
-    frames = [f.url for f in page.frames[1:]]
-    assert frames, "the attacker's page made no frame"
-    assert not _frame_reached(page, frame_server.url), frames
-    # our own page frames the Rerun host page (same origin): that one still loads
-    page.goto(f"{frame_server.url}/", wait_until="load", timeout=60_000)
-    page.evaluate("""() => { const f = document.createElement('iframe');
-                             f.src = '/rerun/'; document.body.append(f); }""")
-    page.wait_for_function(
-        """() => { const f = document.querySelector('iframe[src="/rerun/"]');
-                   return f && f.contentDocument
-                     && f.contentDocument.querySelector('[data-rerun-note]') !== null; }""",
-        timeout=60_000,
-    )

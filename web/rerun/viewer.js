@@ -44,7 +44,11 @@ function keepRequestsHome() {
   window.fetch = (input, init) => {
     const url = new URL(input instanceof Request ? input.url : String(input), window.location.href);
     if (url.origin !== own && url.protocol !== 'data:' && url.protocol !== 'blob:') {
-      return Promise.resolve(new Response(null, { status: 403, statusText: 'not sent: off this machine' }));
+      const refused = new Response(null, { status: 403, statusText: 'not sent: off this machine' });
+      // a made Response has url '': the viewer's HTTP client (reqwest) parses it and throws
+      // "url parse" (seen with 0.47), so it says which request it answers
+      Object.defineProperty(refused, 'url', { value: url.href });
+      return Promise.resolve(refused);
     }
     return fetchHere(input, init);
   };

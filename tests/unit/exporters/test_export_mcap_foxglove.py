@@ -152,7 +152,7 @@ def test_the_car_moves_in_the_world_as_the_simulator_drove_it(tmp_path: Path) ->
     from multinet.sim.drive import drive_expert
     from multinet.sim.world import World
 
-    src = drive_expert(World.generate(0), BehavioralMode.DIRECT, seconds=1.0,
+    src = drive_expert(World.generate(0), BehavioralMode.DIRECT, seconds=2.0,
                        out_path=tmp_path / "sim.h5", seed=3)
     with Run(src) as run:
         pose = np.asarray(run.dataset("sim/pose"), np.float64)

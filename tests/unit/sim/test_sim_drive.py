@@ -93,7 +93,7 @@ def test_policy_steering_off_the_path_is_corrected_and_autonomy_is_the_hand_coun
         seconds=12,
         out_path=tmp_path / "auto.h5",
         seed=3,
-        start_s=0.0,
+        start_s=20.0,  # a stretch with no obstacle ahead: the takeovers are for leaving the path
         camera=SMALL,
     )
     assert validate(path) == []
