@@ -55,8 +55,10 @@ def start_drive(page, mode: str = "direct") -> None:  # noqa: ANN001
     page.select_option("[data-drive-model]", MODEL)
     page.select_option("[data-drive-form] [name=mode]", mode)
     page.click("[data-drive-start]")
-    page.wait_for_selector(f"{DRIVE}[data-drive-state='driving'][data-drive-role='controller']")
-    page.wait_for_selector(f"{DRIVE}[data-frame]")
+    # generous: the module's first drive loads its model while the machine may be busy
+    page.wait_for_selector(f"{DRIVE}[data-drive-state='driving'][data-drive-role='controller']",
+                           timeout=120_000)
+    page.wait_for_selector(f"{DRIVE}[data-frame]", timeout=120_000)
 
 
 def listening_ports(pid: int) -> set[int]:
