@@ -32,12 +32,17 @@ def source_path(text: str) -> Path:
     if not text or "\x00" in text:
         raise ImportSourceError("give a path under your home folder, e.g. ~/data/tub")
     root = home()
-    raw = Path(os.path.expanduser(text))
-    path = (raw if raw.is_absolute() else root / raw).resolve()
-    if path != root and root not in path.parents:
+    try:  # a name the system refuses (too long, a loop of links) is bad input, not a 500
+        raw = Path(os.path.expanduser(text))
+        path = (raw if raw.is_absolute() else root / raw).resolve()
+        inside = path == root or root in path.parents
+        exists = inside and path.exists()
+    except (OSError, RuntimeError) as e:
+        raise ImportSourceError(f"{text[:80]!r}: not a path here ({type(e).__name__})") from None
+    if not inside:
         raise ImportSourceError(f"{text!r} is outside your home folder {root}; the page "
                                 "imports only from under it")
-    if not path.exists():
+    if not exists:
         raise ImportSourceError(f"no such file or folder: {text}")
     return path
 
