@@ -4,22 +4,19 @@
 from __future__ import annotations
 
 import re
-import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from tests.browser.conftest import Server, _start, _stop, open_page
+from tests.browser.conftest import Server, fresh_copy, open_page, serving
 
 
 @pytest.fixture
-def loop_server(workspace_template: Path, tmp_path: Path) -> Iterator[Server]:
-    folder = tmp_path / "workspace"
-    shutil.copytree(workspace_template, folder)
-    s = _start(folder)
-    yield s
-    _stop(s.proc)
+def loop_server(workspace_template: Path,
+                tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    with serving(fresh_copy(workspace_template, tmp_path_factory, "closed-loop")) as s:
+        yield s
 
 
 @pytest.mark.timeout(1800)  # drives (and trains) on a loaded 2-core machine

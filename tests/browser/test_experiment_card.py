@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.browser.conftest import Server, _start, _stop, open_page
+from tests.browser.conftest import Server, open_page, serving
 from tests.experiment_workspace import SMOKE_ARGS, make_experiment_workspace
 from viewer.cli import main
 
@@ -22,9 +22,8 @@ def card_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     other = ws / "results" / "aaa-evaluation"  # listed first: the card must still be shown
     other.mkdir()
     (other / "evaluation.csv").write_text("model,kind,epoch,split_fingerprint,direct,overall\n")
-    s = _start(ws)
-    yield s
-    _stop(s.proc)
+    with serving(ws) as s:
+        yield s
 
 
 @pytest.mark.timeout(1800)  # drives (and trains) on a loaded 2-core machine
