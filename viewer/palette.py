@@ -21,6 +21,11 @@ BEHAVIORAL = {"direct": "#3f7fe0", "follow": "#2fa36b", "furtive": "#e0932b"}
 OPERATION = {"expert": "#c9ced6", "autonomous": "#8fb3e8", "correctional": "#e5484d"}
 FALLBACK = "#888888"
 EXCLUDED = "#1b1f24"  # the hatch over frames a person excluded from the data (timeline)
+# the timeline's marker lanes (web/marker-lanes.js): reviewed ranges, worst moments, the largest
+# disagreements, health findings and the takeover cue's onsets (worst moments draw in each model's
+# colour, takeovers in the correction colour; "worst" is the lane's swatch)
+MARKERS = {"review": "#5f7a99", "worst": "#c92a2a", "disagree": "#7048e8", "health": "#e0932b",
+           "cue": "#1b1f24"}  # takeovers: OPERATION["correctional"]
 SALIENCY = "#ff2a00"  # saliency heat: this colour, as opaque as the pixel mattered
 # the 3D scenes' own things (viser; Rerun's live world), not series: the world and the cars
 SCENE = {"ground": "#78965f", "path": "#b9b4aa", "edge": "#5a5a5a", "shrub": "#327832",
@@ -67,6 +72,7 @@ def public() -> dict[str, object]:
         "fallback": FALLBACK,
         "excluded": EXCLUDED,
         "saliency": SALIENCY,
+        "markers": dict(MARKERS),
     }
 
 
@@ -75,6 +81,7 @@ __all__ = [
     "EXCLUDED",
     "FALLBACK",
     "GROUND_TRUTH",
+    "MARKERS",
     "MODELS",
     "OPERATION",
     "SALIENCY",

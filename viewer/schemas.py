@@ -285,6 +285,8 @@ class PalettePublic(BaseModel):
     fallback: str
     excluded: str = Field(description="the hatch over excluded frames on the timeline")
     saliency: str  # saliency maps are drawn in this colour, alpha = how much a pixel mattered
+    markers: dict[str, str] = Field(default_factory=dict,
+                                    description="the timeline's marker lanes, by lane")
 
 
 class PathPublic(BaseModel):

@@ -8,7 +8,7 @@
 
 import { getHealthReport } from './api.js';
 import { guarded } from './errors.js';
-import { modelColor, operationColor } from './modes.js';
+import { markerColor, modelColor, operationColor } from './modes.js';
 import { addPainter, invalidate } from './render.js';
 import { seek, state, subscribe } from './state.js';
 
@@ -17,11 +17,11 @@ const GAP = 1;
 const NEAR_PX = 6; // a click this close to a marker goes to it
 const STORE = 'multinet-view:lanes';
 export const LANES = [
-  { id: 'review', label: 'reviewed', color: '#5f7a99' },
-  { id: 'worst', label: 'worst moments', color: '#c92a2a' },
-  { id: 'disagree', label: 'disagreement', color: '#7048e8' },
-  { id: 'health', label: 'health findings', color: '#e0932b' },
-  { id: 'takeover', label: 'takeovers · cues', color: '#e5484d' },
+  { id: 'review', label: 'reviewed' },
+  { id: 'worst', label: 'worst moments' },
+  { id: 'disagree', label: 'disagreement' },
+  { id: 'health', label: 'health findings' },
+  { id: 'takeover', label: 'takeovers · cues' },
 ];
 
 let canvas;
@@ -47,7 +47,7 @@ function laneRows() {
   const scores = state.scores && state.scores.run === state.run ? state.scores : null;
   const add = (id, label, marks) => out.push({ id, label, marks });
   if (on.has('review')) {
-    const color = LANES[0].color;
+    const color = markerColor('review');
     const marks = ((state.labels && state.labels.reviewed) || []).map((r) => ({ start: r.start, stop: r.stop, color, title: `reviewed ${r.start}–${r.stop - 1}` }));
     add('review', 'reviewed', marks);
   }
@@ -61,11 +61,11 @@ function laneRows() {
   }
   if (on.has('disagree')) {
     const d = scores && scores.disagreement;
-    const marks = ((d && d.top) || []).map((t) => ({ start: t.frame, stop: t.frame + 1, color: LANES[2].color, title: `${d.models.join(' vs ')}: ${t.score.toFixed(4)} at ${t.frame}` }));
+    const marks = ((d && d.top) || []).map((t) => ({ start: t.frame, stop: t.frame + 1, color: markerColor('disagree'), title: `${d.models.join(' vs ')}: ${t.score.toFixed(4)} at ${t.frame}` }));
     add('disagree', d ? `disagree: ${d.models.join('/')}` : 'disagreement', marks);
   }
   if (on.has('health')) {
-    const marks = (health.run === state.run ? health.findings : []).map((f) => ({ start: f.start, stop: f.stop, color: LANES[3].color, title: `${f.kind} ${f.start}–${f.stop - 1}: ${f.message}` }));
+    const marks = (health.run === state.run ? health.findings : []).map((f) => ({ start: f.start, stop: f.stop, color: markerColor('health'), title: `${f.kind} ${f.start}–${f.stop - 1}: ${f.message}` }));
     add('health', 'health', marks);
   }
   if (on.has('takeover')) add('takeover', 'takeovers · cues', takeoverMarks());
@@ -81,7 +81,7 @@ function takeoverMarks() {
     .map((s) => ({ start: s.start, stop: s.start + 1, color: operationColor('correctional'), title: `takeover at ${s.start}` }));
   const cue = d.attrs && d.attrs.live && d.attrs.live.cue;
   const onsets = (cue && (cue.onsets || (cue.first_cue_frame !== null && cue.first_cue_frame !== undefined ? [cue.first_cue_frame] : []))) || [];
-  for (const f of onsets) marks.push({ start: f, stop: f + 1, color: '#1b1f24', title: `take-over cue at ${f}`, cue: true });
+  for (const f of onsets) marks.push({ start: f, stop: f + 1, color: markerColor('cue'), title: `take-over cue at ${f}`, cue: true });
   return marks;
 }
 
@@ -163,7 +163,7 @@ function toggles() {
     });
     const sw = document.createElement('i');
     sw.className = 'swatch';
-    sw.style.background = l.color;
+    sw.style.background = l.id === 'takeover' ? operationColor('correctional') : markerColor(l.id);
     const count = document.createElement('span');
     count.className = 'lane-count muted';
     label.append(cb, sw, l.label, count);

@@ -12,6 +12,7 @@ const FALLBACK = {
   fallback: '#888888',
   excluded: '#1b1f24',
   saliency: '#ff2a00',
+  markers: { review: '#5f7a99', worst: '#c92a2a', disagree: '#7048e8', health: '#e0932b', cue: '#1b1f24' },
 };
 
 const HEX = /^#[0-9a-fA-F]{6}$/;
@@ -53,6 +54,7 @@ export function setPalette(p) {
     // a server from before exclusions sends none: keep the page's own
     excluded: p.excluded === undefined ? FALLBACK.excluded : colour(p.excluded, 'excluded'),
     saliency: p.saliency === undefined ? FALLBACK.saliency : colour(p.saliency, 'saliency'),
+    markers: p.markers === undefined ? structuredClone(FALLBACK.markers) : colourMap(p.markers, 'markers'),
   };
   palette = next;
   fromServer = true;
@@ -83,6 +85,7 @@ export const groundTruthColor = () => palette.ground_truth;
 export const fallbackColor = () => palette.fallback;
 export const excludedColor = () => palette.excluded;
 export const saliencyColor = () => palette.saliency;
+export const markerColor = (lane) => palette.markers[lane] || palette.fallback;
 export const modeColor = (name) => palette.behavioral[name] || palette.fallback;
 export const operationColor = (name) => palette.operation[name] || palette.fallback;
 
