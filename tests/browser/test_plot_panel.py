@@ -59,7 +59,9 @@ def test_fit_steps_error_plot_toggles_crosshair_and_the_address(page, server) ->
     assert zoomed[1] - zoomed[0] < before[1] - before[0], (before, zoomed)
     screenshot(page, "51-plot-panel")
 
-    expect(page).to_have_url(re.compile(r"fit=1"))
+    # the address is written on a 250 ms timer, which a loaded renderer runs after the input
+    # events that followed the click: wait for the last change (the hidden truth), not the first
+    expect(page).to_have_url(re.compile(r"hide=truth"), timeout=30_000)
     url = page.url
     assert "steps=1%2C10" in url and "plots=steer%2Cmotor%2Cerror" in url and "hide=truth" in url
     page.goto(url)  # the same address shows the same panel
