@@ -67,10 +67,16 @@ def _unwrap(model: nn.Module) -> nn.Module:
     return getattr(model, "_orig_mod", model)
 
 
+SCALE_SUFFIX = ".int8_scale"  # a weight stored as int8 has its per-channel scale beside it
+INT8_WEIGHTS = "int8 per output channel, symmetric; the rest float16"
+
+
 def save_checkpoint(
     path: Path, model: nn.Module, meta: dict, *, dtype: torch.dtype | None = None
 ) -> None:
-    """Save weights + JSON metadata atomically; `dtype=torch.float16` halves the file size.
+    """Save weights + JSON metadata atomically; `dtype=torch.float16` halves the file size,
+    `dtype=torch.int8` quarters it (`int8_weights`: what the shipped sample models use, so five
+    networks fit the repository's budget).
 
     meta must be JSON-able and hold "config" (a NetConfig dict) so the net can be rebuilt.
     """
@@ -80,14 +86,48 @@ def save_checkpoint(
         if not isinstance(config, NetConfig):
             raise CheckpointError("meta has no 'config' and the model carries no NetConfig")
         meta = {**meta, "config": config.to_dict()}
-    tensors = {}
-    for key, value in net.state_dict().items():
-        t = value.detach().to("cpu")
-        if dtype is not None and t.is_floating_point():
-            t = t.to(dtype)
-        tensors[key] = t.contiguous()
+    state = {k: v.detach().to("cpu") for k, v in net.state_dict().items()}
+    if dtype == torch.int8:
+        tensors = int8_weights(state)
+        meta = {**meta, "weights": INT8_WEIGHTS}
+    else:
+        tensors = {k: (t.to(dtype) if dtype is not None and t.is_floating_point() else t)
+                   .contiguous() for k, t in state.items()}
     header = {"format": FORMAT, META_KEY: json.dumps({**meta, "format": FORMAT})}
     write_atomic(Path(path), safetensors.torch.save(tensors, metadata=header))
+
+
+def int8_weights(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Conv and linear weights (2 dims or more) as int8 with a float32 scale per output
+    channel (weight ~= int8 x scale, the largest |weight| of a channel at 127); every other
+    float tensor (biases, BatchNorm, the heads' z-score buffers) as float16. Weight-only: the
+    net still computes in float32 once loaded, so only the rounding of the weights moves its
+    outputs (docs/TRAINING.md gives the shipped models' losses before and after)."""
+    out: dict[str, torch.Tensor] = {}
+    for key, t in state.items():
+        if t.is_floating_point() and t.dim() >= 2:
+            w = t.float().reshape(t.shape[0], -1)
+            scale = (w.abs().amax(dim=1) / 127.0).clamp_min(1e-12)  # (channels,)
+            out[key] = torch.round(w / scale[:, None]).clamp(-127, 127).to(torch.int8) \
+                .reshape(t.shape).contiguous()
+            out[key + SCALE_SUFFIX] = scale.contiguous()
+        else:
+            out[key] = (t.to(torch.float16) if t.is_floating_point() else t).contiguous()
+    return out
+
+
+def _dequantize(tensors: dict[str, torch.Tensor], name: str) -> dict[str, torch.Tensor]:
+    """Undo `int8_weights`: each int8 weight times its scale; a scale without its weight, or
+    of the wrong length, is a broken file (said, not loaded)."""
+    out = {k: v for k, v in tensors.items() if not k.endswith(SCALE_SUFFIX)}
+    for key in [k for k in tensors if k.endswith(SCALE_SUFFIX)]:
+        base, scale = key[: -len(SCALE_SUFFIX)], tensors[key].float()
+        weight = out.get(base)
+        if weight is None or weight.dtype != torch.int8 or scale.dim() != 1 \
+                or weight.dim() < 2 or scale.shape[0] != weight.shape[0]:
+            raise CheckpointError(f"{name}: {key} does not fit an int8 weight {base}")
+        out[base] = weight.float() * scale.reshape(-1, *([1] * (weight.dim() - 1)))
+    return out
 
 
 MAX_META_BYTES = 1 << 20  # a checkpoint's metadata is a few kB; more is not ours
@@ -192,7 +232,7 @@ def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> tuple[nn.
     meta = read_meta(path)
     config = net_config(meta["config"], meta.get("kind", "multinet"), Path(path).name)
     net = build_net(config)
-    tensors = safetensors.torch.load_file(str(path), device="cpu")
+    tensors = _dequantize(safetensors.torch.load_file(str(path), device="cpu"), Path(path).name)
     reference = net.state_dict()
     tensors = {k: v.to(reference[k].dtype) if k in reference else v for k, v in tensors.items()}
     missing, unexpected = net.load_state_dict(tensors, strict=False)
@@ -202,6 +242,14 @@ def load_checkpoint(path: Path, device: str | torch.device = "cpu") -> tuple[nn.
             f"unexpected {unexpected[:3]}"
         )
     return net.to(device).eval(), meta
+
+
+def requantize_checkpoint(src: Path, dst: Path, dtype: torch.dtype) -> None:
+    """A copy of a checkpoint with its weights stored as `dtype` (float16, or int8 weights);
+    the metadata, history and split are the original's."""
+    net, meta = load_checkpoint(src)
+    save_checkpoint(dst, net, {k: v for k, v in meta.items() if k not in ("format", "weights")},
+                    dtype=dtype)
 
 
 @dataclass

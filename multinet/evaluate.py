@@ -93,5 +93,33 @@ def evaluate_model(info: ModelInfo, runs: Sequence[Path], *, moments: MomentConf
         batch = dataset.batch(used[i:i + batch_size])
         own = mode_map(batch["mode_index"])  # (B,) the model's own mode order
         losses.add(squared_errors(predictor(batch["images"], own), batch["targets"]), own.numpy())
+    scores = losses.validation()
+    constant = {m: (c if math.isfinite(c) else None)  # JSON has no NaN
+                for m, c in constant_losses(list(runs), moments, info.modes).items()}
+    ratio = {m: (v / constant[m] if v is not None and constant.get(m) else None)
+             for m, v in scores["val_loss_per_mode"].items()}
     return {"name": info.name, "kind": info.kind, "epoch": info.meta.get("epoch"),
-            "split_fingerprint": dataset.fingerprint(), **losses.validation()}
+            "split_fingerprint": dataset.fingerprint(), **scores,
+            "constant_per_mode": constant, "ratio_per_mode": ratio}
+
+
+def constant_losses(runs: Sequence[Path], moments: MomentConfig,
+                    mode_names: Sequence[str]) -> dict[str, float]:
+    """Per mode: the validation loss of predicting that mode's training-split mean, the trivial
+    baseline a model must beat (issue 23 aims at half of it). NaN where a split has none of
+    the mode's moments."""
+    mode_map = ModeMap(tuple(mode_names))
+    train_ds = MomentDataset(list(runs), moments, split="train")
+    val_ds = MomentDataset(list(runs), moments, split="val")
+    train_modes = mode_map(np.asarray(train_ds.behavioral))  # -1: a mode the model lacks
+    val_modes = mode_map(np.asarray(val_ds.behavioral))
+    out: dict[str, float] = {}
+    for i, name in enumerate(mode_names):
+        tr, va = np.flatnonzero(train_modes == i), np.flatnonzero(val_modes == i)
+        if not tr.size or not va.size:
+            out[name] = float("nan")
+            continue
+        mean = torch.from_numpy(train_ds.targets(tr.tolist()).mean(0))  # (20,)
+        truth = torch.from_numpy(val_ds.targets(va.tolist()))  # (n, 20)
+        out[name] = float(squared_errors(mean.expand_as(truth), truth).mean())
+    return out

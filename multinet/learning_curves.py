@@ -13,32 +13,13 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-import torch
-
-from multinet.moments import MomentDataset
-from multinet.predict import ModeMap, squared_errors
+from multinet.evaluate import constant_losses
 from multinet.train import TrainConfig, train
 
 
 def constant_loss(config: TrainConfig) -> dict[str, float]:
     """Per mode: the validation loss of predicting that mode's training-split mean."""
-    runs = [Path(r) for r in config.runs]
-    mode_map = ModeMap(config.mode_names)
-    out: dict[str, float] = {}
-    train_ds = MomentDataset(runs, config.moments, split="train")
-    val_ds = MomentDataset(runs, config.moments, split="val")
-    train_modes = mode_map(np.asarray(train_ds.behavioral))
-    val_modes = mode_map(np.asarray(val_ds.behavioral))
-    for i, name in enumerate(config.mode_names):
-        tr, va = np.flatnonzero(train_modes == i), np.flatnonzero(val_modes == i)
-        if not tr.size or not va.size:
-            out[name] = float("nan")
-            continue
-        mean = torch.from_numpy(train_ds.targets(tr.tolist()).mean(0))  # (20,)
-        truth = torch.from_numpy(val_ds.targets(va.tolist()))  # (n, 20)
-        out[name] = float(squared_errors(mean.expand_as(truth), truth).mean())
-    return out
+    return constant_losses([Path(r) for r in config.runs], config.moments, config.mode_names)
 
 
 def learning_curve(config: TrainConfig, *, samples: int, every: int) -> list[dict]:

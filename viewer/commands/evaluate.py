@@ -79,6 +79,13 @@ def table(results: list[dict]) -> str:
         lines.append(f"{r['name']:24s} {r['kind']:9s} {r['epoch'] or '-':>5} "
                      + " ".join(cell(r["val_loss_per_mode"].get(m)) for m in modes)
                      + f" {cell(r['val_loss'])}")
+    lines.append("")
+    lines.append("each mode's loss / that mode's constant (its training-split mean; below 1 is "
+                 "learning, issue 23 aims at 0.5):")
+    ratio = lambda v: f"{v:10.3f}" if v is not None else f"{'-':>10s}"  # noqa: E731
+    for r in results:
+        lines.append(f"{r['name']:24s} {r['kind']:9s} {'':>5s} "
+                     + " ".join(ratio(r.get("ratio_per_mode", {}).get(m)) for m in modes))
     return "\n".join(lines)
 
 
@@ -86,8 +93,10 @@ def to_csv(results: list[dict]) -> str:
     modes = _modes(results)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["model", "kind", "epoch", "split_fingerprint", *modes, "overall"])
+    w.writerow(["model", "kind", "epoch", "split_fingerprint", *modes, "overall",
+                *[f"{m}_ratio_to_constant" for m in modes]])
     for r in results:
         w.writerow([r["name"], r["kind"], r["epoch"], r["split_fingerprint"],
-                    *[r["val_loss_per_mode"].get(m) for m in modes], r["val_loss"]])
+                    *[r["val_loss_per_mode"].get(m) for m in modes], r["val_loss"],
+                    *[r.get("ratio_per_mode", {}).get(m) for m in modes]])
     return buf.getvalue()

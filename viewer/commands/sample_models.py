@@ -6,6 +6,7 @@ ground, every fifth run switching mode half way); then MultiNet, the three MTL n
 the branched net train on it with the chosen recipe into OUT/models. Killed at any point, the
 same command goes on: run files are written atomically and skipped when present, each training
 resumes from its state file, and OUT/sample-models.json records the trainings that finished.
+Last, OUT/shipped gets int8-weight copies of the checkpoints: the files sample_data/models holds.
 Keep OUT outside the repository: an hour of driving is ~600 MB.
 """
 
@@ -24,6 +25,7 @@ CONDITIONS = ("day", "evening", "night", "day-wet", "evening-mud", "night-wet", 
               "evening-wet", "night-mud")
 MODES = ("direct", "follow", "furtive")
 STATE = "sample-models.json"
+SHIPPED = "shipped"  # OUT/shipped: the int8-weight copies sample_data/models holds
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -130,5 +132,22 @@ def run(args: argparse.Namespace) -> int:
             bar.close()
         done.append(kind)
         write_atomic(state_path, json.dumps({"done": done}).encode())
-    print(f"sample models in {args.out / 'models'}: {', '.join(done)}")
+    shipped = ship(args.out / "models", args.out / SHIPPED, done)
+    print(f"sample models in {args.out / 'models'}: {', '.join(done)}; with int8 weights (what "
+          f"sample_data/models holds) in {args.out / SHIPPED}: {len(shipped)} files")
     return 0
+
+
+def ship(models: Path, out: Path, kinds: list[str]) -> list[Path]:
+    """Int8-weight copies of the trained checkpoints (`multinet.checkpoints.int8_weights`):
+    the five networks in float16 are 22 MB, past the repository's 20 MB for models."""
+    import torch
+
+    from multinet.checkpoints import requantize_checkpoint
+
+    written = []
+    for kind in kinds:
+        for src in sorted(models.glob(f"{kind}-sample*.safetensors")):
+            requantize_checkpoint(src, out / src.name, torch.int8)
+            written.append(out / src.name)
+    return written

@@ -94,3 +94,33 @@ def test_intervals_overlap() -> None:
     assert intervals_overlap((1, 0, 2), (3, 1.5, 4)) is True
     assert intervals_overlap((1, 0, 2), (5, 4, 6)) is False
     assert intervals_overlap((1, math.nan, math.nan), (5, 4, 6)) is None
+
+
+def test_evaluate_reports_each_modes_constant_and_the_ratio_to_it() -> None:
+    """The constant is each mode's training-split mean of the 20 outputs, scored on the
+    validation split (10th steer and motor); the ratio is the model's loss over it."""
+    from pathlib import Path
+
+    from multinet.checkpoints import list_models
+    from multinet.evaluate import evaluate_model
+    from multinet.moments import MomentDataset
+    from multinet.predict import moment_config
+
+    sample = Path(__file__).resolve().parents[3] / "sample_data"
+    runs = sorted((sample / "runs").glob("sim-0[12]-*.h5"))  # a direct and a follow run
+    info = next(i for i in list_models(sample / "models") if i.name == "multinet-sample")
+    result = evaluate_model(info, runs)
+    config = moment_config(info.meta)
+    train, val = (MomentDataset(runs, config, split=s) for s in ("train", "val"))
+    for mode in ("direct", "follow"):
+        index = info.modes.index(mode)
+        tr = np.flatnonzero(np.asarray(train.behavioral) == index)
+        va = np.flatnonzero(np.asarray(val.behavioral) == index)
+        mean = train.targets(tr.tolist()).mean(0)
+        truth = val.targets(va.tolist())
+        want = float(np.mean((truth[:, [9, 19]] - mean[[9, 19]]) ** 2))
+        assert result["constant_per_mode"][mode] == pytest.approx(want, rel=1e-5)
+        assert result["ratio_per_mode"][mode] == pytest.approx(
+            result["val_loss_per_mode"][mode] / want, rel=1e-5)
+    assert result["constant_per_mode"]["furtive"] is None  # no furtive moments in these runs
+    assert result["ratio_per_mode"]["furtive"] is None
