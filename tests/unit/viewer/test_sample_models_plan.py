@@ -31,3 +31,22 @@ def test_bad_flags_exit_2_with_one_line(tmp_path: Path, capsys) -> None:
     assert main(["sample-models", str(tmp_path / "x"), "--minutes", "1"]) == 2
     assert "--minutes" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_ship_writes_int8_weight_copies_of_the_trained_kinds_only(tmp_path: Path) -> None:
+    import torch
+
+    from multinet.checkpoints import list_models, read_meta, save_checkpoint
+    from multinet.nets import NetConfig, build_net
+
+    models = tmp_path / "models"
+    for name, kind in (("multinet-sample", "multinet"), ("branched-sample", "branched")):
+        save_checkpoint(models / f"{name}.safetensors", build_net(NetConfig(kind=kind)),
+                        {"kind": kind, "epoch": 5}, dtype=torch.float16)
+    written = sample_models.ship(models, tmp_path / "shipped", ["multinet"])
+    assert [p.name for p in written] == ["multinet-sample.safetensors"]
+    meta = read_meta(written[0])
+    assert meta["weights"].startswith("int8") and meta["epoch"] == 5
+    fp16 = (models / "multinet-sample.safetensors").stat().st_size
+    assert written[0].stat().st_size < 0.55 * fp16
+    assert [m.name for m in list_models(tmp_path / "shipped")] == ["multinet-sample"]
