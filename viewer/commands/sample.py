@@ -48,7 +48,7 @@ def plan(minutes: float) -> list[PlannedRun]:
     auto = max(5.0, round(total * AUTONOMOUS_SHARE))
     each = (total - auto) / len(EXPERT_PLAN)
     runs = [
-        PlannedRun(f"sim-{i + 1:02d}-{mode}{'+' + then if then else ''}-{cond}-expert", mode,
+        PlannedRun(f"sim-{i + 1:02d}-{mode}{'-then-' + then if then else ''}-{cond}-expert", mode,
                    cond, off, each, then=then)
         for i, (mode, cond, off, then) in enumerate(EXPERT_PLAN)
     ]

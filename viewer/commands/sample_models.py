@@ -49,7 +49,7 @@ def plan(minutes: float, seed: int) -> list[tuple[str, int, str, str, str | None
     for i in range(max(1, round(minutes * 60 / RUN_SECONDS))):
         mode, cond = MODES[i % 3], CONDITIONS[(i // 3) % len(CONDITIONS)]
         then = MODES[(i + 1) % 3] if i % 5 == 4 else None
-        name = f"train-{i:03d}-{mode}{'+' + then if then else ''}-{cond}"
+        name = f"train-{i:03d}-{mode}{'-then-' + then if then else ''}-{cond}"
         out.append((name, seed * 10000 + 1000 + i, mode, cond, then))
     return out
 

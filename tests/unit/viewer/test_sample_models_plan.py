@@ -50,3 +50,11 @@ def test_ship_writes_int8_weight_copies_of_the_trained_kinds_only(tmp_path: Path
     fp16 = (models / "multinet-sample.safetensors").stat().st_size
     assert written[0].stat().st_size < 0.55 * fp16
     assert [m.name for m in list_models(tmp_path / "shipped")] == ["multinet-sample"]
+
+
+def test_every_planned_run_name_is_one_the_api_accepts() -> None:
+    from viewer.names import NAME_RE
+
+    names = [n for n, *_ in sample_models.plan(60, seed=0)] + [r.name for r in sample.plan(3.6)]
+    assert all(NAME_RE.match(n) for n in names), [n for n in names if not NAME_RE.match(n)]
+    assert any("-then-" in n for n in names)
