@@ -72,13 +72,18 @@ def combined(entries: Sequence[Mapping]) -> str:
 
 
 def changed_runs(recorded: Mapping, current: Mapping[str, str | None]) -> list[str]:
-    """Runs of a recorded snapshot whose labels differ now: `current` maps run id -> digest
-    (None: the run is no longer in the workspace, which also counts as changed)."""
+    """Runs of a recorded snapshot whose labels differ now: `current` maps run id -> digest.
+
+    A run that is not in the workspace (None) is left out: nothing here was relabelled. The
+    shipped sample models were trained on an hour of driving kept out of the repository, and
+    "labels changed since training" on them would say what did not happen.
+    """
     out = []
     for entry in recorded.get("runs", []) if isinstance(recorded, Mapping) else []:
         if not isinstance(entry, Mapping):
             continue
-        if current.get(str(entry.get("run_id"))) != entry.get("digest"):
+        now = current.get(str(entry.get("run_id")))
+        if now is not None and now != entry.get("digest"):
             out.append(str(entry.get("run", entry.get("run_id"))))
     return out
 
