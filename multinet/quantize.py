@@ -1,8 +1,9 @@
 """An int8 driver: the ONNX export statically quantized (QDQ, per channel), and its gate.
 
 On a CPU without AVX-512 the fp32 network is bound by sgemm (Z2Color: ~449 MFLOP a moment);
-onnxruntime's int8 kernels run it about three times faster. Quantization moves the outputs, so
-an int8 file is only used where it predicts as the fp32 model does:
+onnxruntime's int8 kernels run its conv1 (~90 % of the FLOPs) faster: 1.6x ONNX fp32 on this
+machine. Quantization moves the outputs, so an int8 file is only used where it predicts as the
+fp32 model does:
 
 - calibration on real moments of the workspace's own runs (the train split, a few hundred,
   balanced over the model's modes): random inputs moved outputs by up to 0.12;
@@ -173,8 +174,12 @@ def quantize_onnx(fp32: bytes, calibration: Sequence[tuple[np.ndarray, np.ndarra
     Weights use 7 bits (`reduce_range`): on AVX2 without VNNI onnxruntime's u8 x s8 kernel
     adds pairs of products in int16, and 255 x 127 x 2 overflows it. Measured on the sample
     MultiNet: full-range weights moved the 10th steer/motor by up to 0.034 (67 % of moments
-    within 0.01), 7-bit weights by 0.005 (100 %). The last layer (fc2, 512 x 20: 0.002 % of
-    the FLOPs) stays fp32, so the outputs are not rounded to an 8-bit grid.
+    within 0.01), 7-bit weights by 0.005 (100 %). Only conv1 (its conv, pool and BatchNorm,
+    ~90 % of the FLOPs) is int8; conv2 and the head stay fp32. Quantizing them too moved the
+    trained sample MultiNet of issue 23 (z-scored targets, 60k samples) by up to 0.1 on 3.3 %
+    of moments and furtive's loss by 12 %, and the gate refused it; conv1 alone: 100 % within
+    0.01. Measured in one process, 64-moment batches on the 2-core machine: ONNX fp32 467,
+    this int8 754, PyTorch fp32 335 moments/s.
     """
     try:
         import onnx
@@ -206,7 +211,7 @@ def quantize_onnx(fp32: bytes, calibration: Sequence[tuple[np.ndarray, np.ndarra
         quantize_static(
             str(pre), str(out), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
             reduce_range=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-            nodes_to_exclude=[n.name for n in nodes if "fc2" in n.name],
+            nodes_to_exclude=[n.name for n in nodes if "conv1" not in n.name],  # see above
             extra_options={"TensorQuantOverrides": {p: [dict(exact)] for p in pixels}})
         return out.read_bytes()
 

@@ -21,7 +21,7 @@ from viewer.workspace import sample_data_dir
 
 pytest.importorskip("onnxruntime")
 SAMPLE = sample_data_dir()
-RUN = "sim-05-follow-evening-expert"
+RUN = "sim-05-follow-then-direct-evening-expert"
 MODEL = "multinet-sample"
 
 

@@ -22,7 +22,7 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
     runs = root / "runs"
     runs.mkdir()
     # the sample's own conditions and dates come along: day 2019-08-19, day-wet 2019-04-22,
-    # evening 2019-12-02, day 2019-10-11 (autonomous, 92 % autonomy)
+    # evening 2019-12-02, day 2019-10-11 (autonomous, 86 % autonomy)
     copy_run(SAMPLE / "sim-01-direct-day-expert.h5", runs / "a-direct.h5", source="multinet.sim")
     copy_run(SAMPLE / "sim-02-follow-day-wet-expert.h5", runs / "b-follow.h5",
              source="donkeycar tub /data/tub_3")
@@ -57,8 +57,8 @@ def test_filters(client: httpx.Client) -> None:
     assert names(client, source="donkeycar") == ["b-follow"]
     assert names(client, expert="true") == ["a-direct", "b-follow", "c-furtive"]
     assert names(client, expert="false") == ["d-auto"]
-    assert names(client, autonomy_min="90") == ["d-auto"]
-    assert names(client, autonomy_max="90") == []
+    assert names(client, autonomy_min="85") == ["d-auto"]
+    assert names(client, autonomy_max="85") == []
     assert names(client, created_from="2019-08-01", created_to="2019-10-11") == [
         "a-direct", "d-auto"]
     assert names(client, mode="direct", condition="day", expert="true") == ["a-direct"]
@@ -120,4 +120,4 @@ def test_health_report_lists_an_unreadable_run_with_its_reason(client: httpx.Cli
     r = client.get("/api/v1/health-report/e-broken")
     assert r.status_code == 422 and "e-broken" in r.json()["detail"]
     auto = next(r for r in body["runs"] if r["run"] == "d-auto")
-    assert auto["corrections"] == 2 and auto["corrections_per_minute"] == pytest.approx(4.0)
+    assert auto["corrections"] == 4 and auto["corrections_per_minute"] == pytest.approx(8.0)

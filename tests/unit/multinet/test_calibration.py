@@ -15,17 +15,9 @@ from multinet.closed_loop import summarize as summarize_drives
 SAMPLE_MODELS = Path(__file__).resolve().parents[3] / "sample_data" / "models"
 
 
-# The shipped models were trained on the worlds before issue 23 changed them (tighter bends, a
-# lead car that stops, the experts' lower noise): in furtive, on the new short routes, mtl-sample
-# no longer beats the constant (measured: 64.8 against 66.7 %). It holds again once the models
-# `multinet-view sample-models` trains ship; until then furtive is an expected failure.
-STALE = pytest.mark.xfail(reason="the shipped models predate the new worlds (issue 23)",
-                          strict=False)
-
-
 @pytest.mark.slow
 @pytest.mark.timeout(1800)  # 8 drives of 15 s a mode: minutes on a loaded 2-core machine
-@pytest.mark.parametrize("mode", ["direct", "follow", pytest.param("furtive", marks=STALE)])
+@pytest.mark.parametrize("mode", ["direct", "follow", "furtive"])
 @pytest.mark.parametrize("model", ["mtl-sample"])
 def test_constant_scores_below_a_trained_model_in_every_mode(model: str, mode: str,
                                                              tmp_path: Path) -> None:

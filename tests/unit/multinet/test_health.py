@@ -46,14 +46,18 @@ def kinds(h) -> list[str]:  # noqa: ANN001 - a RunHealth
 def test_clean_expert_runs_have_no_findings(workspace: Path) -> None:
     reports = health_of(workspace)
     for name in ("sim-01-direct-day-expert", "sim-02-follow-day-wet-expert",
-                 "sim-03-furtive-evening-expert", "sim-04-direct-night-expert",
-                 "sim-05-follow-evening-expert"):
+                 "sim-03-furtive-evening-expert", "sim-04-direct-then-furtive-night-expert",
+                 "sim-06-furtive-day-mud-expert"):
         assert reports[name].findings == [], (name, reports[name].findings)
         assert reports[name].usable_moments > 900  # 930 frames, all expert, no gaps
-    # sim-06's furtive expert drives at 2.3 m/s until it finds a shrub edge (docs/SIMULATOR.md):
-    # the one furtive run beside it never does, so its first 12 s are reported, and nothing else
-    assert kinds(reports["sim-06-furtive-day-mud-expert"]) == ["speed"]
-    assert reports["sim-06-furtive-day-mud-expert"].findings[0].start == 0
+    # sim-05 is the simulator doing what issue 23 asked, and the report says so: in its follow
+    # half the lead car stops and the car waits behind it for 2 s ("still"); in its direct half
+    # the expert speeds up on open stretches (3.4-4.0 m/s, docs/SIMULATOR.md), faster than
+    # direct's usual band in this workspace ("speed"). Nothing else is reported.
+    sim05 = reports["sim-05-follow-then-direct-evening-expert"]
+    assert [(f.kind, f.mode) for f in sim05.findings] == [
+        ("still", "follow"), ("speed", "direct"), ("speed", "direct")]
+    assert sim05.usable_moments > 900
 
 
 def test_planted_flicker_still_jerk_and_gap(workspace: Path) -> None:
@@ -110,7 +114,7 @@ def test_totals_per_mode(workspace: Path) -> None:
     assert set(totals) == {"direct", "follow", "furtive"}
     assert totals["direct"].seconds == pytest.approx(2 * 930 / 30, rel=0.01)
     assert totals["direct"].usable_moments == 2 * 919
-    assert finding_counts(reports) == {"speed": 1}
+    assert finding_counts(reports) == {"still": 1, "speed": 2}  # sim-05 (see above)
 
 
 def test_excluded_frames_leave_the_usable_moments_and_the_profiles(workspace: Path) -> None:
