@@ -96,24 +96,30 @@ function curvePlots(summary) {
   return box;
 }
 
-/**
- * A result's CSV as a table that fits the panel: per-mode columns first-class, columns that only
- * identify (the split's fingerprint) moved into each row's title, mode names with their swatch.
- */
-function csvTable(text, name) {
-  const rows = text.trim().split('\n').map((l) => l.split(','));
-  const keep = rows[0].map((h, i) => (IDENTITY_COLUMNS.has(h) ? -1 : i)).filter((i) => i >= 0);
-  const hidden = rows[0].map((h, i) => (IDENTITY_COLUMNS.has(h) ? i : -1)).filter((i) => i >= 0);
+/** A value as the table shows it: an empty loss as – (the split had no moments of that mode,
+ * as Compare says it), a loss to 4 decimals, a ratio to the constant to 2. */
+function cellText(c, head) {
+  if (c === '') return '–';
+  if (RATIO.test(head) && Number.isFinite(Number(c))) return Number(c).toFixed(2);
+  return /^-?\d*\.\d{5,}/.test(c) ? Number(c).toFixed(4) : c;
+}
+
+const RATIO = /^(.+)_ratio$/; // evaluate's `<mode>_ratio`: the mode's loss / its constant
+
+/** One table of some of a CSV's columns (`cols`: indices), mode names with their swatch. */
+function columnsTable(rows, cols, hidden, name, headOf = (h) => h) {
   const modes = new Set(['direct', 'follow', 'furtive', 'overall', 'all', ...(state.signals ? state.signals.behavioral_names : [])]);
   const table = document.createElement('table');
   table.className = 'results-table compact';
   table.dataset.resultTable = name;
   const thead = document.createElement('thead');
-  thead.append(cellRow(keep.map((i) => (modes.has(rows[0][i]) ? modeCell(rows[0][i]) : rows[0][i])), 'th'));
+  thead.append(cellRow(cols.map((i) => {
+    const h = headOf(rows[0][i]);
+    return modes.has(h) ? modeCell(h) : h;
+  }), 'th'));
   const tbody = document.createElement('tbody');
   for (const r of rows.slice(1, 200)) {
-    // an empty loss: the split had no moments of that mode (said as –, as Compare does)
-    const tr = cellRow(keep.map((i) => r[i]).map((c) => (c === '' ? '–' : /^-?\d*\.\d{5,}/.test(c) ? Number(c).toFixed(4) : c)));
+    const tr = cellRow(cols.map((i) => cellText(r[i], rows[0][i])));
     tr.title = hidden.map((i) => `${rows[0][i]}: ${r[i]}`).join('\n');
     tbody.append(tr);
   }
@@ -121,6 +127,27 @@ function csvTable(text, name) {
   const box = document.createElement('div');
   box.className = 'table-scroll';
   box.append(table);
+  return box;
+}
+
+/**
+ * A result's CSV as tables that fit the panel: per-mode columns first-class, columns that only
+ * identify (the split's fingerprint) moved into each row's title; evaluate's ratios to each
+ * mode's constant in a second table of their own, so three modes still fit.
+ */
+function csvTable(text, name) {
+  const rows = text.trim().split('\n').map((l) => l.split(','));
+  const head = rows[0];
+  const hidden = head.map((h, i) => (IDENTITY_COLUMNS.has(h) ? i : -1)).filter((i) => i >= 0);
+  const ratios = head.map((h, i) => (RATIO.test(h) ? i : -1)).filter((i) => i >= 0);
+  const keep = head.map((h, i) => (IDENTITY_COLUMNS.has(h) || RATIO.test(h) ? -1 : i)).filter((i) => i >= 0);
+  const main = columnsTable(rows, keep, hidden, name);
+  if (!ratios.length) return main;
+  const box = document.createElement('div');
+  const caption = document.createElement('p');
+  caption.className = 'hint';
+  caption.textContent = "each mode's loss ÷ that mode's constant (its training-split mean): below 1 is learning, 0.5 or less the sample models' aim";
+  box.append(main, caption, columnsTable(rows, [keep[0], ...ratios], hidden, `${name}#ratio`, (h) => h.replace(RATIO, '$1')));
   return box;
 }
 

@@ -22,17 +22,18 @@ RUN = "follow-start"
 N = 60
 
 
-def _copy_run(source: Path, out: Path, n: int) -> None:
-    """The first n frames of a sample run (real images and car), written by the real writer;
-    modes direct / follow / furtive in thirds."""
+def _copy_run(source: Path, out: Path, n: int, start: int = 0) -> None:
+    """n frames of a sample run from `start` (real images and car), written by the real
+    writer; modes direct / follow / furtive in thirds."""
     from multinet.runs import Run, RunWriter
 
     with Run(source) as run, RunWriter(out, encoding="jpeg", source="test") as w:
         w.set_attrs(**{k: run.attrs[k] for k in ("car", "camera") if k in run.attrs})
-        for i in range(n):
+        for k in range(n):
+            i = start + k
             w.append(run.frame(i, "left"), run.frame(i, "right"),
-                     timestamp=float(run.timestamps[i]), steer=float(run.steer[i]),
-                     motor=float(run.motor[i]), behavioral=i * 3 // n)
+                     timestamp=float(run.timestamps[k]), steer=float(run.steer[i]),
+                     motor=float(run.motor[i]), behavioral=k * 3 // n)
 
 
 @pytest.fixture(scope="module")

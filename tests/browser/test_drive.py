@@ -39,7 +39,7 @@ def start_drive(page, mode: str = "direct") -> None:  # noqa: ANN001
     # a cold server's first drive loads torch and the model and generates its world while the
     # page's predictions compute beside it on 2 cores: once seen past Playwright's 30 s in CI
     page.wait_for_selector(f"{DRIVE}[data-drive-state='driving'][data-drive-role='controller']",
-                           timeout=90_000)
+                           timeout=180_000)  # past 90 s once in a full idle run (issue 29's note)
     page.wait_for_selector(f"{DRIVE}[data-frame]")
 
 

@@ -260,6 +260,10 @@ def test_evaluate_shows_its_results_when_done_and_they_fit(ui, own: Server) -> N
     heads = table.locator("thead th").all_inner_texts()
     assert "split_fingerprint" not in heads, heads
     assert [h.strip() for h in heads[-4:]] == ["direct", "follow", "furtive", "overall"], heads
+    ratios = page.locator("[data-result-view] table[data-result-table='evaluation.csv#ratio']")
+    expect(ratios).to_be_visible()  # evaluate's <mode>_ratio: each mode's loss / its constant
+    assert [h.strip() for h in ratios.locator("thead th").all_inner_texts()][-3:] == [
+        "direct", "follow", "furtive"]
     fits = page.eval_on_selector(
         "[data-result-view] table[data-result-table='evaluation.csv']",
         "t => { const p = document.querySelector('#panels').getBoundingClientRect();"

@@ -21,7 +21,7 @@ from tests.browser.test_exclusions import select_range
 from tests.mode_blind import write_mode_blind
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
-SLOW_RUN = "creep"  # frames 0-59 of the furtive sample run: 0.7 m/s, 10 steps cover 25 cm
+SLOW_RUN = "creep"  # frames 300-359 of the furtive sample run: ~0.8 m/s, 10 steps ~27 cm
 SHIPPED = ["multinet-sample", "mtl-sample"]
 
 
@@ -31,7 +31,7 @@ def server(workspace_template, tmp_path_factory) -> Iterator[Server]:  # noqa: A
     folder = tmp_path_factory.mktemp("round3") / "workspace"
     shutil.copytree(workspace_template, folder)
     _copy_run(SAMPLE / "runs" / "sim-03-furtive-evening-expert.h5",
-              folder / "runs" / f"{SLOW_RUN}.h5", 60)
+              folder / "runs" / f"{SLOW_RUN}.h5", 60, start=300)
     for f in (SAMPLE / "models").glob("*.safetensors"):
         shutil.copy(f, folder / "models")
     write_mode_blind(folder / "models", "a-quick")  # a MultiNet that sorts before the others

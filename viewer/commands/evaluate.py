@@ -94,7 +94,7 @@ def to_csv(results: list[dict]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["model", "kind", "epoch", "split_fingerprint", *modes, "overall",
-                *[f"{m}_ratio_to_constant" for m in modes]])
+                *[f"{m}_ratio" for m in modes]])  # loss / the mode's constant
     for r in results:
         w.writerow([r["name"], r["kind"], r["epoch"], r["split_fingerprint"],
                     *[r["val_loss_per_mode"].get(m) for m in modes], r["val_loss"],
