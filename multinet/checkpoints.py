@@ -127,6 +127,9 @@ def _dequantize(tensors: dict[str, torch.Tensor], name: str) -> dict[str, torch.
                 or weight.dim() < 2 or scale.shape[0] != weight.shape[0]:
             raise CheckpointError(f"{name}: {key} does not fit an int8 weight {base}")
         out[base] = weight.float() * scale.reshape(-1, *([1] * (weight.dim() - 1)))
+    bare = [k for k, v in out.items() if v.dtype == torch.int8]
+    if bare:  # an int8 weight with no scale would load as its raw integers: wrong, not ours
+        raise CheckpointError(f"{name}: {bare[0]} is int8 without its {SCALE_SUFFIX}")
     return out
 
 

@@ -59,3 +59,15 @@ def test_a_scale_that_does_not_fit_its_weight_is_refused(tmp_path: Path) -> None
     safetensors.torch.save_file(tensors, str(tmp_path / "bad.safetensors"), metadata=header)
     with pytest.raises(CheckpointError, match="does not fit an int8 weight"):
         load_checkpoint(tmp_path / "bad.safetensors")
+
+
+def test_an_int8_weight_without_its_scale_is_refused(tmp_path: Path) -> None:
+    save_checkpoint(tmp_path / "i8.safetensors", _net("multinet"), {"kind": "multinet"},
+                    dtype=torch.int8)
+    tensors = safetensors.torch.load_file(str(tmp_path / "i8.safetensors"))
+    del tensors[next(k for k in tensors if k.endswith(SCALE_SUFFIX))]
+    meta = read_meta(tmp_path / "i8.safetensors")
+    header = {"format": meta["format"], "multinet": json.dumps(meta)}
+    safetensors.torch.save_file(tensors, str(tmp_path / "bare.safetensors"), metadata=header)
+    with pytest.raises(CheckpointError, match="without its"):
+        load_checkpoint(tmp_path / "bare.safetensors")
