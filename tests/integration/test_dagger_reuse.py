@@ -45,8 +45,10 @@ def test_a_killed_session_name_is_used_again(tmp_path: Path):
     ws = _workspace(tmp_path)
     log = tmp_path / "first.log"
     with open(log, "w") as out:
-        first = subprocess.Popen(_dagger(ws), stdout=out, stderr=subprocess.STDOUT,
-                                 start_new_session=True)
+        # its drive lasts 10 simulated minutes (a later flag wins), so it is still driving when
+        # the second asks, however slowly that one starts on a loaded machine; it is killed
+        first = subprocess.Popen([*_dagger(ws), "--seconds", "600"], stdout=out,
+                                 stderr=subprocess.STDOUT, start_new_session=True)
     drives = ws / "runs" / "dagger" / "s"
     deadline = time.monotonic() + 120
     while not (drives.is_dir() and any(drives.rglob("*"))):
@@ -55,6 +57,7 @@ def test_a_killed_session_name_is_used_again(tmp_path: Path):
         time.sleep(0.1)
     # while it runs, the same name is refused with the reason
     again = subprocess.run(_dagger(ws), capture_output=True, text=True, timeout=120)
+    assert first.poll() is None, log.read_text()[-2000:]  # still running: the premise holds
     assert again.returncode == 2 and "is running" in again.stderr, again.stderr
     os.killpg(first.pid, signal.SIGKILL)
     first.wait()
