@@ -239,7 +239,9 @@ function connect() {
   drive.ws = ws;
   ws.onmessage = (e) => (typeof e.data === 'string' ? onMessage(JSON.parse(e.data)) : onFrame(e.data));
   ws.onclose = () => {
-    if (drive.ws === ws) { drive.ws = null; hideLiveView(); }
+    if (drive.ws !== ws) return; // a socket this page replaced: the new one's role stands
+    drive.ws = null;
+    hideLiveView();
     drive.role = 'none';
     drive.root.dataset.driveRole = 'none';
   };
@@ -448,6 +450,9 @@ function openViews(e) {
 
 async function resume() {
   const s = await getJson('/drive');
+  // the person pressed Start while this asked: that drive is connected already, and a second
+  // socket would replace the steering one (closing it ends the drive)
+  if (drive.ws) return;
   if (s.state === 'idle') { hideLiveView(); return; }
   const saved = JSON.parse(sessionStorage.getItem(TOKEN_KEY) || 'null');
   drive.token = saved && saved.name === s.name ? saved.token : null;
