@@ -95,7 +95,8 @@ def evaluate_model(info: ModelInfo, runs: Sequence[Path], *, moments: MomentConf
         losses.add(squared_errors(predictor(batch["images"], own), batch["targets"]), own.numpy())
     scores = losses.validation()
     constant = {m: (c if math.isfinite(c) else None)  # JSON has no NaN
-                for m, c in constant_losses(list(runs), moments, info.modes).items()}
+                for m, c in constant_losses(list(runs), moments, info.modes,
+                                            val_ds=dataset).items()}
     ratio = {m: (v / constant[m] if v is not None and constant.get(m) else None)
              for m, v in scores["val_loss_per_mode"].items()}
     return {"name": info.name, "kind": info.kind, "epoch": info.meta.get("epoch"),
@@ -103,14 +104,15 @@ def evaluate_model(info: ModelInfo, runs: Sequence[Path], *, moments: MomentConf
             "constant_per_mode": constant, "ratio_per_mode": ratio}
 
 
-def constant_losses(runs: Sequence[Path], moments: MomentConfig,
-                    mode_names: Sequence[str]) -> dict[str, float]:
+def constant_losses(runs: Sequence[Path], moments: MomentConfig, mode_names: Sequence[str],
+                    val_ds: MomentDataset | None = None) -> dict[str, float]:
     """Per mode: the validation loss of predicting that mode's training-split mean, the trivial
     baseline a model must beat (issue 23 aims at half of it). NaN where a split has none of
-    the mode's moments."""
+    the mode's moments. `val_ds`: the validation split of the same runs and moments when the
+    caller holds it already (evaluate_model), so it is not indexed twice."""
     mode_map = ModeMap(tuple(mode_names))
     train_ds = MomentDataset(list(runs), moments, split="train")
-    val_ds = MomentDataset(list(runs), moments, split="val")
+    val_ds = val_ds if val_ds is not None else MomentDataset(list(runs), moments, split="val")
     train_modes = mode_map(np.asarray(train_ds.behavioral))  # -1: a mode the model lacks
     val_modes = mode_map(np.asarray(val_ds.behavioral))
     out: dict[str, float] = {}
