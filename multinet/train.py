@@ -124,6 +124,10 @@ class TrainConfig:
     save: bool = True
     save_every_steps: int = 100  # resume granularity inside an epoch
     checkpoint_dtype: Literal["float32", "float16"] = "float32"
+    # last: each epoch's checkpoint replaces the one before; best: a network's checkpoint is
+    # replaced only when its validation loss (MTL: its own mode's) is the lowest so far, so a
+    # net that starts to over-fit keeps its best epoch (the validation split then also chose it)
+    keep: Literal["last", "best"] = "last"
     keep_state: bool = True  # False: delete the resume state once training completes
     resume: bool = True
     # fine-tuning (DAgger): checkpoint files the networks start from instead of a fresh init,
@@ -138,7 +142,8 @@ class TrainConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         for key, allowed in (("optimizer", ("adadelta", "adamw")),
                              ("schedule", ("constant", "cosine")),
-                             ("target_scaling", ("none", "zscore"))):
+                             ("target_scaling", ("none", "zscore")),
+                             ("keep", ("last", "best"))):
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{key} must be one of {', '.join(allowed)}, "
                                  f"got {getattr(self, key)!r}")
@@ -191,7 +196,7 @@ class TrainConfig:
 # the recipe fields and their defaults (the paper's): a state of the default recipe written
 # before they existed still resumes
 RECIPE_DEFAULTS = {"optimizer": "adadelta", "schedule": "constant", "warmup_fraction": 0.05,
-                   "weight_decay": 0.01, "target_scaling": "none"}
+                   "weight_decay": 0.01, "target_scaling": "none", "keep": "last"}
 
 
 @dataclass
@@ -534,14 +539,32 @@ def _load_state(config: TrainConfig, members: list[Member], fingerprint: str) ->
     return state
 
 
+def member_score(member: Member, config: TrainConfig, record: dict) -> float | None:
+    """The validation loss a network is kept by: an MTL network's own mode's, else overall."""
+    if member.mode is None:
+        return record.get("val_loss")
+    return record.get("val_loss_per_mode", {}).get(config.mode_names[member.mode])
+
+
+def improved(member: Member, config: TrainConfig, history: list[dict]) -> bool:
+    """Whether the newest epoch should replace this network's checkpoint (`keep`)."""
+    if config.keep == "last" or len(history) < 2:
+        return True
+    now = member_score(member, config, history[-1])
+    before = [s for r in history[:-1] if (s := member_score(member, config, r)) is not None]
+    return now is not None and (not before or now < min(before))
+
+
 def _checkpoint_meta(config: TrainConfig, member: Member, epoch: int, history: list[dict],
                      fingerprint: str, provenance: dict) -> dict:
     """What a checkpoint says of itself; `provenance` is the labels it learned from
-    (multinet.provenance.snapshot), which the split fingerprint leaves out."""
+    (multinet.provenance.snapshot), which the split fingerprint leaves out. `epoch` is the
+    epoch whose weights it holds (with keep=best, maybe not the last in `history`)."""
     meta = {
         "kind": config.kind, "modes": list(config.mode_names), "epoch": epoch,
         "epochs": config.epochs, "seed": config.seed, "split_fingerprint": fingerprint,
-        "metrics": history[-1] if history else {}, "history": history,
+        "metrics": history[epoch - 1] if history else {}, "history": history,
+        "keep": config.keep,
         "config": member.module.config.to_dict(), "train_config": config.to_dict(),
         "parameters": count_parameters(member.module), "name": config.run_name,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "torch": torch.__version__,
@@ -712,6 +735,8 @@ def _train(config: TrainConfig, on_event: OnEvent | None, dist: DistEnv) -> Trai
         partial = [0.0] * (2 * len(members))
         if config.save and dist.rank == 0:
             for member, path in zip(members, checkpoint_paths(config), strict=True):
+                if not improved(member, config, history):
+                    continue
                 meta = _checkpoint_meta(config, member, epoch + 1, history, fingerprint,
                                         provenance)
                 dtype = torch.float16 if config.checkpoint_dtype == "float16" else None

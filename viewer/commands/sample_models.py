@@ -78,7 +78,8 @@ def generate(folder: Path, args: argparse.Namespace) -> list[Path]:
 
 def recipe_config(runs: list[Path], models: Path, kind: str, args: argparse.Namespace):  # noqa: ANN201
     """The chosen recipe (docs/TRAINING.md): AdamW 1e-3, warm-up + cosine, z-scored targets,
-    outputs started at the mean, mirrored moments; float16 checkpoints."""
+    outputs started at the mean, mirrored moments; float16 checkpoints of each network's best
+    epoch (the furtive MTL network's validation loss rose after its first, docs/TRAINING.md)."""
     from multinet.moments import MomentConfig
     from multinet.train import TrainConfig
 
@@ -88,7 +89,7 @@ def recipe_config(runs: list[Path], models: Path, kind: str, args: argparse.Name
         kind=kind, epochs=args.epochs, moments_per_epoch=every, batch_size=64,
         seed=args.seed, optimizer="adamw", lr=1e-3, schedule="cosine",
         target_scaling="zscore", output_init="mean", moments=MomentConfig(flip=True),
-        checkpoint_dtype="float16", threads=args.threads)
+        checkpoint_dtype="float16", keep="best", threads=args.threads)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -75,6 +75,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="start from MODEL's weights (same kind and modes) instead of a fresh "
                         "init: DAgger's retraining of the model that drove")
     p.add_argument("--fp16", action="store_true", help="store checkpoints as float16 (half size)")
+    p.add_argument("--keep", choices=["last", "best"], default="last",
+                   help="last: the last epoch's weights (default); best: each network's epoch "
+                        "of lowest validation loss (MTL: its own mode's)")
     p.add_argument("--save-every", type=int, default=100, help="steps between resume saves")
     p.add_argument("--discard-state", action="store_true",
                    help="delete the resume state when training completes")
@@ -173,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         args, kind=args.kind, name=args.name, seed=args.seed, resume=not args.fresh,
         init_from=_fine_tune(args),
         models_dir=str(args.workspace / "models"), save_every_steps=args.save_every,
-        checkpoint_dtype="float16" if args.fp16 else "float32",
+        checkpoint_dtype="float16" if args.fp16 else "float32", keep=args.keep,
         keep_state=not args.discard_state)
     bar: tqdm | None = None
     history: list[dict] = []

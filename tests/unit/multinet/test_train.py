@@ -228,3 +228,30 @@ def test_the_trainers_validation_loss_is_evaluates(kind: str, tiny_runs: list[st
     evaluated = _evaluated(models, tiny_runs)
     assert sum(evaluated["val_count"].values()) > 10
     _assert_same_losses(result.history[-1], evaluated)
+
+
+def test_keep_best_holds_each_networks_lowest_validation_epoch(tiny_runs: list[str],
+                                                               tmp_path: Path) -> None:
+    """keep=best: each MTL network's checkpoint is the epoch its own mode validated lowest,
+    and `evaluate` of the kept networks gives those epochs' losses."""
+    models = tmp_path / "models"
+    result = train(_config(tiny_runs, models, kind="mtl", epochs=5, keep="best", lr=3.0))
+    per_mode = [r["val_loss_per_mode"] for r in result.history]
+    kept = {}
+    for mode in ("direct", "follow", "furtive"):
+        losses = [p[mode] for p in per_mode]
+        meta = read_meta(models / f"mtl-{mode}.safetensors")
+        kept[mode] = meta["epoch"]
+        assert meta["epoch"] == 1 + int(np.argmin(losses)), (mode, losses)
+        assert meta["keep"] == "best" and len(meta["history"]) == meta["epoch"]
+    assert any(e < 5 for e in kept.values()), kept  # this seed over-fits some mode early
+    evaluated = _evaluated(models, tiny_runs)["val_loss_per_mode"]
+    for mode, epoch in kept.items():
+        assert evaluated[mode] == pytest.approx(per_mode[epoch - 1][mode], rel=1e-6)
+
+
+def test_keep_last_writes_every_epoch(tiny_runs: list[str], tmp_path: Path) -> None:
+    models = tmp_path / "models"
+    train(_config(tiny_runs, models, kind="mtl", epochs=3, lr=3.0))
+    assert {read_meta(models / f"mtl-{m}.safetensors")["epoch"]
+            for m in ("direct", "follow", "furtive")} == {3}
