@@ -2,13 +2,16 @@
 file, against reading a good checkpoint's metadata and validating a good run in the same process.
 
 The tests (tests/unit/multinet/test_checkpoint_metadata.py, test_hostile_runs.py,
-test_review_fixes.py) hold that each bomb is refused with its limit named; how fast is a speed,
+test_review_fixes.py, tests/integration/test_special_files.py) hold that each bomb is refused
+with its limit named; how fast is a speed,
 and a speed assert fails on a loaded machine while proving nothing, so it is measured here.
 
     python benchmarks/refusal_bench.py [--repeats 5]
 
 Prints, per bomb, the median seconds of a refusal and its ratio to the good file's read. A
 refusal within limits stays within a small multiple of the good read, whatever the bomb's size.
+A labels sidecar of 600,000 edits (56 MB, issue 25: 24.6 s a request before it was refused by
+its size) is timed against a good sidecar's load.
 """
 
 from __future__ import annotations
@@ -86,7 +89,40 @@ def main() -> int:
             path = write_plain(folder / f"{name}.h5", edit=root_attr(value))
             s = _median_s(lambda p=path: validate(p), args.repeats)
             print(f"  {name:12s} refused in {s * 1e3:8.2f} ms  ratio {s / base:7.1f}")
+        _sidecars(folder, args.repeats)
     return 0
+
+
+def _sidecars(folder: Path, repeats: int) -> None:
+    """A good sidecar's load against the refusal of one past MAX_SIDECAR_BYTES."""
+    from multinet.labels import LabelFormatError, apply_edit, load_labels
+    from multinet.runs import Run
+    from tests.hostile_files import write_plain
+
+    good, big = write_plain(folder / "labelled.h5", n=8), write_plain(folder / "big.h5", n=8)
+    with Run(good) as r:
+        apply_edit(r, 0, 4, 1, version=0)
+    with Run(big) as r:
+        run_id, frames = r.run_id, len(r)
+    edits = [{"start": i % (frames - 1), "stop": i % (frames - 1) + 1, "mode": i % 3,
+              "made_on": i, "at": "2026-12-22T12:00:00.000000+00:00"} for i in range(600_000)]
+    big.with_name("big.labels.json").write_text(json.dumps(
+        {"format": "multinet-labels", "format_version": 1, "run_id": run_id,
+         "n_frames": frames, "version": len(edits), "edits": edits}))
+
+    def load(path: Path) -> object:
+        with Run(path) as r:
+            return load_labels(r)
+
+    base = _median_s(lambda: load(good), repeats)
+    s = _median_s(lambda: load(big), repeats)
+    try:
+        load(big)
+        said = "READ, not refused"
+    except LabelFormatError as e:
+        said = "refused: " + str(e).split(": ", 1)[-1][:60]
+    print(f"labels sidecars: good load {base * 1e3:.2f} ms (the baseline)")
+    print(f"  {'56 MB':12s} {said}\n  {'':12s} in {s * 1e3:8.2f} ms  ratio {s / base:7.1f}")
 
 
 if __name__ == "__main__":

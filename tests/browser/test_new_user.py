@@ -308,23 +308,31 @@ def test_plots_zoom_pan_and_read_out_and_playback_has_a_speed(ui, own: Server) -
     page.press("form[data-jump] input", "Enter")
     expect(page.locator("[data-jump-error]")).to_contain_text("outside this run: frames 0–359")
     assert page.get_attribute("#timeline .timeline-canvas", "data-frame") == "135"
-    # 4x plays 60 frames in half a second (1x: two seconds); the frame follows the clock
-    page.select_option("select[data-speed]", "4")
-    took = page.evaluate("""() => new Promise((done) => {
-      const start = Number(document.querySelector('#timeline .timeline-canvas').dataset.frame);
+    # 4x plays four times as many frames a second as 1x (the frame follows the clock); a ratio
+    # of two rates in one page, so a loaded machine slows both (how fast: benchmarks/scrub_fps.py)
+    rates = {speed: _play_rate(page, speed, frames) for speed, frames in (("1", 30), ("4", 90))}
+    print(f"playback: {rates} frames/s at 1x and 4x")
+    assert rates["4"] / rates["1"] > 2.5, rates
+    page.select_option("select[data-speed]", "1")
+
+
+def _play_rate(page, speed: str, frames: int) -> float:  # noqa: ANN001
+    """Frames a second of page time the playhead advanced while playing `frames` at `speed`."""
+    page.select_option("select[data-speed]", speed)
+    return page.evaluate("""(frames) => new Promise((done) => {
+      const canvas = document.querySelector('#timeline .timeline-canvas');
+      const start = Number(canvas.dataset.frame);
       const t0 = performance.now();
       document.querySelector('button[data-play]').click();
       const check = () => {
-        const now = Number(document.querySelector('#timeline .timeline-canvas').dataset.frame);
-        if (now >= start + 60) {
+        const now = Number(canvas.dataset.frame);
+        if (now >= start + frames) {
           document.querySelector('button[data-play]').click();
-          done((performance.now() - t0) / 1000);
+          done((now - start) / ((performance.now() - t0) / 1000));
         } else requestAnimationFrame(check);
       };
       requestAnimationFrame(check);
-    })""")
-    assert took < 1.2, f"60 frames at 4x took {took:.2f} s"
-    page.select_option("select[data-speed]", "1")
+    })""", frames)
 
 
 # ------------------------------------------------------------------ bug 13
