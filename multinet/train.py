@@ -116,7 +116,7 @@ class TrainConfig:
     target_scaling: TargetScaling = "none"  # zscore: the loss in per-output z units
     clip_norm: float = 1.0
     device: str = "auto"  # auto: cuda when available, else cpu
-    threads: int | None = None  # CPU threads; None: the cores this process may use
+    threads: int | None = None  # CPU threads; None: OMP_NUM_THREADS if set, else the cores
     num_workers: int = 0  # DataLoader workers; 0 is fastest on 2 cores (measured)
     amp: Literal["off", "bf16"] = "off"
     channels_last: bool = True
@@ -233,15 +233,20 @@ def choose_device(name: str) -> torch.device:
 
 
 def configure_threads(device: torch.device, threads: int | None, local_world: int) -> None:
-    """On CPU use the cores this process may run on, shared among local processes."""
+    """On CPU use the cores this process may run on, shared among local processes; a set
+    OMP_NUM_THREADS is a person (or a test runner with several workers) sharing the machine
+    on purpose, and is kept: more threads than cores spin and slow every process down."""
     if device.type != "cpu":
         return
-    try:
-        import os
+    import os
 
+    try:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cores = torch.get_num_threads()
+    asked = os.environ.get("OMP_NUM_THREADS", "")
+    if asked.isdigit() and int(asked) > 0:
+        cores = int(asked)
     torch.set_num_threads(max(1, threads or cores // max(1, local_world)))
 
 

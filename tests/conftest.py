@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -9,6 +10,12 @@ import numpy as np
 import pytest
 
 from multinet.runs import RunWriter
+
+# The suite runs in parallel workers (pytest-xdist, pyproject's addopts), more processes than a
+# 2-core machine has cores: one torch thread each, for them and the servers and CLIs they start
+# (inherited), else idle OpenMP threads spin on cores another worker needs. Before torch loads.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def known_frame(i: int, camera: int, height: int = 94, width: int = 168) -> np.ndarray:

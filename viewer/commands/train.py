@@ -59,7 +59,8 @@ def add_data_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--operation-modes", default="expert,correctional",
                    help="whose driving to learn from (default expert,correctional)")
     p.add_argument("--device", default="auto", help="auto (cuda if present), cpu, cuda, cuda:1")
-    p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="CPU threads (default: OMP_NUM_THREADS when set, else all cores)")
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes (0)")
     p.add_argument("--amp", choices=["off", "bf16"], default="off", help="bf16 autocast")
 
