@@ -67,3 +67,12 @@ def make_run(tmp_path: Path) -> Callable[..., Path]:
         return path
 
     return _make
+
+
+@pytest.hookimpl(trylast=True)  # after tests/browser/conftest.py has marked its tests slow
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Files with a slow test first: the workers take a file at a time in this order, and a
+    long file handed out last would run alone at the end while the other workers sit idle."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    order = {id(item): i for i, item in enumerate(items)}
+    items.sort(key=lambda item: (item.path not in slow_files, order[id(item)]))

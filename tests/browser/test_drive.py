@@ -19,28 +19,13 @@ from multinet.modes import OperationMode
 from multinet.runs import Run
 from multinet.validate import validate
 from tests.browser.conftest import Server, fresh_copy, open_page, screenshot, serving
-
-MODEL = "multinet_s0"  # an untrained network: outputs near 0.5, so the car creeps or stands
-DRIVE = "#tab-drive"
+from tests.browser.drive_page import DRIVE, MODEL, start_drive
 
 
 @pytest.fixture(scope="module")
 def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     with serving(fresh_copy(workspace_template, tmp_path_factory, "browser-drive")) as s:
         yield s  # drives add runs: a workspace of its own
-
-
-def start_drive(page, mode: str = "direct") -> None:  # noqa: ANN001
-    page.click("[role=tab][data-tab=drive]")
-    page.wait_for_selector(f"[data-drive-model] option[value='{MODEL}']", state="attached")
-    page.select_option("[data-drive-model]", MODEL)
-    page.select_option("[data-drive-form] [name=mode]", mode)
-    page.click("[data-drive-start]")
-    # a cold server's first drive loads torch and the model and generates its world while the
-    # page's predictions compute beside it on 2 cores: once seen past Playwright's 30 s in CI
-    page.wait_for_selector(f"{DRIVE}[data-drive-state='driving'][data-drive-role='controller']",
-                           timeout=180_000)  # past 90 s once in a full idle run (issue 29's note)
-    page.wait_for_selector(f"{DRIVE}[data-frame]")
 
 
 def frame_now(page) -> int:  # noqa: ANN001

@@ -36,10 +36,8 @@ from tests.browser.conftest import (
     screenshot,
     serving,
 )
+from tests.browser.drive_page import DRIVE, MODEL, start_drive
 from viewer.viser_view import ViserScene
-
-MODEL = "multinet_s0"  # an untrained network: outputs near 0.5, so the car creeps or stands
-DRIVE = "#tab-drive"
 
 
 @pytest.fixture(scope="module")
@@ -47,18 +45,6 @@ def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -
     # the bug 11 test restarts it: `serving` stops the server running then
     with serving(fresh_copy(workspace_template, tmp_path_factory, "browser-drive17")) as s:
         yield s
-
-
-def start_drive(page, mode: str = "direct") -> None:  # noqa: ANN001
-    page.click("[role=tab][data-tab=drive]")
-    page.wait_for_selector(f"[data-drive-model] option[value='{MODEL}']", state="attached")
-    page.select_option("[data-drive-model]", MODEL)
-    page.select_option("[data-drive-form] [name=mode]", mode)
-    page.click("[data-drive-start]")
-    # generous: the module's first drive loads its model while the machine may be busy
-    page.wait_for_selector(f"{DRIVE}[data-drive-state='driving'][data-drive-role='controller']",
-                           timeout=120_000)
-    page.wait_for_selector(f"{DRIVE}[data-frame]", timeout=120_000)
 
 
 def listening_ports(pid: int) -> set[int]:

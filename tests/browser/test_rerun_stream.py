@@ -4,8 +4,6 @@ viewer's files, the shown run or a live stream, and a foreign Host is refused on
 
 from __future__ import annotations
 
-import http.server
-import threading
 import time
 from collections.abc import Iterator
 from urllib.parse import urlsplit
@@ -14,6 +12,7 @@ import httpx
 import pytest
 
 from tests.browser.conftest import Server
+from tests.other_origin import other_page
 
 ATTACK = """async (target) => {
   const out = {};
@@ -31,27 +30,11 @@ ATTACK = """async (target) => {
 }"""
 
 
-class _Page(http.server.BaseHTTPRequestHandler):
-    def do_GET(self) -> None:  # noqa: N802 - http.server's name
-        body = b"<!doctype html><title>another local page</title><p>hello"
-        self.send_response(200)
-        self.send_header("Content-Type", "text/html")
-        self.send_header("Content-Length", str(len(body)))
-        self.end_headers()
-        self.wfile.write(body)
-
-    def log_message(self, *args: object) -> None:
-        pass
-
-
 @pytest.fixture
 def other_origin() -> Iterator[str]:
     """A web page on another loopback port, as any local program could serve."""
-    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _Page)
-    threading.Thread(target=httpd.serve_forever, daemon=True).start()
-    yield f"http://127.0.0.1:{httpd.server_address[1]}"
-    httpd.shutdown()
-    httpd.server_close()
+    with other_page(lambda _: "<!doctype html><title>another local page</title><p>hello") as url:
+        yield url
 
 
 def _shown_generation(server: Server) -> int:

@@ -9,14 +9,13 @@ frames the Rerun host page.
 
 from __future__ import annotations
 
-import http.server
-import threading
 from collections.abc import Iterator
 
 import httpx
 import pytest
 
 from tests.integration.conftest import Server, make_workspace, start_server, stop_server
+from tests.other_origin import other_page
 
 
 @pytest.fixture(scope="module")
@@ -72,33 +71,12 @@ def test_the_rerun_host_page_may_be_framed_by_its_own_origin_only(frame_server: 
     assert "frame-ancestors 'self'" in _policy(r)
 
 
-class _Attacker(http.server.BaseHTTPRequestHandler):
-    """A page on another 127.0.0.1 port that frames the workbench (its URL in the path)."""
-
-    target = ""
-
-    def do_GET(self) -> None:  # noqa: N802 - http.server's name
-        body = (f'<!doctype html><iframe id="victim" src="{self.target}{self.path}" '
-                'width="800" height="600"></iframe>').encode()
-        self.send_response(200)
-        self.send_header("Content-Type", "text/html")
-        self.send_header("Content-Length", str(len(body)))
-        self.end_headers()
-        self.wfile.write(body)
-
-    def log_message(self, *args: object) -> None:
-        pass
-
-
 @pytest.fixture
 def attacker(frame_server: Server) -> Iterator[str]:
-    handler = type("Attacker", (_Attacker,), {"target": frame_server.url})
-    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
-    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{httpd.server_address[1]}"
-    httpd.shutdown()
-    httpd.server_close()
+    """A page on another 127.0.0.1 port that frames the workbench (its URL in the path)."""
+    with other_page(lambda path: f'<!doctype html><iframe id="victim" src="{frame_server.url}'
+                                 f'{path}" width="800" height="600"></iframe>') as url:
+        yield url
 
 
 def _frame_reached(page, own_url: str) -> bool:  # noqa: ANN001 - a playwright Page
