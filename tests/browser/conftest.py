@@ -28,6 +28,10 @@ CHROMIUM_FLAGS = [
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
 ]
 VIEWPORT = {"width": 1280, "height": 800}
+# how long a wait may take before it fails: a 2-core machine running the suite's three workers
+# and more beside them (load 20 and up) took over 30 s for a drive's first frame; a wait that
+# holds returns as soon as it holds, so only a failing test pays it
+TIMEOUT_MS = 90_000
 SCREENSHOTS = Path(__file__).parent / "screenshots"
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -114,8 +118,9 @@ def server(workspace_template: Path, tmp_path_factory: pytest.TempPathFactory) -
 @pytest.fixture(scope="session")
 def browser() -> Iterator[object]:
     _need_chromium()
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import expect, sync_playwright
 
+    expect.set_options(timeout=TIMEOUT_MS)  # its own default is 5 s, whatever the context's
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
         yield b
@@ -149,12 +154,19 @@ class Console:
         self.errors.append(f"uncaught: {err}")
 
 
-def watched_page(browser, server: Server, *, timeout_ms: int = 30_000,  # noqa: ANN001
+def new_context(browser, **options: object):  # noqa: ANN001, ANN201 - playwright's types
+    """A browser context whose waits default to TIMEOUT_MS (`expect`: the `browser` fixture)."""
+    context = browser.new_context(**options)
+    context.set_default_timeout(TIMEOUT_MS)
+    return context
+
+
+def watched_page(browser, server: Server, *, timeout_ms: int = TIMEOUT_MS,  # noqa: ANN001
                  allow: Iterable[str] = ()) -> Iterator[object]:
     """A page in a context of its own whose console is watched (`page.console`): errors from
     our origin fail the test at the end, save the `allow`ed ones a test provokes on purpose.
     A fixture yields from it."""
-    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+    context = new_context(browser, viewport=VIEWPORT, accept_downloads=True)
     page = context.new_page()
     console = Console(server.url)
     for pattern in allow:

@@ -48,7 +48,7 @@ def cf_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 
 @pytest.fixture
 def cf_page(browser, cf_server: Server) -> Iterator[object]:  # noqa: ANN001
-    yield from watched_page(browser, cf_server, timeout_ms=60_000)
+    yield from watched_page(browser, cf_server)
 
 
 COUNT_COLOUR = """([hex, tol]) => {

@@ -18,7 +18,7 @@ import pytest
 from multinet.modes import OperationMode
 from multinet.runs import Run
 from multinet.validate import validate
-from tests.browser.conftest import Server, fresh_copy, open_page, screenshot, serving
+from tests.browser.conftest import Server, fresh_copy, new_context, open_page, screenshot, serving
 from tests.browser.drive_page import DRIVE, MODEL, start_drive
 
 
@@ -79,8 +79,8 @@ def test_take_over_for_a_second_and_find_the_correction_in_the_run(page, server:
 
 def test_a_second_tab_only_watches_and_closing_the_steering_tab_ends_the_drive(
         browser, server: Server) -> None:  # noqa: ANN001
-    steering = browser.new_context(viewport={"width": 1280, "height": 800})
-    watching = browser.new_context(viewport={"width": 1280, "height": 800})
+    steering = new_context(browser, viewport={"width": 1280, "height": 800})
+    watching = new_context(browser, viewport={"width": 1280, "height": 800})
     try:
         page = steering.new_page()
         open_page(page, server)

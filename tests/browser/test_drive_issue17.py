@@ -32,6 +32,7 @@ from tests.browser.conftest import (
     _start,
     _stop,
     fresh_copy,
+    new_context,
     open_page,
     screenshot,
     serving,
@@ -124,8 +125,8 @@ def test_the_centre_shows_the_live_drive_and_no_port_opens_bug_9(page, server: S
 
 def test_bug_7_a_watching_tab_says_so_space_does_not_play_and_its_form_shows_the_drive(
         browser, server: Server) -> None:  # noqa: ANN001
-    steering = browser.new_context(viewport={"width": 1280, "height": 800})
-    watching = browser.new_context(viewport={"width": 1280, "height": 800})
+    steering = new_context(browser, viewport={"width": 1280, "height": 800})
+    watching = new_context(browser, viewport={"width": 1280, "height": 800})
     try:
         page = steering.new_page()
         open_page(page, server)
@@ -189,7 +190,7 @@ def test_bug_10_viser_shows_the_car_clear_of_its_panel_and_labels_apart(
     width, height = size
     run = workspace_template / "runs" / "sidewalk_000.h5"
     frame, agree = 100, np.tile(np.r_[np.full(10, 0.55), np.full(10, 0.7)], (360, 1))
-    context = browser.new_context(viewport={"width": width, "height": height})
+    context = new_context(browser, viewport={"width": width, "height": height})
     with ViserScene() as scene:
         scene.show_run(run, predictions={MODEL: agree, "mtl_s0": agree})
         scene.show_moment(frame)
@@ -240,7 +241,7 @@ def test_bug_11_a_fresh_page_after_a_restart_retrains_by_fine_tuning_with_a_curv
     again = _start(server.workspace)
     server.proc = again.proc  # the module fixture stops the server that runs now
     server.url = again.url
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    context = new_context(browser, viewport={"width": 1280, "height": 800})
     try:
         page = context.new_page()
         open_page(page, server)

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import expect
 
-from tests.browser.conftest import Console, Server, _stop, open_page
+from tests.browser.conftest import Console, Server, _stop, new_context, open_page
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 JOB_TIMEOUT = 180_000
@@ -40,12 +40,11 @@ def home_server(workspace_template: Path, tmp_path_factory) -> Iterator[tuple[Se
 @pytest.fixture
 def home_page(browser, home_server) -> Iterator[object]:
     server, _ = home_server
-    context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+    context = new_context(browser, viewport={"width": 1280, "height": 800}, accept_downloads=True)
     page = context.new_page()
     console = Console(server.url)
     page.on("console", console.on_console)
     page.on("pageerror", console.on_page_error)
-    page.set_default_timeout(30_000)
     yield page
     context.close()
     assert not console.errors, f"errors in the browser console: {console.errors}"

@@ -6,6 +6,7 @@ Playwright in the same process cannot start while the browser tests' one runs)."
 
 from __future__ import annotations
 
+from tests.browser.conftest import new_context
 from tests.integration import test_framing as framing
 from tests.integration.conftest import Server
 
@@ -15,7 +16,7 @@ frame_server, attacker = framing.frame_server, framing.attacker  # its fixtures,
 def test_chromium_on_another_port_cannot_frame_the_workbench(
     frame_server: Server, attacker: str, browser  # noqa: ANN001 - the session's Chromium
 ) -> None:
-    context = browser.new_context()
+    context = new_context(browser)
     try:
         _check(context.new_page(), frame_server, attacker)
     finally:

@@ -41,7 +41,7 @@ def sample_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ui.Serve
 def test_predictions_near_the_playhead_are_drawn_before_the_run_is_done(
     browser, sample_server: ui.Server  # noqa: ANN001
 ) -> None:
-    context = browser.new_context(viewport=ui.VIEWPORT)
+    context = ui.new_context(browser, viewport=ui.VIEWPORT)
     page = context.new_page()
     console = ui.Console(sample_server.url)
     page.on("console", console.on_console)

@@ -11,7 +11,7 @@ from urllib.parse import urlsplit
 import httpx
 import pytest
 
-from tests.browser.conftest import Server
+from tests.browser.conftest import Server, new_context
 from tests.other_origin import other_page
 
 ATTACK = """async (target) => {
@@ -58,7 +58,7 @@ def test_a_page_on_another_local_port_cannot_read_rerun(browser, server: Server,
              f"/api/v1/rerun/viewer/{version}/re_viewer.js"]
     # from this machine's own tools, with the page's Host, the data is there
     assert httpx.get(server.url + paths[1]).content[:4] == b"RRF2"
-    context = browser.new_context()
+    context = new_context(browser)
     page = context.new_page()
     statuses: dict[str, int] = {}
     page.on("response", lambda r: statuses.__setitem__(r.url, r.status))

@@ -38,7 +38,7 @@ def queue_server(workspace_template: Path, tmp_path_factory: pytest.TempPathFact
 
 @pytest.fixture
 def queue_page(browser, queue_server: Server) -> Iterator[object]:  # noqa: ANN001
-    yield from watched_page(browser, queue_server, timeout_ms=60_000)
+    yield from watched_page(browser, queue_server)
 
 
 def api_queue(server: Server) -> dict:

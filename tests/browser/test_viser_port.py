@@ -17,7 +17,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import pytest
 import viser
 
-from tests.browser.conftest import Server
+from tests.browser.conftest import Server, new_context
 
 FOREIGN_PAGE = """<!doctype html><html><body><script>
 window.result = {opened: false, messages: 0, closed: null, fetched: null, fetchError: null};
@@ -82,7 +82,7 @@ def scene_frames(page, url_part: str) -> list[int]:  # noqa: ANN001
 def test_a_page_on_another_port_cannot_read_the_scene(browser, server: Server,
                                                       foreign_site: str) -> None:  # noqa: ANN001
     url = viser_url(server)
-    context = browser.new_context()
+    context = new_context(browser)
     try:
         page = context.new_page()
         frames = scene_frames(page, url.split("//")[1])
