@@ -28,6 +28,7 @@ from multinet.labels import Labels, load_labels
 from multinet.modes import frame_durations, to_segments
 from multinet.moments import gap_frames, valid_moments
 from multinet.provenance import excluded_frames
+from multinet.run_signals import optional_signal, recorded_speed
 from multinet.runs import Run
 
 STILL_SECONDS = 2.0
@@ -144,7 +145,7 @@ class RunData:
             excluded=excluded_frames(labels, n),
             behavioral_names=run.behavioral_names,
             operation_names=run.operation_names,
-            speed=_signal(run, "sim/speed", (n,)),
+            speed=recorded_speed(run),
             has_lead=_lead(run, n),
         )
 
@@ -171,19 +172,8 @@ class RunData:
         return np.isin(self.operation, ids)
 
 
-def _signal(run: Run, name: str, shape: tuple[int, ...]) -> np.ndarray | None:
-    """An optional numeric dataset of the expected shape, else None (the file is untrusted)."""
-    try:
-        data = run.dataset(name)
-    except ValueError:  # RunFormatError: declared too large
-        return None
-    if data is None or data.shape != shape or data.dtype.kind not in "fiu":
-        return None
-    return np.asarray(data, dtype=np.float64)
-
-
 def _lead(run: Run, n: int) -> np.ndarray | None:
-    lead = _signal(run, "sim/lead", (n, 2))
+    lead = optional_signal(run, "sim/lead", (n, 2))
     return None if lead is None else ~np.isnan(lead[:, 0])
 
 

@@ -416,7 +416,8 @@ class RunPrediction:
 def run_scores(predictions: Mapping[str, RunPrediction], kinds: Mapping[str, str],
                names: Sequence[str], split: Split) -> dict:
     """Compare's numbers for one run: per model its losses per mode and worst moments, ΔLoss%
-    when exactly one MultiNet and one MTL model are compared, and where the first two disagree.
+    when exactly one MultiNet and one MTL model are compared, and where the first two disagree
+    (`top`, the split's; `values`, the (N,) disagreement at every frame, for the page's plot).
     """
     models = {}
     for name, pred in predictions.items():
@@ -443,7 +444,7 @@ def run_scores(predictions: Mapping[str, RunPrediction], kinds: Mapping[str, str
     if len(order) >= 2:
         frames, score = pair_disagreement(predictions[order[0]], predictions[order[1]], split)
         out["disagreement"] = {"models": order[:2], "top": [
-            {"frame": f, "score": v} for f, v in spread_top(score, frames)]}
+            {"frame": f, "score": v} for f, v in spread_top(score, frames)], "values": score}
     if all(m["losses"]["all"]["n"] == 0 for m in models.values()):
         out["note"] = f"the run has no {split} moments: every loss is null"
     return out

@@ -612,15 +612,17 @@ class Run:
             raise IndexError(f"frame {index} out of range for a run of {n} frames")
         return index % n
 
-    def dataset(self, name: str) -> np.ndarray | None:
+    def dataset(self, name: str, *, shape: tuple[int, ...] | None = None) -> np.ndarray | None:
         """An extra dataset stored with the run (e.g. 'world/path'), or None when absent.
 
+        With `shape`, a dataset of another shape is None too, and is not read (an optional
+        signal of the wrong shape is no signal: `multinet.run_signals`).
         Refused (RunFormatError) when it holds more than MAX_EXTRA_BYTES: sizes are declared by
         the file, and a declared size is not a promise.
         """
         f = self._file()
         ds = f.get(name)
-        if not isinstance(ds, h5py.Dataset):
+        if not isinstance(ds, h5py.Dataset) or (shape is not None and ds.shape != shape):
             return None
         if ds.size * ds.dtype.itemsize > MAX_EXTRA_BYTES:
             raise RunFormatError(

@@ -90,6 +90,9 @@ class SignalsPublic(BaseModel):
     behavioral_names: list[str]
     operation_names: list[str]
     labels_version: int
+    speed: list[float] | None = Field(
+        None, description="the car's speed at each frame, m/s (`/sim/speed`); null where the run "
+        "records none, or none usable: another shape or dtype, other units, a value not finite")
 
 
 class LabelEditPublic(BaseModel):
@@ -257,6 +260,9 @@ class DisagreementMomentPublic(BaseModel):
 class DisagreementPublic(BaseModel):
     models: list[str]
     top: list[DisagreementMomentPublic]
+    values: list[float | None] = Field(description=(
+        "at every frame t, the two models' disagreement on moment t (`multinet.predict."
+        "disagreement`, whatever the split); null where either has no finite value"))
 
 
 class ScoresComputing(BaseModel):

@@ -4,6 +4,7 @@ they trace (ground truth beside each model) for the page to draw over the camera
 from __future__ import annotations
 
 import json
+import math
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -66,6 +67,13 @@ def _numbers(values: np.ndarray) -> list:
     if np.isfinite(rounded).all():
         return rounded.tolist()
     return np.where(np.isfinite(rounded), rounded, None).tolist()
+
+
+def _significant(values: np.ndarray, digits: int = 6) -> list[float | None]:
+    """Floats to `digits` significant digits, non-finite as null: a disagreement of 3e-5 keeps
+    its precision, which `_numbers`' 6 decimals would not, and the answer stays small."""
+    return [float(f"{v:.{digits}g}") if math.isfinite(v) else None
+            for v in np.asarray(values, dtype=np.float64).tolist()]
 
 
 def _json(body: dict, status: int = 200) -> Response:
@@ -191,6 +199,8 @@ def read_scores(
     body = run_scores(results, kinds, entry.run.behavioral_names, split)
     for name, score in body["models"].items():
         score["color"] = colors.get(name, FALLBACK)
+    if body["disagreement"] is not None:  # (N,) -> JSON: small numbers keep their digits
+        body["disagreement"]["values"] = _significant(body["disagreement"]["values"])
     return _json({"status": "ready", "run": entry.name, "split": split,
                   "labels_version": entry.label_state().labels.version, **body})
 

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Response
 
 from multinet.modes import to_segments
+from multinet.run_signals import recorded_speed
 from viewer.deps import RunDep, ServicesDep, StoreDep, open_run
 from viewer.run_filter import RunQuery, SortKey, select
 from viewer.run_list import run_public
@@ -140,7 +141,15 @@ def read_signals(entry: RunDep) -> SignalsPublic:
         behavioral_names=list(run.behavioral_names),
         operation_names=list(run.operation_names),
         labels_version=state.labels.version,
+        speed=_speed(entry),
     )
+
+
+def _speed(entry: OpenRun) -> list[float] | None:
+    """The recorded speed (m/s) as the core reads it: a stranger's `/sim/speed` of the wrong
+    shape or dtype is no speed (null), never a 500."""
+    speed = recorded_speed(entry.run)
+    return None if speed is None else speed.tolist()
 
 
 @router.get(
