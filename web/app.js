@@ -17,6 +17,7 @@ import { initPlayback } from './playback.js';
 import { initPlots } from './plots.js';
 import { initPredictions, reloadPredictions } from './predictions.js';
 import { initReviewQueue } from './review-queue.js';
+import { initSensitivity } from './sensitivity.js';
 import { initRuns, refreshRuns } from './runs.js';
 import { initTabs } from './tabs.js';
 import { initTimeline } from './timeline.js';
@@ -44,6 +45,7 @@ function typedSignals(s) {
     behavioral: Uint8Array.from(s.behavioral),
     recorded_behavioral: Uint8Array.from(s.recorded_behavioral),
     operation: Uint8Array.from(s.operation),
+    speed: s.speed ? Float32Array.from(s.speed) : null, // m/s; null: the run records none
   };
 }
 
@@ -109,6 +111,7 @@ async function start() {
   initMoment($('#moment'));
   initCounterfactual($('#moment'));
   initPlots($('#plots'));
+  initSensitivity(); // after the plots: it reads their layout
   initPredictions();
   initLabels($('#tab-labels'));
   initCompare($('#tab-compare'));

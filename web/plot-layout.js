@@ -1,9 +1,11 @@
 // The plot panel's layout in the address (pure; Node's tests run it): which plots are shown
-// (steer and motor always, the moment's error when added), which predicted steps each model
-// draws (1 to 10; step 1 by default), whether y fits the visible values, and which series are
-// hidden (`truth`, or `model@step`). `plots=steer,motor,error&steps=1,10&fit=1&hide=truth`.
+// (steer and motor always; each model's error, the run's speed, the two models' disagreement and
+// a model's mode sensitivity when added), which predicted steps each model draws (1 to 10; step 1
+// by default), whether y fits the visible values, and which series are hidden (`truth`,
+// `model@step`, `speed`, `disagreement`, `sensitivity`).
+// `plots=steer,motor,error,speed&steps=1,10&fit=1&hide=truth`.
 
-export const PANELS = ['steer', 'motor', 'error'];
+export const PANELS = ['steer', 'motor', 'error', 'speed', 'disagreement', 'sensitivity'];
 const FIXED = ['steer', 'motor'];
 export const DEFAULT_LAYOUT = { panels: [...FIXED], steps: [1], fit: false, hide: [] };
 

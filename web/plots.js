@@ -7,9 +7,17 @@
 // As in Foxglove's and Rerun's plots: a choosable window (2 s to the whole run), the wheel zooms,
 // a drag pans away from the playhead (double-click comes back), and the pointer's frame is read
 // out (time, ground truth and each model's value there) above the plots.
+// Plots can be added above them: each model's error (the server's per moment), and the run's
+// speed, the two models' disagreement and a model's mode sensitivity (plot-signals.js: the
+// server's numbers, never recomputed here).
 
-import { groundTruthColor, modeColor, modelColor } from './modes.js';
+import { counterfactualModel } from './counterfactual.js';
+import { groundTruthColor, markerColor, modeColor, modelColor } from './modes.js';
+import { addToggles, renderSeries, setLayout, shownPanels } from './plot-controls.js';
 import { PANELS, fitRange, parseLayout } from './plot-layout.js';
+import {
+  SIGNAL_PLOTS, disagreementSeries, sensitivitySeries, speedSeries, valueAt,
+} from './plot-signals.js';
 import { drawable, failedPredictions, forecastAt, valueForFrame } from './predictions.js';
 import { showPredictionProgress } from './progress.js';
 import { addPainter, invalidate } from './render.js';
@@ -22,10 +30,12 @@ const view = { seconds: 8, pan: 0 };
 let drag = null; // {x, pan} where a pan started
 const PAD = { left: 34, right: 8, top: 16, bottom: 14 };
 const SIGNALS = [
-  { key: 'steer', offset: 0, title: 'steer', low: 'left', high: 'right' },
-  { key: 'motor', offset: 10, title: 'motor', low: 'reverse', high: 'fast' },
+  { key: 'steer', kind: 'control', title: 'steer', low: 'left', high: 'right' },
+  { key: 'motor', kind: 'control', title: 'motor', low: 'reverse', high: 'fast' },
   // the server's per-moment error (squared error of the 10th steer and motor), at its moment
-  { key: 'error', title: 'error', note: "each model's error at the moment (the server's)", error: true },
+  { key: 'error', kind: 'error', title: 'error', note: "each model's error at the moment (the server's), squared 0–1 units" },
+  // one series each, as the server sent it (plot-signals.js)
+  ...Object.entries(SIGNAL_PLOTS).map(([key, p]) => ({ key, kind: 'signal', title: p.title, unit: p.unit })),
 ];
 const yZoom = new Map(); // plot key -> [lo, hi] chosen with Shift+wheel (double-click: back)
 
@@ -51,7 +61,28 @@ function fit(canvas) {
   return { g, w, h };
 }
 
-function drawAxes(g, w, h, spec, x0, x1, yOf, [lo, hi]) {
+/** A y tick's text: few digits, and small numbers (errors, disagreements) as 1.2e-4. */
+function tickText(v, lo, hi) {
+  if (Math.max(Math.abs(lo), Math.abs(hi)) < 0.01 && v !== 0) return v.toExponential(1);
+  const digits = hi - lo >= 0.5 ? 1 : Math.min(6, Math.ceil(-Math.log10(hi - lo)) + 1);
+  return v.toFixed(digits);
+}
+
+/** The series of an added signal plot (speed, disagreement, sensitivity) from the server's. */
+function signalOf(key) {
+  if (key === 'speed') return speedSeries(state.signals);
+  if (key === 'disagreement') {
+    return disagreementSeries({
+      scores: state.scores, run: state.run, chosen: state.chosen, predictions: state.predictions,
+      labelsVersion: state.signals ? state.signals.labels_version : undefined,
+    });
+  }
+  return sensitivitySeries(state.sensitivity, state.run, counterfactualModel());
+}
+
+const signalColor = (s) => (s.id === 'speed' ? groundTruthColor() : s.id === 'disagreement' ? markerColor('disagree') : modelColor(s.model));
+
+function drawAxes(g, w, h, spec, x0, x1, yOf, [lo, hi], note) {
   g.clearRect(0, 0, w, h);
   g.fillStyle = '#fff';
   g.fillRect(0, 0, w, h);
@@ -75,21 +106,31 @@ function drawAxes(g, w, h, spec, x0, x1, yOf, [lo, hi]) {
   g.lineWidth = 1;
   g.fillStyle = '#5b636d';
   g.font = '10px system-ui, sans-serif';
-  const digits = hi - lo >= 0.5 ? 1 : Math.min(6, Math.ceil(-Math.log10(hi - lo)) + 1);
   for (const v of [lo, (lo + hi) / 2, hi]) {
     const y = Math.round(yOf(v)) + 0.5;
     g.beginPath();
     g.moveTo(PAD.left, y);
     g.lineTo(w - PAD.right, y);
     g.stroke();
-    g.fillText(v.toFixed(digits), 2, y + 3);
+    g.fillText(tickText(v, lo, hi), 2, y + 3);
   }
   g.fillStyle = '#1b1f24';
   g.font = '600 11px system-ui, sans-serif';
-  g.fillText(spec.title, PAD.left, 11);
+  const title = spec.unit ? `${spec.title} [${spec.unit}]` : spec.title; // the y unit, always said
+  g.fillText(title, PAD.left, 11);
+  const at = PAD.left + g.measureText(title).width + 8;
   g.font = '10px system-ui, sans-serif';
   g.fillStyle = '#8a929c';
-  g.fillText(spec.error ? spec.note : `0 ${spec.low} · 1 ${spec.high}`, PAD.left + 40, 11);
+  g.fillText(spec.kind === 'control' ? `0 ${spec.low} · 1 ${spec.high}` : note || spec.note, at, 11, Math.max(w - PAD.right - 48 - at, 40));
+}
+
+/** Words in the middle of a plot that has nothing to draw yet (computing) or at all. */
+function drawNote(g, w, h, text) {
+  g.fillStyle = '#5b636d';
+  g.font = '11px system-ui, sans-serif';
+  g.textAlign = 'center';
+  g.fillText(text, PAD.left + (w - PAD.left - PAD.right) / 2, PAD.top + (h - PAD.top - PAD.bottom) / 2 + 4, w - PAD.left - PAD.right);
+  g.textAlign = 'start';
 }
 
 /** A line over frames [from, to] of a plot whose left edge is frame `origin`. */
@@ -133,11 +174,15 @@ export function plotWindow() {
 }
 
 /** The series a plot draws: [{id, color, width, dash, valueAt(i)}], hidden ones left out. */
-function seriesOf(spec, ready) {
+function seriesOf(spec, ready, signal) {
   const hidden = new Set(state.plotLayout.hide);
+  if (spec.kind === 'signal') {
+    if (signal.state !== 'ready' || hidden.has(signal.id)) return [];
+    return [{ id: signal.id, color: signalColor(signal), width: 1.4, dash: [], valueAt: (i) => valueAt(signal, i) }];
+  }
   const out = [];
   for (const { name, pred } of ready) {
-    if (spec.error) {
+    if (spec.kind === 'error') {
       if (!hidden.has(name)) out.push({ id: name, color: modelColor(name), width: 1.4, dash: [], valueAt: (i) => (pred.error && Number.isFinite(pred.error[i]) ? pred.error[i] : null) });
       continue;
     }
@@ -150,11 +195,12 @@ function seriesOf(spec, ready) {
   return out;
 }
 
-/** The plot's y range: a Shift+wheel choice, else the visible values (fit y, or the error plot,
- * which has no natural scale), else 0-1 (steer and motor's whole range). */
+/** The plot's y range: a Shift+wheel choice, else the visible values (fit y; the added plots,
+ * which have no natural scale, from 0 unless fit y), else 0-1 (steer and motor's whole range). */
 function yRange(spec, series, truth, x0, x1) {
   if (yZoom.has(spec.key)) return yZoom.get(spec.key);
-  if (!state.plotLayout.fit && !spec.error) return [0, 1];
+  const control = spec.kind === 'control';
+  if (!state.plotLayout.fit && control) return [0, 1];
   const values = [];
   const a = Math.max(0, Math.floor(x0));
   const b = Math.min(state.frames - 1, Math.ceil(x1));
@@ -162,8 +208,8 @@ function yRange(spec, series, truth, x0, x1) {
     if (truth && !state.plotLayout.hide.includes('truth')) values.push(truth[i]);
     for (const s of series) values.push(s.valueAt(i));
   }
-  if (spec.error) values.push(0);
-  return fitRange(values, spec.error ? [0, 1e-3] : [0, 1]);
+  if (!control && !state.plotLayout.fit) values.push(0);
+  return fitRange(values, spec.kind === 'error' ? [0, 1e-3] : [0, 1]);
 }
 
 function paintPlot({ canvas, spec }) {
@@ -175,12 +221,18 @@ function paintPlot({ canvas, spec }) {
   const ready = state.chosen
     .map((name) => ({ name, pred: state.predictions.get(name) }))
     .filter(({ pred }) => drawable(pred));
-  const truth = spec.error ? null : sig[spec.key];
-  const series = seriesOf(spec, ready);
+  const truth = spec.kind === 'control' ? sig[spec.key] : null;
+  const signal = spec.kind === 'signal' ? signalOf(spec.key) : null;
+  const series = seriesOf(spec, ready, signal);
   const range = yRange(spec, series, truth, x0, x1);
   const yOf = (v) => PAD.top + (1 - (v - range[0]) / (range[1] - range[0])) * (h - PAD.top - PAD.bottom);
   canvas.dataset.y = range.map((v) => v.toPrecision(4)).join(',');
-  drawAxes(g, w, h, spec, x0, x1, yOf, range);
+  drawAxes(g, w, h, spec, x0, x1, yOf, range, signal && signal.note);
+  if (signal) { // what the plot holds: ready, computing, none (no speed, one model), error
+    canvas.dataset.state = signal.state;
+    canvas.setAttribute('aria-label', `${spec.title}: ${signal.note}`);
+    if (signal.state !== 'ready') drawNote(g, w, h, signal.note);
+  }
   g.save();
   g.beginPath();
   g.rect(PAD.left, PAD.top - 2, w - PAD.left - PAD.right, h - PAD.top - PAD.bottom + 4);
@@ -216,10 +268,11 @@ function paintPlot({ canvas, spec }) {
   const px = PAD.left + (f - x0) * scale;
   g.fillStyle = 'rgba(17,17,17,0.8)';
   g.fillRect(Math.round(px) - 0.5, PAD.top - 2, 1, h - PAD.top - PAD.bottom + 4);
-  if (truth) {
-    g.fillStyle = gt; // the ground truth's value at the playhead, in its colour
+  const here = truth ? truth[f] : signal && valueAt(signal, f); // the value at the playhead
+  if (here !== null && here !== undefined && Number.isFinite(here)) {
+    g.fillStyle = truth ? gt : signalColor(signal); // in its series' colour
     g.font = '10px ui-monospace, monospace';
-    g.fillText(truth[f].toFixed(3), w - PAD.right - 40, 11);
+    g.fillText(truth ? here.toFixed(3) : here.toPrecision(3), w - PAD.right - 40, 11);
   }
   const hover = state.hover;
   if (hover !== null && hover >= x0 && hover <= x1) { // the crosshair every plot and the timeline share
@@ -238,8 +291,14 @@ function paintPlot({ canvas, spec }) {
 export function readout(frame) {
   const sig = state.signals;
   const parts = [`frame ${frame} · ${(frame / rateOf()).toFixed(2)} s`];
-  for (const spec of SIGNALS.filter((x) => state.plotLayout.panels.includes(x.key))) {
-    if (spec.error) {
+  for (const spec of SIGNALS.filter((x) => shownPanels().includes(x.key))) {
+    if (spec.kind === 'signal') {
+      const s = signalOf(spec.key);
+      const v = valueAt(s, frame);
+      if (s.state === 'ready' && v !== null) parts.push(`${spec.title}: ${v.toPrecision(3)} ${spec.unit}`);
+      continue;
+    }
+    if (spec.kind === 'error') {
       const errs = state.chosen.map((name) => [name, state.predictions.get(name)])
         .filter(([, p]) => drawable(p) && p.error && Number.isFinite(p.error[frame]))
         .map(([name, p]) => `${name} ${p.error[frame].toPrecision(3)}`);
@@ -315,36 +374,6 @@ function zoomY(canvas, e) {
   invalidate();
 }
 
-/** Change the layout (kept in the address by url-state.js). */
-function setLayout(patch) {
-  update({ plotLayout: { ...state.plotLayout, ...patch } });
-}
-
-/** The row of series above the plots: each a toggle (hidden ones struck through). */
-function renderSeries(box) {
-  const layout = state.plotLayout;
-  const chip = (id, text, color) => {
-    const b = document.createElement('button');
-    b.type = 'button';
-    b.className = 'series-chip';
-    b.dataset.series = id;
-    const off = layout.hide.includes(id);
-    b.dataset.hidden = String(off);
-    b.title = off ? 'show this series' : 'hide this series';
-    const sw = document.createElement('i');
-    sw.className = 'swatch';
-    sw.style.background = color;
-    b.append(sw, text);
-    b.addEventListener('click', () => setLayout({ hide: off ? layout.hide.filter((h) => h !== id) : [...layout.hide, id] }));
-    return b;
-  };
-  const chips = [chip('truth', 'ground truth', groundTruthColor())];
-  for (const name of state.chosen) {
-    for (const step of layout.steps) chips.push(chip(`${name}@${step}`, `${name}${layout.steps.length > 1 || step !== 1 ? ` step ${step}` : ''}`, modelColor(name)));
-  }
-  box.replaceChildren(...chips);
-}
-
 function initControls(root) {
   const head = root.querySelector('.plots-head');
   const fitBox = document.createElement('label');
@@ -357,29 +386,24 @@ function initControls(root) {
   steps.dataset.plotSteps = '';
   steps.setAttribute('aria-label', 'predicted steps drawn');
   steps.title = "which of each model's 10 predicted steps the plots draw";
-  const addPlot = document.createElement('label');
-  addPlot.className = 'inline';
-  addPlot.title = "a plot of each model's error at every moment (the server's)";
-  addPlot.innerHTML = '<input type="checkbox" data-plot-panel="error"> error plot';
-  const panelInput = addPlot.querySelector('input');
-  panelInput.addEventListener('change', () => setLayout({ panels: panelInput.checked ? [...new Set([...state.plotLayout.panels, 'error'])] : state.plotLayout.panels.filter((p) => p !== 'error') }));
   steps.addEventListener('change', () => {
     const k = Number(steps.value);
     if (!k) return;
     const have = state.plotLayout.steps;
     setLayout({ steps: have.includes(k) ? (have.length > 1 ? have.filter((s) => s !== k) : have) : [...have, k].sort((a, b) => a - b) });
   });
+  const toggles = addToggles();
   const series = document.createElement('div');
   series.className = 'plot-series';
   series.dataset.plotSeries = '';
   const hint = head.querySelector('.hint');
-  hint.before(fitBox, steps, addPlot, series);
+  hint.before(fitBox, steps, ...toggles.map((t) => t.box), series);
   head.title = hint.textContent; // the gestures, said once on hover: the row keeps its height
   hint.remove();
   const sync = () => {
     const layout = state.plotLayout;
     fitInput.checked = layout.fit;
-    panelInput.checked = layout.panels.includes('error');
+    toggles.forEach((t) => t.sync());
     steps.replaceChildren(new Option(`steps: ${layout.steps.join(', ')}`, ''),
       ...Array.from({ length: 10 }, (_, i) => new Option(`${layout.steps.includes(i + 1) ? '− ' : '+ '}step ${i + 1}`, String(i + 1))));
     steps.value = '';
@@ -388,23 +412,28 @@ function initControls(root) {
     root.dataset.layout = JSON.stringify(layout);
     invalidate();
   };
-  subscribe(['plotLayout', 'chosen', 'models'], sync);
+  subscribe(['plotLayout', 'chosen', 'models', 'signals'], sync);
   sync();
 }
 
-/** The canvases of the layout's plots: steer and motor always, the error plot when added. */
+/** The canvases of the shown plots, in PANELS' order: steer and motor always, the rest when
+ * added (and, for speed, recorded). */
 function syncPanels(root) {
-  const want = state.plotLayout.panels;
+  const want = shownPanels();
+  let prev = null; // the canvas before this one (steer, first in PANELS, is the page's own)
   for (const key of PANELS) {
     let canvas = root.querySelector(`canvas[data-plot="${key}"]`);
-    if (want.includes(key) && !canvas) {
-      canvas = document.createElement('canvas');
-      canvas.dataset.plot = key;
-      root.querySelector('canvas[data-plot="motor"]').after(canvas);
-      initPointer(canvas, root.querySelector('[data-plot-readout]'));
-    } else if (!want.includes(key) && canvas && key === 'error') {
+    if (want.includes(key)) {
+      if (!canvas) {
+        canvas = document.createElement('canvas');
+        canvas.dataset.plot = key;
+        canvas.className = 'plot-extra';
+        initPointer(canvas, root.querySelector('[data-plot-readout]'));
+      }
+      if (prev && prev.nextElementSibling !== canvas) prev.after(canvas);
+      prev = canvas;
+    } else if (canvas && canvas.classList.contains('plot-extra')) {
       canvas.remove();
-      canvas = null;
     }
   }
   plots = SIGNALS.filter((spec) => want.includes(spec.key))
@@ -462,7 +491,7 @@ export function initPlots(root) {
   subscribe('run', () => { view.pan = 0; update({ hover: null }); showReadout(box); });
   subscribe('predictions', () => showReadout(box));
   addPainter(() => plots.forEach(paintPlot));
-  subscribe(['frame', 'signals', 'predictions', 'chosen', 'hover'], invalidate);
+  subscribe(['frame', 'signals', 'predictions', 'chosen', 'hover', 'scores', 'sensitivity'], invalidate);
   const failed = root.querySelector('[data-plots-error]');
   subscribe(['predictions', 'chosen'], () => {
     const lines = failedPredictions().map(({ name, reason }) => `${name}: no predictions: ${reason}`);

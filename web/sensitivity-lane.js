@@ -3,8 +3,8 @@
 // multinet/counterfactual.py), darker where the modes differ more, pale grey where the mode
 // changes nothing (under the server's threshold). Shown with the "every mode" toggle; a click
 // moves the playhead. A model whose modes never differ is named: "this model ignores the mode".
+// The answer is the one sensitivity.js keeps: the plot panel's sensitivity plot draws it too.
 
-import { getSensitivity } from './api.js';
 import { counterfactualModel } from './counterfactual.js';
 import { addPainter, invalidate } from './render.js';
 import { seek, state, subscribe } from './state.js';
@@ -15,10 +15,9 @@ const INK = [27, 31, 36]; // the page's text colour: darker = the modes further 
 
 let canvas;
 let label;
-let lane = null; // the server's answer for `laneFor`
+let lane = null; // the server's answer drawn now (`laneFor`: its run, model and status)
 let laneFor = '';
 let band = null; // offscreen drawing of the lane
-let controller = null;
 
 const keyNow = () => `${state.run}|${counterfactualModel()}`;
 
@@ -73,39 +72,35 @@ function setLabel(text, laneState) {
   canvas.dataset.laneState = laneState;
 }
 
-async function load() {
-  const on = state.counterfactual && state.run && counterfactualModel();
+/** Show what state.sensitivity holds (sensitivity.js asks the server; the plot shares it). */
+function render() {
+  const model = counterfactualModel();
+  const on = Boolean(state.counterfactual && state.run && model);
   canvas.hidden = !on;
   label.hidden = !on;
-  if (!on) { if (controller) controller.abort(); controller = null; laneFor = ''; return; }
-  const key = keyNow();
-  if (key === laneFor) return;
-  if (controller) controller.abort();
-  controller = new AbortController();
-  laneFor = key;
-  lane = null;
-  band = null;
-  delete canvas.dataset.ignoresMode;
-  resize();
-  const model = counterfactualModel();
-  setLabel(`mode sensitivity of ${model}: computing…`, 'computing');
-  try {
-    const data = await getSensitivity(state.run, model, {
-      signal: controller.signal,
-      onProgress: (p) => setLabel(`mode sensitivity of ${model}: computing ${(100 * p).toFixed(0)} %`, 'computing'),
-    });
-    if (key !== laneFor) return;
-    lane = data;
+  if (!on) { laneFor = ''; return; }
+  const s = state.sensitivity && state.sensitivity.run === state.run && state.sensitivity.model === model
+    ? state.sensitivity : null;
+  const key = s ? `${keyNow()}|${s.status}` : keyNow();
+  if (key !== laneFor) {
+    laneFor = key;
+    lane = s && s.status === 'ready' ? s.data : null;
     band = null;
+    delete canvas.dataset.ignoresMode;
+    resize();
+  }
+  if (!s || s.status === 'computing') {
+    const pct = s && s.progress ? ` ${(100 * s.progress).toFixed(0)} %` : '…';
+    setLabel(`mode sensitivity of ${model}: computing${pct}`, 'computing');
+  } else if (s.status === 'error') {
+    setLabel(`mode sensitivity of ${model}: ${s.reason}`, 'error');
+  } else {
+    const data = s.data;
     canvas.dataset.frames = String(data.frames);
     canvas.dataset.ignoresMode = String(data.summary.ignores_mode);
     canvas.dataset.changesNothing = String(data.summary.changes_nothing);
     setLabel(`whole run: ${describe(data.summary)}`, 'ready');
     label.title = `mode sensitivity of ${model} over the run: ${describe(data.summary)}`;
-    invalidate();
-  } catch (err) {
-    if (err.name === 'AbortError' || key !== laneFor) return;
-    setLabel(`mode sensitivity of ${model}: ${err.message}`, 'error');
   }
 }
 
@@ -118,7 +113,7 @@ export function initSensitivityLane(timeline) {
     seek(Math.floor(((e.clientX - rect.left) / Math.max(rect.width, 1)) * state.frames));
   });
   new ResizeObserver(resize).observe(canvas);
-  subscribe(['run', 'chosen', 'counterfactual'], load);
+  subscribe(['run', 'chosen', 'counterfactual', 'sensitivity'], render);
   subscribe('frame', invalidate);
   addPainter(paint);
 }

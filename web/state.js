@@ -22,6 +22,7 @@ export const state = {
   scores: null, // the server's latest /scores answer for the open run (Compare; marker lanes)
   hover: null, // the frame under the pointer in a plot: the crosshair plots and timeline share
   plotLayout: { panels: ['steer', 'motor'], steps: [1], fit: false, hide: [] }, // plot-layout.js
+  sensitivity: null, // the server's mode sensitivity of the open run for the first model (sensitivity.js)
 };
 
 /** Change some keys and tell their subscribers (once per key, after all are set). */

@@ -12,6 +12,13 @@ test('a layout survives the address', () => {
   assert.deepEqual(parseLayout(`?${q}`), layout);
 });
 
+test('the added signals survive the address, in the order they were added', () => {
+  const layout = { panels: ['steer', 'motor', 'sensitivity', 'speed', 'disagreement'], steps: [1], fit: false, hide: ['speed'] };
+  const q = new URLSearchParams(layoutQuery(layout)).toString();
+  assert.equal(q, 'plots=steer%2Cmotor%2Csensitivity%2Cspeed%2Cdisagreement&hide=speed');
+  assert.deepEqual(parseLayout(`?${q}`), layout);
+});
+
 test('the default layout writes nothing and nonsense is dropped', () => {
   assert.deepEqual(layoutQuery(DEFAULT_LAYOUT), []);
   assert.deepEqual(parseLayout('?plots=rm,error&steps=0,11,x,3&hide=../x'),
