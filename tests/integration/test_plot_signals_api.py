@@ -21,6 +21,7 @@ from tests.integration.conftest import (
     write_model,
     write_run,
 )
+from viewer.schemas import ScoresPublic, SignalsPublic
 
 SPEED = np.linspace(0.0, 2.9, N_FRAMES).astype(np.float32)  # m/s, one row per frame
 
@@ -76,7 +77,7 @@ def _signals(server: Server, run: str) -> dict:
     with server.client() as c:
         r = c.get(f"/api/v1/runs/{run}/signals")
     assert r.status_code == 200, (run, r.status_code, r.text)
-    return r.json()
+    return SignalsPublic.model_validate(r.json()).model_dump()  # as the OpenAPI spec says
 
 
 def test_a_simulated_run_s_speed_is_served_per_frame_in_m_per_s(signals_server: Server) -> None:
@@ -103,6 +104,7 @@ def test_scores_carry_the_disagreement_at_every_frame_compare_ranks(
             values[m] = _ready(c, f"/api/v1/runs/sim/predictions?model={m}")["values"]
         scores = _ready(c, f"/api/v1/runs/sim/scores?models={','.join(models)}&split=all")
         single = _ready(c, "/api/v1/runs/sim/scores?models=multinet_test&split=all")
+    ScoresPublic.model_validate(scores)  # the answer is what the OpenAPI spec says
     d = scores["disagreement"]
     assert d["models"] == models and len(d["values"]) == N_FRAMES
     core = disagreement(np.array(values[models[0]]), np.array(values[models[1]]))  # (N,)
