@@ -61,7 +61,7 @@ def signals_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]
 
 @pytest.fixture
 def signals_page(browser, signals_server: Server) -> Iterator[object]:  # noqa: ANN001
-    yield from watched_page(browser, signals_server, timeout_ms=60_000)
+    yield from watched_page(browser, signals_server)
 
 
 def plot(name: str) -> str:
