@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -125,12 +126,20 @@ class Cluster:
 
 @contextmanager
 def _cancel_on_sigterm(ray: Any, pending: list) -> Iterator[None]:
-    """A job cancelled from the page gets SIGTERM: cancel the tasks still pending, then exit."""
+    """A job cancelled from the page gets SIGTERM: cancel the tasks still pending, then exit
+    128 + SIGTERM, as a process ended by the signal reports itself.
+
+    The handler runs inside `ray.wait` (Ray checks for signals while it waits), and Ray turns
+    any SystemExit raised there into one of its own with exit code 1, a plain failure to
+    whoever reads the code; so the signal is noted and the exit raised again here.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    got: list[int] = []
 
     def on_term(signum: int, frame: object) -> None:
+        got.append(signum)
         for ref in list(pending):
             try:
                 ray.cancel(ref, force=True)
@@ -141,6 +150,12 @@ def _cancel_on_sigterm(ray: Any, pending: list) -> Iterator[None]:
     before = signal.signal(signal.SIGTERM, on_term)
     try:
         yield
+    except SystemExit:
+        if not got:
+            raise
+        print(f"cancelled (signal {got[0]}): {len(pending)} Ray tasks", file=sys.stderr,
+              flush=True)
+        raise SystemExit(128 + got[0]) from None
     finally:
         signal.signal(signal.SIGTERM, before)
 
