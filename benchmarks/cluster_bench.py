@@ -7,7 +7,8 @@ a wall-clock assert fails on a loaded machine and proves nothing. In one process
 the other, on the same workspace:
 
   in-process   multinet-view experiment WS TINY_EXPERIMENT --name here
-  warm Ray     the same with --ray, on a Ray this process started before (a cluster's Ray)
+  warm Ray     the same with --ray, on a Ray this process started before (a cluster's Ray;
+               its workers still start, and import torch, for the run's first tasks)
   --ray local  the same, the command starting and stopping its own private Ray
 
 and Ray's own overhead on this machine: ray.init (2 CPUs, 127.0.0.1, no dashboard, as
@@ -104,7 +105,8 @@ def main() -> int:
           f"{args.repeat}:")
     for way, ts in times.items():
         t = statistics.median(ts)
-        print(f"  {way:12s} {t:7.1f} s   x{t / base:.2f} of in-process")
+        each = ", ".join(f"{x:.1f}" for x in ts)
+        print(f"  {way:12s} {t:7.1f} s   x{t / base:.2f} of in-process   (each: {each} s)")
     start = statistics.median(times["--ray local"]) - statistics.median(times["warm Ray"])
     print(f"  --ray local minus warm Ray (the command's own Ray start and stop): {start:.1f} s")
     print(f"  numbers identical to in-process: {'yes' if same else 'NO'}")

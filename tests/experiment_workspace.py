@@ -23,9 +23,9 @@ from multinet.sim import World, drive_expert
 SMOKE_ARGS = ["--preset", "smoke", "--segment-frames", "60", "--val-fraction", "0.25"]
 
 # 2 trials x (MultiNet, MTL) x 2 epochs of 12 moments, one thread: the tiny experiment of
-# tests/integration/test_train_cli.py (its closed loop, 16 smoke drives, took 5 of the 6
-# minutes the --ray parity test ran on the loaded 2-core machine; test_cluster's drives test
-# holds the drives' parity on their own)
+# tests/integration/test_train_cli.py. No closed loop: with 16 smoke drives the --ray parity
+# test took 6 minutes under a load average of 20, without them 13-23 s at 3-6;
+# test_cluster's drives test holds the drives' parity on their own
 TINY_EXPERIMENT = ["--trials", "2", "--epochs", "2", "--batch-size", "6",
                    "--moments-per-epoch", "12", "--segment-frames", "30", "--val-fraction", "0.5",
                    "--threads", "1"]
