@@ -17,7 +17,7 @@ def other_page(html: Callable[[str], str]) -> Iterator[str]:
         def do_GET(self) -> None:  # noqa: N802 - http.server's name
             body = html(self.path).encode()
             self.send_response(200)
-            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Type", "text/html; charset=utf-8")
             self.send_header("Content-Length", str(len(body)))
             self.end_headers()
             self.wfile.write(body)

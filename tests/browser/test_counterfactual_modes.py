@@ -14,6 +14,7 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.browser.conftest import Server, empty_workspace, screenshot, serving, watched_page
+from tests.browser.ui_workspace import copy_sample_frames
 from tests.mode_blind import write_mode_blind
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
@@ -22,24 +23,11 @@ RUN = "follow-start"
 N = 60
 
 
-def _copy_run(source: Path, out: Path, n: int, start: int = 0) -> None:
-    """n frames of a sample run from `start` (real images and car), written by the real
-    writer; modes direct / follow / furtive in thirds."""
-    from multinet.runs import Run, RunWriter
-
-    with Run(source) as run, RunWriter(out, encoding="jpeg", source="test") as w:
-        w.set_attrs(**{k: run.attrs[k] for k in ("car", "camera") if k in run.attrs})
-        for k in range(n):
-            i = start + k
-            w.append(run.frame(i, "left"), run.frame(i, "right"),
-                     timestamp=float(run.timestamps[k]), steer=float(run.steer[i]),
-                     motor=float(run.motor[i]), behavioral=k * 3 // n)
-
-
 @pytest.fixture(scope="module")
 def cf_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     root = empty_workspace(tmp_path_factory, "counterfactual")
-    _copy_run(SAMPLE / "runs" / f"{SOURCE}.h5", root / "runs" / f"{RUN}.h5", N)
+    copy_sample_frames(SAMPLE / "runs" / f"{SOURCE}.h5", root / "runs" / f"{RUN}.h5", N,
+                       modes_in_thirds=True)
     shutil.copy(SAMPLE / "models" / "multinet-sample.safetensors", root / "models")
     write_mode_blind(root / "models", "blind")
     with serving(root, "--no-rerun", "--no-viser") as server:

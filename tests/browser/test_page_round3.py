@@ -16,8 +16,8 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.browser.conftest import Server, _start, _stop, open_page
-from tests.browser.test_counterfactual_modes import _copy_run
 from tests.browser.test_exclusions import select_range
+from tests.browser.ui_workspace import copy_sample_frames
 from tests.mode_blind import write_mode_blind
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
@@ -30,8 +30,8 @@ def server(workspace_template, tmp_path_factory) -> Iterator[Server]:  # noqa: A
     """A server of our own: label edits and model choices here must not reach other tests."""
     folder = tmp_path_factory.mktemp("round3") / "workspace"
     shutil.copytree(workspace_template, folder)
-    _copy_run(SAMPLE / "runs" / "sim-03-furtive-evening-expert.h5",
-              folder / "runs" / f"{SLOW_RUN}.h5", 60, start=300)
+    copy_sample_frames(SAMPLE / "runs" / "sim-03-furtive-evening-expert.h5",
+                       folder / "runs" / f"{SLOW_RUN}.h5", 60, start=300, modes_in_thirds=True)
     for f in (SAMPLE / "models").glob("*.safetensors"):
         shutil.copy(f, folder / "models")
     write_mode_blind(folder / "models", "a-quick")  # a MultiNet that sorts before the others

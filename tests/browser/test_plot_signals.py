@@ -23,7 +23,7 @@ from tests.browser.conftest import (
     serving,
     watched_page,
 )
-from tests.browser.ui_workspace import write_run
+from tests.browser.ui_workspace import copy_sample_frames, write_run
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
 SOURCE = "sim-04-direct-then-furtive-night-expert"
@@ -33,25 +33,11 @@ MODELS = "multinet-sample,mtl-sample"
 ADDED = ["speed", "disagreement", "sensitivity"]
 
 
-def _copy_with_speed(source: Path, out: Path, n: int, start: int) -> None:
-    """n frames of a sample run from `start`, with their modes and `/sim/speed` rows, written by
-    the real writer."""
-    from multinet.runs import Run, RunWriter
-
-    with Run(source) as run, RunWriter(out, encoding="jpeg", source="test") as w:
-        w.set_attrs(**{k: run.attrs[k] for k in ("car", "camera") if k in run.attrs})
-        for k in range(n):
-            i = start + k
-            w.append(run.frame(i, "left"), run.frame(i, "right"),
-                     timestamp=float(run.timestamps[k]), steer=float(run.steer[i]),
-                     motor=float(run.motor[i]), behavioral=int(run.behavioral[i]))
-        w.add_dataset("sim/speed", run.dataset("sim/speed")[start:start + n], {"units": "m/s"})
-
-
 @pytest.fixture(scope="module")
 def signals_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     root = empty_workspace(tmp_path_factory, "plot-signals")
-    _copy_with_speed(SAMPLE / "runs" / f"{SOURCE}.h5", root / "runs" / f"{RUN}.h5", N, START)
+    copy_sample_frames(SAMPLE / "runs" / f"{SOURCE}.h5", root / "runs" / f"{RUN}.h5", N, START,
+                       speed=True)
     write_run(root / "runs" / f"{FLAT}.h5", 90, autonomous=False, seed=3)
     for f in (SAMPLE / "models").glob("m*-sample*.safetensors"):
         shutil.copy(f, root / "models")

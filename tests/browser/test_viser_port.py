@@ -9,15 +9,14 @@ scene (issue 19 item 4).
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 import viser
 
 from tests.browser.conftest import Server, new_context
+from tests.other_origin import other_page
 
 FOREIGN_PAGE = """<!doctype html><html><body><script>
 window.result = {opened: false, messages: 0, closed: null, fetched: null, fetchError: null};
@@ -46,23 +45,8 @@ def foreign_site(server: Server) -> Iterator[str]:
     port = int(viser_url(server).rsplit(":", 1)[1])
     body = FOREIGN_PAGE % {"port": port, "protocol": f"viser-v{viser.__version__}"}
 
-    class Page(BaseHTTPRequestHandler):
-        def do_GET(self) -> None:  # noqa: N802 - http.server's name
-            data = body.encode()
-            self.send_response(200)
-            self.send_header("Content-Type", "text/html; charset=utf-8")
-            self.send_header("Content-Length", str(len(data)))
-            self.end_headers()
-            self.wfile.write(data)
-
-        def log_message(self, *args: object) -> None:
-            pass
-
-    httpd = ThreadingHTTPServer(("127.0.0.1", 0), Page)
-    threading.Thread(target=httpd.serve_forever, daemon=True).start()
-    yield f"http://127.0.0.1:{httpd.server_address[1]}/"
-    httpd.shutdown()
-    httpd.server_close()
+    with other_page(lambda _: body) as origin:
+        yield f"{origin}/"
 
 
 def scene_frames(page, url_part: str) -> list[int]:  # noqa: ANN001

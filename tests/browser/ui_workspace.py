@@ -17,6 +17,27 @@ from multinet.runs import RunWriter
 
 HEIGHT, WIDTH = 94, 168
 MODES = ("direct", "follow", "furtive")
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
+
+
+def copy_sample_frames(source: Path, out: Path, n: int, start: int = 0, *,
+                       modes_in_thirds: bool = False, speed: bool = False) -> Path:
+    """n frames of a sample run from `start` (real images and car), written by the real writer:
+    their own modes, or direct / follow / furtive in thirds; with `speed`, their `/sim/speed`."""
+    from multinet.runs import Run
+
+    with Run(source) as run, RunWriter(out, encoding="jpeg", source="test") as w:
+        w.set_attrs(**{k: run.attrs[k] for k in ("car", "camera") if k in run.attrs})
+        for k in range(n):
+            i = start + k
+            mode = k * 3 // n if modes_in_thirds else int(run.behavioral[i])
+            w.append(run.frame(i, "left"), run.frame(i, "right"),
+                     timestamp=float(run.timestamps[k]), steer=float(run.steer[i]),
+                     motor=float(run.motor[i]), behavioral=mode)
+        if speed:
+            w.add_dataset("sim/speed", run.dataset("sim/speed")[start:start + n],
+                          {"units": "m/s"})
+    return out
 
 
 def scene(offset: float, shade: float, lead: bool, stereo: int = 0) -> np.ndarray:
