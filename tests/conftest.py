@@ -11,9 +11,9 @@ import pytest
 
 from multinet.runs import RunWriter
 
-# The suite runs in parallel workers (pytest-xdist, pyproject's addopts), more processes than a
-# 2-core machine has cores: one torch thread each, for them and the servers and CLIs they start
-# (inherited), else idle OpenMP threads spin on cores another worker needs. Before torch loads.
+# In parallel workers (pytest-xdist, `-n 3`) there are more processes than a 2-core machine has
+# cores: one torch thread each, for them and the servers and CLIs they start (inherited), else
+# idle OpenMP threads spin on cores another worker needs. Before torch loads.
 if os.environ.get("PYTEST_XDIST_WORKER"):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -71,8 +71,10 @@ def make_run(tmp_path: Path) -> Callable[..., Path]:
 
 @pytest.hookimpl(trylast=True)  # after tests/browser/conftest.py has marked its tests slow
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Files with a slow test first: the workers take a file at a time in this order, and a
-    long file handed out last would run alone at the end while the other workers sit idle."""
+    """In parallel workers, files with a slow test first: the workers take a file at a time in
+    this order, and a long file handed out last would run alone while the others sit idle."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
     slow_files = {item.path for item in items if item.get_closest_marker("slow")}
     order = {id(item): i for i, item in enumerate(items)}
     items.sort(key=lambda item: (item.path not in slow_files, order[id(item)]))

@@ -5,6 +5,7 @@ four frames with the server's shares."""
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -138,4 +139,8 @@ def test_the_drive_gauge_draws_the_servers_disagreement_and_counts_a_prompted_ta
     page.keyboard.up(" ")
     page.click("[data-drive-stop]")
     page.wait_for_selector("[data-drive-run]")
-    expect(page.locator("[data-drive-result]")).to_contain_text("prompted takeovers 1 (of 1)")
+    # the cue is on all along, so every takeover is prompted: the person's and any the safety
+    # driver made while the drive ran (more, the longer a loaded machine took to stop it)
+    result = page.locator("[data-drive-result]")
+    expect(result).to_contain_text(re.compile(r"prompted takeovers (\d+) \(of \1\)"))
+    assert int(re.search(r"prompted takeovers (\d+)", result.text_content()).group(1)) >= 1
