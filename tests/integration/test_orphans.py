@@ -19,6 +19,7 @@ import pytest
 
 from tests.integration.conftest import Server, make_workspace, start_server, stop_server
 from tests.integration.test_jobs import start, wait_for
+from tests.waiting import wait_until
 
 LONG_TRAIN = {"epochs": 500, "batch_size": 8, "moments_per_epoch": 64, "threads": 1,
               "runs": ["expert"], "name": "long"}
@@ -31,16 +32,6 @@ def _alive(pid: int) -> bool:
         return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
     except psutil.NoSuchProcess:
         return False
-
-
-def _wait_until(what, timeout: float, why: str) -> object:  # noqa: ANN001 - a predicate
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = what()
-        if value:
-            return value
-        time.sleep(0.2)
-    raise AssertionError(why)
 
 
 def _kill_server(server: Server) -> None:
@@ -75,14 +66,14 @@ def test_kill_9_of_the_server_ends_its_workers_and_the_restart_reconciles(ws: Pa
             worker = running["pid"]
             # a prediction starts the int8 gate's worker beside the training
             c.get("/api/v1/runs/expert/predictions", params={"model": "multinet_test"})
-            gate = _wait_until(lambda: _gate_worker(server), 120, "no int8 gate worker started")
-            _wait_until(lambda: wait_for(c, job["id"], ("running",))["progress"] > 0, 180,
-                        "the training made no progress")
+            gate = wait_until(lambda: _gate_worker(server), 120, "no int8 gate worker started")
+            wait_until(lambda: wait_for(c, job["id"], ("running",))["progress"] > 0, 180,
+                       "the training made no progress")
         family = {p.pid for p in psutil.Process(server.proc.pid).children(recursive=True)}
         assert worker in family and gate.pid in family, (worker, gate.pid, family)
         _kill_server(server)
-        _wait_until(lambda: not any(_alive(p) for p in family), GONE_WITHIN_S,
-                    f"alive after the server's kill -9: {[p for p in family if _alive(p)]}")
+        wait_until(lambda: not any(_alive(p) for p in family), GONE_WITHIN_S,
+                   f"alive after the server's kill -9: {[p for p in family if _alive(p)]}")
     finally:
         stop_server(server.proc)
 
@@ -120,7 +111,7 @@ def test_a_worker_still_running_at_restart_is_stopped_and_said(ws: Path) -> None
         stop_server(server.proc)
     again = start_server(ws, "--no-rerun", "--no-viser")
     try:
-        _wait_until(lambda: not _alive(worker), GONE_WITHIN_S, "the old worker still runs")
+        wait_until(lambda: not _alive(worker), GONE_WITHIN_S, "the old worker still runs")
         old = httpx.get(f"{again.url}/api/v1/jobs/{job['id']}", timeout=30).json()
         assert old["state"] == "failed"
         assert f"its worker (pid {worker}) still ran and was stopped" in old["message"], old

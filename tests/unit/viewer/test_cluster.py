@@ -16,8 +16,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +28,7 @@ from multinet.nets import NetConfig, build_net
 from tests.experiment_workspace import TINY_EXPERIMENT, experiment_numbers, make_tiny_workspace
 from tests.health_runs import SAMPLE, copy_run, flicker_run
 from tests.mode_blind import MODES, write_mode_blind
+from tests.waiting import wait_until
 from viewer.cli import main
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -207,11 +206,11 @@ def test_a_cancelled_job_leaves_no_task_running(local_ray, tmp_path: Path) -> No
              "--", *argv], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True)
     try:
-        _wait_until(lambda: _workers("drive_task"), 300, "no drive_task ever ran")
+        wait_until(lambda: _workers("drive_task"), 300, "no drive_task ever ran")
         os.killpg(job.pid, signal.SIGTERM)  # what jobs.JobManager.cancel sends first
         code = job.wait(timeout=120)
-        _wait_until(lambda: not _workers("drive_task"), 120,
-                    "a drive_task still runs after its job was cancelled")
+        wait_until(lambda: not _workers("drive_task"), 120,
+                   "a drive_task still runs after its job was cancelled")
     finally:
         if job.poll() is None:
             os.killpg(job.pid, signal.SIGKILL)
@@ -221,18 +220,8 @@ def test_a_cancelled_job_leaves_no_task_running(local_ray, tmp_path: Path) -> No
     assert re.search(r"^cancelled \(signal 15\): \d+ Ray tasks$", log, re.M), log[-2000:]
     done = list((tmp_path / "runs" / "drives" / "cancelled").glob("*.h5"))
     assert len(done) < total  # the pending drives never ran
-    _wait_until(lambda: local_ray.available_resources().get("CPU") == 2, 120,
-                "the cancelled job's tasks still hold Ray's CPUs")  # Ray's own view of it
-
-
-def _wait_until(what: Callable[[], object], timeout: float, why: str) -> object:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = what()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(why)
+    wait_until(lambda: local_ray.available_resources().get("CPU") == 2, 120,
+               "the cancelled job's tasks still hold Ray's CPUs")  # Ray's own view of it
 
 
 def _python(code: str) -> subprocess.CompletedProcess:
