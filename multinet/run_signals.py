@@ -30,7 +30,7 @@ def optional_signal(run: Run, name: str, shape: tuple[int, ...]) -> np.ndarray |
         data = run.dataset(name, shape=shape)
     except (ValueError, OSError, KeyError, TypeError):  # RunFormatError; a damaged chunk; a path
         return None  # through a dataset ("sim" stored as a dataset, not a group)
-    if data is None or data.shape != shape or data.dtype.kind not in NUMERIC_KINDS:
+    if data is None or data.dtype.kind not in NUMERIC_KINDS:  # the shape: Run.dataset checked it
         return None
     return np.asarray(data, dtype=np.float64)
 
